@@ -1,0 +1,6 @@
+"""Built-in environments. Importing this package registers them (``harness.registry.ENVS``).
+
+Each environment module imports its heavy dependencies (MuJoCo) only when an env is made.
+"""
+
+from envs import claw  # noqa: F401  (registers claw-v0)

@@ -1,0 +1,150 @@
+"""Run a grid of jobs: a local process pool (``--workers``), one progress bar for the grid.
+
+Workers train and evaluate; the parent alone writes to the tracking store, one run at
+a time, as each job ends. A job whose id already has a FINISHED run is skipped.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import shutil
+import sys
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from harness.job import run_job
+from harness.specs import JobSpec
+from harness.tracking import JobRecord, Tracker
+
+_slot = 0
+_bar_lock = None
+
+
+@dataclass
+class GridSummary:
+    total: int
+    skipped: int
+    finished: int
+    failed: int
+    failures: list[tuple[str, str]]
+
+
+def _init_worker(lock, slots, threads: int) -> None:
+    global _slot
+    import torch
+
+    torch.set_num_threads(threads)
+    tqdm.set_lock(lock)
+    _slot = slots.get()
+
+
+def _job_bar(job: JobSpec, position: int) -> tuple[tqdm, Callable[[int, int, float], None]]:
+    bar = tqdm(total=1, position=position, leave=False, desc=f"{job.method}/{job.arch}/s{job.seed}",
+               unit="step", dynamic_ncols=True, mininterval=0.5, disable=None)
+
+    def progress(step: int, total: int, loss: float) -> None:
+        if bar.total != total:
+            bar.reset(total=total)
+        bar.n = step
+        if step % 25 == 0 or step == total:
+            bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
+            bar.refresh()
+
+    return bar, progress
+
+
+def _worker_run(job: JobSpec, staging_root: Path) -> JobRecord:
+    bar, progress = _job_bar(job, _slot + 1)
+    try:
+        return run_job(job, staging_root, progress)
+    finally:
+        bar.close()
+
+
+def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, rerun: bool = False,
+             staging_root: Path | None = None, echo: Callable[[str], None] = print) -> GridSummary:
+    """Run every job not yet FINISHED in the store; returns how many finished and failed."""
+    suites = {j.suite for j in jobs}
+    done: set[str] = set()
+    if not rerun:
+        for s in suites:
+            done |= tracker.finished_job_ids(s)
+    todo = [j for j in jobs if rerun or j.id not in done]
+    skipped = len(jobs) - len(todo)
+    echo(f"{skipped} done, {len(todo)} to run")
+    summary = GridSummary(len(jobs), skipped, 0, 0, [])
+    if not todo:
+        return summary
+    staging_root = staging_root or Path("results") / "staging"
+    staging_root.mkdir(parents=True, exist_ok=True)
+    cores = os.cpu_count() or 1
+    workers = max(1, min(workers or cores, len(todo)))
+    overall = tqdm(total=len(todo), position=0, desc="grid", unit="job", dynamic_ncols=True, disable=None)
+
+    def record(rec: JobRecord) -> None:
+        try:
+            tracker.log_job(rec)
+        finally:
+            if rec.artifact_dir is not None:
+                shutil.rmtree(rec.artifact_dir, ignore_errors=True)
+        if rec.status == "FINISHED":
+            summary.finished += 1
+        else:
+            summary.failed += 1
+            reason = rec.tags.get("failure_reason", "unknown")
+            summary.failures.append((rec.job_id, reason))
+            tqdm.write(f"FAILED {rec.job_id}: {reason}", file=sys.stderr)
+        overall.update(1)
+
+    try:
+        if workers == 1:
+            import torch
+
+            torch.set_num_threads(cores)
+            for job in todo:
+                bar, progress = _job_bar(job, 1)
+                try:
+                    rec = run_job(job, staging_root, progress)
+                finally:
+                    bar.close()
+                record(rec)
+        else:
+            ctx = mp.get_context("spawn")
+            slots = ctx.Queue()
+            lock = ctx.RLock()  # bars of all processes share one lock of the spawn context
+            tqdm.set_lock(lock)
+            for i in range(workers):
+                slots.put(i)
+            threads = max(1, cores // workers)
+            with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                     initargs=(lock, slots, threads)) as pool:
+                pending: dict[Future, JobSpec] = {pool.submit(_worker_run, j, staging_root): j for j in todo}
+                try:
+                    while pending:
+                        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                        for fut in finished:
+                            job = pending.pop(fut)
+                            try:
+                                rec = fut.result()
+                            except Exception as e:  # noqa: BLE001  (a dead worker fails its job only)
+                                rec = JobRecord(job.id, job.suite, "FAILED", job.resolved(),
+                                                tags={"failure_reason": f"worker died: {type(e).__name__}: {e}"})
+                            record(rec)
+                except BaseException:
+                    for fut in pending:
+                        fut.cancel()
+                    raise
+    finally:
+        overall.close()
+        _clean(staging_root)
+    return summary
+
+
+def _clean(staging_root: Path) -> None:
+    """Leave nothing half-written: staging holds only jobs in flight."""
+    shutil.rmtree(staging_root, ignore_errors=True)

@@ -1,0 +1,208 @@
+"""MLflow tracking: the only module that imports mlflow.
+
+One experiment per suite, one run per job. The default store is a SQLite file,
+``sqlite:///results/mlflow.db`` relative to the working directory, with artifacts
+under ``results/artifacts``; ``--tracking-uri`` or ``MLFLOW_TRACKING_URI`` override
+it (a server URI works the same). Only the parent process writes, one run at a
+time, so concurrent workers never contend for the SQLite file.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import subprocess
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+DEFAULT_RESULTS = Path("results")
+
+
+class TrackingError(RuntimeError):
+    """The tracking store cannot be used (unwritable path, unreachable server)."""
+
+
+def default_uri() -> str:
+    env = os.environ.get("MLFLOW_TRACKING_URI")
+    if env:
+        return env
+    return "sqlite:///" + str((DEFAULT_RESULTS / "mlflow.db").resolve())
+
+
+def _sqlite_path(uri: str) -> Path | None:
+    if uri.startswith("sqlite:///"):
+        return Path(uri[len("sqlite:///"):])
+    return None
+
+
+@dataclass
+class RunRecord:
+    """A tracked run, flattened: what ``results/runs.csv`` and the reports are built from."""
+
+    run_id: str
+    experiment: str
+    status: str
+    params: dict[str, str]
+    metrics: dict[str, float]
+    tags: dict[str, str]
+    artifact_uri: str = ""
+
+
+@dataclass
+class JobRecord:
+    """What a finished (or failed) job hands to the tracker."""
+
+    job_id: str
+    suite: str
+    status: str  # FINISHED or FAILED
+    params: dict[str, Any]
+    metrics: dict[str, float] = field(default_factory=dict)
+    tags: dict[str, str] = field(default_factory=dict)
+    artifact_dir: Path | None = None
+
+
+def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, str]:
+    """Nested config -> MLflow params ('method_config.n_timesteps': '50')."""
+    out: dict[str, str] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and v:
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = str(v)
+    return out
+
+
+@functools.lru_cache(maxsize=1)
+def environment_tags() -> dict[str, str]:
+    """git sha and the versions a number depends on."""
+    tags = {}
+    for pkg in ("torch", "numpy", "mujoco", "mlflow", "pot", "scikit-learn"):
+        try:
+            tags[f"version.{pkg}"] = version(pkg)
+        except PackageNotFoundError:
+            tags[f"version.{pkg}"] = "not installed"
+    root = Path(__file__).resolve().parent.parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                             timeout=10, check=False).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10, check=False).stdout.strip()
+        tags["git_sha"] = (sha or "unknown") + ("-dirty" if sha and dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        tags["git_sha"] = "unknown"
+    return tags
+
+
+class Tracker:
+    """A connection to one tracking store."""
+
+    def __init__(self, uri: str | None = None) -> None:
+        self.uri = uri or default_uri()
+        self._client = None
+
+    def check(self) -> None:
+        """Fail fast, with one clear line, if the store cannot be written or reached."""
+        path = _sqlite_path(self.uri)
+        if path is not None:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                raise TrackingError(f"cannot create the tracking directory {path.parent}: {e.strerror}") from None
+            target = path if path.exists() else path.parent
+            if not os.access(target, os.W_OK):
+                raise TrackingError(f"the tracking store {target} is not writable")
+            return
+        if self.uri.startswith(("http://", "https://")):
+            os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
+            os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
+        try:
+            self.client.search_experiments(max_results=1)
+        except Exception as e:  # noqa: BLE001  (any failure means unusable)
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise TrackingError(f"cannot reach the tracking store {self.uri}: {first[:200]}") from None
+
+    @property
+    def client(self):
+        if self._client is None:
+            import logging
+
+            logging.getLogger("alembic").setLevel(logging.WARNING)
+            logging.getLogger("mlflow").setLevel(logging.WARNING)
+            from mlflow.tracking import MlflowClient
+
+            self._client = MlflowClient(tracking_uri=self.uri)
+        return self._client
+
+    def experiment_id(self, suite: str, create: bool = True) -> str | None:
+        exp = self.client.get_experiment_by_name(suite)
+        if exp is not None:
+            return exp.experiment_id
+        if not create:
+            return None
+        artifact_location = None
+        path = _sqlite_path(self.uri)
+        if path is not None:
+            artifact_location = (path.parent / "artifacts" / suite).resolve().as_uri()
+        return self.client.create_experiment(suite, artifact_location=artifact_location)
+
+    def _runs(self, experiment_id: str, filter_string: str = "") -> Iterator[Any]:
+        token = None
+        while True:
+            page = self.client.search_runs([experiment_id], filter_string=filter_string, max_results=5000,
+                                           page_token=token)
+            yield from page
+            token = page.token
+            if not token:
+                return
+
+    def finished_job_ids(self, suite: str) -> set[str]:
+        exp = self.experiment_id(suite, create=False)
+        if exp is None:
+            return set()
+        return {r.data.tags.get("job_id", "") for r in self._runs(exp, "attributes.status = 'FINISHED'")}
+
+    def log_job(self, rec: JobRecord) -> str:
+        """Create one run holding everything the job produced; returns its run id."""
+        from mlflow.entities import Metric, Param
+        from mlflow.utils.time import get_current_time_millis
+
+        exp = self.experiment_id(rec.suite)
+        tags = {"job_id": rec.job_id, "suite": rec.suite, **environment_tags(), **rec.tags}
+        run = self.client.create_run(exp, run_name=rec.job_id, tags=tags)
+        rid = run.info.run_id
+        try:
+            now = get_current_time_millis()
+            params = [Param(k, v[:6000]) for k, v in flatten(rec.params).items()]
+            metrics = [Metric(k, float(v), now, 0) for k, v in rec.metrics.items()]
+            for i in range(0, max(len(params), len(metrics)), 100):
+                self.client.log_batch(rid, metrics=metrics[i : i + 100], params=params[i : i + 100])
+            if rec.artifact_dir is not None and rec.artifact_dir.exists():
+                self.client.log_artifacts(rid, str(rec.artifact_dir))
+        except BaseException:
+            self.client.set_terminated(rid, status="FAILED")
+            raise
+        self.client.set_terminated(rid, status=rec.status)
+        return rid
+
+    def runs(self, suite: str | None = None, status: str | None = "FINISHED") -> list[RunRecord]:
+        """Every run (of one suite, or all), flattened."""
+        exps = self.client.search_experiments()
+        out = []
+        for exp in exps:
+            if suite is not None and exp.name != suite:
+                continue
+            filt = f"attributes.status = '{status}'" if status else ""
+            for r in self._runs(exp.experiment_id, filt):
+                if "job_id" not in r.data.tags:
+                    continue
+                out.append(RunRecord(r.info.run_id, exp.name, r.info.status, dict(r.data.params),
+                                     dict(r.data.metrics), dict(r.data.tags), r.info.artifact_uri))
+        return out
+
+    def download(self, run_id: str, path: str, dst: Path) -> Path:
+        dst.mkdir(parents=True, exist_ok=True)
+        return Path(self.client.download_artifacts(run_id, path, str(dst)))

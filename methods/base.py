@@ -1,0 +1,174 @@
+"""What every method shares: normalisation, the training loop, seeding, save/load.
+
+A method subclasses ``Method``, declares its frozen ``Config`` dataclass, builds its
+network in ``build`` and defines ``loss`` and ``sample_normalised``. Training (Adam,
+cosine decay, the budget's epochs and batch size), the NaN check, action
+(de)normalisation and checkpoints are here, identical for all.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from harness.api import Dataset
+from harness.config import replace_checked, to_dict
+from harness.specs import Budget
+
+#: progress(step, total_steps, loss) is called during training
+Progress = Callable[[int, int, float], None]
+
+
+class NonFiniteLoss(FloatingPointError):
+    """Training produced a NaN or infinite loss."""
+
+
+@dataclass(frozen=True)
+class NoSamplerOptions:
+    """This method has no sampling options."""
+
+
+class Method(ABC):
+    """A behaviour-cloning method: fit p(a|o) on demonstrations, then sample actions."""
+
+    Config: ClassVar[type]
+    Sampler: ClassVar[type] = NoSamplerOptions
+    registry_name: ClassVar[str] = ""
+
+    def __init__(self, config: Any, obs_shape: tuple[int, ...], action_dim: int, arch: str, seed: int = 0) -> None:
+        self.config = config
+        self.obs_shape = tuple(obs_shape)
+        self.action_dim = action_dim
+        self.arch = arch
+        self.seed = seed
+        torch.manual_seed(seed)
+        self.net = self.build()
+        self.act_mean = torch.zeros(action_dim)
+        self.act_std = torch.ones(action_dim)
+        self.extra_state: dict[str, Any] = {}
+
+    # --- what a method defines -------------------------------------------------------------
+    @abstractmethod
+    def build(self) -> nn.Module:
+        """The network (from ``methods.nets``), built from the config and shapes."""
+
+    @abstractmethod
+    def loss(self, obs: torch.Tensor, actions: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+        """The training loss of a batch of observations and normalised actions."""
+
+    @abstractmethod
+    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
+        """``n`` normalised actions per observation: shape (batch, n, action_dim)."""
+
+    def prepare(self, actions: np.ndarray) -> None:
+        """Hook before training, given all normalised training actions (e.g. fit K-Means)."""
+
+    # --- shared behaviour --------------------------------------------------------------------
+    def fit(self, dataset: Dataset, budget: Budget, progress: Progress | None = None) -> dict[str, float]:
+        """Train under ``budget``; returns training summaries (final loss, seconds, steps)."""
+        acts = np.asarray(dataset.actions, dtype=np.float32)
+        self.act_mean = torch.from_numpy(acts.mean(0))
+        self.act_std = torch.from_numpy(acts.std(0) + 1e-6)
+        obs_t = torch.from_numpy(np.ascontiguousarray(dataset.obs))
+        act_t = (torch.from_numpy(acts) - self.act_mean) / self.act_std
+        self.prepare(act_t.numpy())
+        gen = torch.Generator().manual_seed(self.seed)
+        n = len(dataset)
+        bs = min(budget.batch_size, n)
+        steps_per_epoch = math.ceil(n / bs)
+        total = budget.epochs * steps_per_epoch
+        if budget.max_steps:
+            total = min(total, budget.max_steps)
+        opt = torch.optim.Adam(self.net.parameters(), lr=budget.lr)
+        sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1))
+                 if budget.lr_schedule == "cosine" else None)
+        params = [p for p in self.net.parameters() if p.requires_grad]
+        ema = [p.detach().clone() for p in params] if budget.ema_decay > 0 else None
+        self.net.train()
+        t0 = time.perf_counter()
+        step, last, smooth = 0, float("nan"), None
+        while step < total:
+            perm = torch.randperm(n, generator=gen)
+            for i in range(0, n, bs):
+                idx = perm[i : i + bs]
+                loss = self.loss(obs_t[idx], act_t[idx], gen)
+                if not torch.isfinite(loss):
+                    raise NonFiniteLoss(f"non-finite training loss {loss.item()} at step {step + 1} of {total}")
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                if sched is not None:
+                    sched.step()
+                if ema is not None:
+                    torch._foreach_lerp_(ema, [p.detach() for p in params], 1.0 - budget.ema_decay)
+                step += 1
+                last = loss.item()
+                smooth = last if smooth is None else 0.98 * smooth + 0.02 * last
+                if progress is not None:
+                    progress(step, total, smooth)
+                if step >= total:
+                    break
+        if ema is not None:
+            with torch.no_grad():
+                for p, e in zip(params, ema):
+                    p.copy_(e)
+        self.net.eval()
+        seconds = time.perf_counter() - t0
+        return {"train/final_loss": last, "train/smoothed_loss": float(smooth if smooth is not None else last),
+                "train/seconds": seconds, "train/steps": float(step),
+                "train/seconds_per_epoch": seconds / max(step / steps_per_epoch, 1e-9)}
+
+    def sampler_options(self, options: dict[str, Any] | None) -> Any:
+        return replace_checked(self.Sampler(), dict(options or {}), f"sampler options of {self.registry_name}")
+
+    @torch.no_grad()
+    def sample(self, obs: np.ndarray, n: int = 1, seed: int | None = None,
+               sampler: dict[str, Any] | None = None) -> np.ndarray:
+        """``n`` actions per observation, shape (batch, n, action_dim), in the env's action units."""
+        self.net.eval()
+        gen = torch.Generator().manual_seed(self.seed if seed is None else seed)
+        obs_t = torch.as_tensor(np.ascontiguousarray(obs))
+        out = self.sample_normalised(obs_t, n, gen, self.sampler_options(sampler))
+        return (out * self.act_std + self.act_mean).numpy()
+
+    def save(self, path: Path) -> None:
+        torch.save({
+            "method": self.registry_name, "config": to_dict(self.config), "obs_shape": self.obs_shape,
+            "action_dim": self.action_dim, "arch": self.arch, "seed": self.seed,
+            "state_dict": self.net.state_dict(), "act_mean": self.act_mean, "act_std": self.act_std,
+            "extra_state": self.extra_state,
+        }, path)
+
+    @classmethod
+    def load(cls, path: Path) -> Method:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        if cls.registry_name and ckpt["method"] != cls.registry_name:
+            raise ValueError(f"{path}: a {ckpt['method']} checkpoint, not {cls.registry_name}")
+        cfg = replace_checked(cls.Config(), {k: _untuple(v) for k, v in ckpt["config"].items()}, str(path))
+        m = cls(cfg, tuple(ckpt["obs_shape"]), ckpt["action_dim"], ckpt["arch"], ckpt["seed"])
+        m.net.load_state_dict(ckpt["state_dict"])
+        m.act_mean, m.act_std = ckpt["act_mean"], ckpt["act_std"]
+        m.extra_state = ckpt["extra_state"]
+        m.net.eval()
+        return m
+
+
+def _untuple(v: Any) -> Any:
+    return tuple(v) if isinstance(v, list) else v
+
+
+def load_checkpoint(path: Path) -> Method:
+    """Load any registered method's checkpoint."""
+    from harness.registry import METHODS
+
+    name = torch.load(path, map_location="cpu", weights_only=False)["method"]
+    return METHODS.get(name).load(path)

@@ -1,0 +1,59 @@
+"""Every registered method, on every architecture: a 2-step fit, sample shapes, save/load."""
+
+import numpy as np
+import pytest
+
+from harness.api import Dataset
+from harness.registry import METHODS
+from harness.specs import Budget
+from methods.nets import ARCHS
+
+OBS = {"image": (3, 32, 32), "vector": (30,)}
+
+
+def tiny_data(kind: str, n: int = 64, act_dim: int = 2) -> Dataset:
+    rng = np.random.default_rng(0)
+    shape = OBS[kind]
+    obs = rng.integers(0, 255, size=(n, *shape), dtype=np.uint8) if kind == "image" else \
+        rng.normal(size=(n, *shape)).astype(np.float32)
+    return Dataset("tiny", obs, rng.normal(size=(n, act_dim)).astype(np.float32), "tiny")
+
+
+CASES = [(m, a, k) for m in METHODS.names() for a in ARCHS for k in OBS]
+
+
+@pytest.mark.parametrize(("name", "arch", "kind"), CASES)
+def test_fit_sample_save_load(name, arch, kind, tmp_path):
+    data = tiny_data(kind, act_dim=3)
+    cls = METHODS.get(name)
+    m = cls(cls.Config(), OBS[kind], 3, arch, seed=0)
+    summary = m.fit(data, Budget(name="smoke", epochs=1, batch_size=16, lr=1e-3, max_steps=2))
+    assert summary["train/steps"] == 2 and np.isfinite(summary["train/final_loss"])
+    out = m.sample(data.obs[:4], n=5, seed=7)
+    assert out.shape == (4, 5, 3) and np.isfinite(out).all()
+    m.save(tmp_path / "m.pt")
+    loaded = cls.load(tmp_path / "m.pt")
+    np.testing.assert_array_equal(loaded.sample(data.obs[:4], n=5, seed=7), out)
+
+
+@pytest.mark.parametrize("name", METHODS.names())
+def test_same_seed_same_numbers(name):
+    data = tiny_data("vector")
+    cls = METHODS.get(name)
+    runs = []
+    for _ in range(2):
+        m = cls(cls.Config(), OBS["vector"], 2, "mlp_sieve", seed=3)
+        m.fit(data, Budget(name="smoke", epochs=1, batch_size=16, lr=1e-3, max_steps=3))
+        runs.append(m.sample(data.obs[:2], n=4, seed=1))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("name", METHODS.names())
+def test_every_method_has_a_documented_frozen_config(name):
+    import dataclasses
+
+    cls = METHODS.get(name)
+    assert dataclasses.is_dataclass(cls.Config) and cls.Config.__dataclass_params__.frozen
+    for f in dataclasses.fields(cls.Config):
+        assert f.metadata.get("help"), f"{name}.{f.name} has no help text"
+    assert (cls.__doc__ or "").strip(), f"{name} has no docstring (harness list shows it)"

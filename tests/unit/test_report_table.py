@@ -1,0 +1,37 @@
+from harness.report.table import Cell, Column, Row, Table
+from harness.report.writers import latex, markdown
+
+
+def make():
+    t = Table("t", "T", ("Method",), (Column("acc", "Acc", "higher"), Column("err", "Err", "lower"),
+                                       Column("n", "Runs", None, 0)))
+    t.rows.append(Row(("a",), {"acc": Cell.of([0.5, 0.7]), "err": Cell.of([0.1, 0.3]), "n": Cell(text="2")}))
+    t.rows.append(Row(("b",), {"acc": Cell.of([0.9, 0.9]), "err": Cell.of([0.4, 0.4]), "n": Cell(text="2")}))
+    return t
+
+
+def test_best_follows_the_direction_of_each_column():
+    t = make()
+    assert t.best("acc") == {1}
+    assert t.best("err") == {0}
+    assert t.best("n") == set()
+
+
+def test_markdown_marks_best_and_shows_mean_and_se():
+    md = markdown(make())
+    assert "| a | 0.600 ± 0.100 | **0.200 ± 0.100** | 2 |" in md
+    assert "| b | **0.900 ± 0.000** | 0.400 ± 0.000 | 2 |" in md
+    assert "Acc ↑" in md and "Err ↓" in md
+
+
+def test_latex_is_booktabs_with_bold_best():
+    tex = latex(make())
+    assert r"\toprule" in tex and r"\midrule" in tex and r"\bottomrule" in tex
+    assert r"\textbf{0.900 $\pm$ 0.000}" in tex
+    assert "a & 0.600 $\\pm$ 0.100 &" in tex
+
+
+def test_empty_cells_stay_blank():
+    t = make()
+    t.rows.append(Row(("c",), {}))
+    assert "| c |  |  |  |" in markdown(t)
