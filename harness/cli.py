@@ -152,6 +152,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from harness.registry import RegistryError
     from harness.tracking import TrackingError
 
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(line_buffering=True)  # progress lines show up promptly in logs too
     parser = build_parser()
     ns = parser.parse_args(argv)
     handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run), "report": (ReportArgs, cmd_report)}

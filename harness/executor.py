@@ -94,6 +94,8 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
                 shutil.rmtree(rec.artifact_dir, ignore_errors=True)
         if rec.status == "FINISHED":
             summary.finished += 1
+            done_n = summary.finished + summary.failed
+            tqdm.write(f"[{done_n}/{len(todo)}] finished {rec.job_id} in {rec.metrics.get('job/seconds', 0):.0f} s")
         else:
             summary.failed += 1
             reason = rec.tags.get("failure_reason", "unknown")

@@ -29,7 +29,6 @@ class Budget:
     lr_schedule: str = option("cosine", "learning-rate schedule over all steps: cosine or constant")
     max_steps: int = option(0, "stop after this many optimiser steps (0: no cap)")
     max_train_examples: int = option(0, "train on a fixed-seed subset of this size (0: all demonstrations)")
-    ema_decay: float = option(0.0, "evaluate an exponential moving average of the weights with this decay (0: off)")
     n_eval: int = option(100, "evaluation size: samples per observation (single-step envs) or rollouts")
     n_seeds: int = option(3, "training seeds of the protocol")
 

@@ -91,8 +91,6 @@ class Method(ABC):
         opt = torch.optim.Adam(self.net.parameters(), lr=budget.lr)
         sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1))
                  if budget.lr_schedule == "cosine" else None)
-        params = [p for p in self.net.parameters() if p.requires_grad]
-        ema = [p.detach().clone() for p in params] if budget.ema_decay > 0 else None
         self.net.train()
         t0 = time.perf_counter()
         step, last, smooth = 0, float("nan"), None
@@ -108,8 +106,6 @@ class Method(ABC):
                 opt.step()
                 if sched is not None:
                     sched.step()
-                if ema is not None:
-                    torch._foreach_lerp_(ema, [p.detach() for p in params], 1.0 - budget.ema_decay)
                 step += 1
                 last = loss.item()
                 smooth = last if smooth is None else 0.98 * smooth + 0.02 * last
@@ -117,10 +113,6 @@ class Method(ABC):
                     progress(step, total, smooth)
                 if step >= total:
                     break
-        if ema is not None:
-            with torch.no_grad():
-                for p, e in zip(params, ema):
-                    p.copy_(e)
         self.net.eval()
         seconds = time.perf_counter() - t0
         return {"train/final_loss": last, "train/smoothed_loss": float(smooth if smooth is not None else last),

@@ -1,7 +1,11 @@
 """Diffusion BC: a DDPM over actions conditioned on the observation (the paper's section 3).
 
 Training minimises the epsilon-prediction loss with tau ~ U{1..T}; sampling is the
-paper's Algorithm 1 (ancestral DDPM sampling with sigma_tau^2 = beta_tau).
+paper's Algorithm 1 (ancestral DDPM sampling). The paper leaves sigma_tau open; Ho et al.
+(2020) give two choices, sigma^2 = beta and the posterior variance
+beta~_tau = beta_tau (1 - alpha_bar_{tau-1}) / (1 - alpha_bar_tau). The default is the
+posterior variance: with T=50 it adds far less noise in the last steps, which measurably
+puts more claw samples inside the toys; ``variance="beta"`` gives the other.
 """
 
 from __future__ import annotations
@@ -25,6 +29,11 @@ class DiffusionConfig:
     n_timesteps: int = option(50, "denoising steps T (the paper: 50; 20 for the aim game)")
     beta_min: float = option(1e-4, "first value of the linear beta schedule")
     beta_max: float = option(0.02, "last value of the linear beta schedule")
+    variance: str = option("posterior", "sampling noise sigma_tau^2: posterior (beta~_tau) or beta (beta_tau)")
+
+    def __post_init__(self) -> None:
+        if self.variance not in ("posterior", "beta"):
+            raise ValueError(f"variance must be posterior or beta, not {self.variance!r}")
 
 
 class Schedule:
@@ -38,7 +47,12 @@ class Schedule:
         alpha = 1 - self.beta
         self.alpha = alpha
         self.alpha_bar = torch.cumprod(alpha.double(), 0).float()
-        self.sigma = self.beta.sqrt()
+        if cfg.variance == "beta":
+            self.sigma = self.beta.sqrt()
+        else:
+            var = self.beta.clone()
+            var[2:] = (1 - self.alpha_bar[1:-1]) / (1 - self.alpha_bar[2:]) * self.beta[2:]
+            self.sigma = var.sqrt()
 
 
 @METHODS.register("diffusion_bc")

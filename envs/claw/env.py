@@ -22,14 +22,14 @@ GENERATOR_VERSION = "claw-1"
 #: Seven scenes of one to three toys, placed so that the toys of a scene are well apart
 #: (the average of two valid grabs is then not a valid grab).
 SCENES: tuple[tuple[Toy, ...], ...] = (
-    (Star(0.5, 0.5, 0.33, k=5, depth=0.25, rot=np.pi / 2),),
-    (Crescent(0.25, 0.5, 0.21, 0.13, 0.0, 0.11), Cross(0.75, 0.5, 0.19, 0.09)),
-    (Star(0.22, 0.77, 0.2, k=4, depth=0.22), Ring(0.74, 0.25, 0.21, 0.055), Cross(0.78, 0.78, 0.17, 0.085, rot=0.4)),
-    (Ring(0.27, 0.3, 0.22, 0.06), Star(0.72, 0.7, 0.24, k=6, depth=0.2)),
-    (LShape(0.08, 0.52, 0.37, 0.16), Crescent(0.65, 0.28, 0.24, -0.13, 0.09, 0.12)),
-    (Star(0.2, 0.2, 0.2, k=5, depth=0.22, rot=0.3), Star(0.8, 0.8, 0.2, k=5, depth=0.22, rot=1.0)),
-    (Cross(0.22, 0.25, 0.18, 0.085, rot=0.3), Crescent(0.78, 0.3, 0.21, 0.0, 0.11, 0.11),
-     Ring(0.5, 0.78, 0.2, 0.055)),
+    (Star(0.5, 0.5, 0.34, k=5, depth=0.25, rot=np.pi / 2),),
+    (Crescent(0.26, 0.5, 0.24, 0.14, 0.0, 0.12), Cross(0.76, 0.5, 0.22, 0.1)),
+    (Star(0.25, 0.75, 0.23, k=4, depth=0.2), Ring(0.74, 0.26, 0.23, 0.06), Cross(0.78, 0.78, 0.19, 0.09, rot=0.4)),
+    (Ring(0.27, 0.3, 0.24, 0.06), Star(0.72, 0.7, 0.26, k=6, depth=0.15)),
+    (LShape(0.06, 0.5, 0.4, 0.18), Crescent(0.66, 0.28, 0.25, -0.14, 0.09, 0.12)),
+    (Star(0.22, 0.22, 0.22, k=5, depth=0.2, rot=0.3), Star(0.78, 0.78, 0.22, k=5, depth=0.2, rot=1.0)),
+    (Cross(0.22, 0.25, 0.19, 0.09, rot=0.3), Crescent(0.78, 0.3, 0.22, 0.0, 0.12, 0.11),
+     Ring(0.5, 0.77, 0.22, 0.06)),
 )
 
 IMAGE_SIZE = 32

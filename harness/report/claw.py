@@ -87,7 +87,10 @@ def claw_methods(ctx: Context) -> list[Item]:
             ax = axes[i, j]
             ax.imshow(img, extent=(0, 1, 0, 1), interpolation="nearest", alpha=0.85)
             pts = true[i] if j == 0 else data[j - 1]["samples"][i]
-            ax.scatter(pts[:, 0], pts[:, 1], s=1.5, c="k", alpha=0.35, linewidths=0)
+            if len(np.unique(pts.round(4), axis=0)) < 10:  # a point estimate: make the few points visible
+                ax.scatter(pts[:, 0], pts[:, 1], s=40, c="crimson", marker="x", linewidths=1.5)
+            else:
+                ax.scatter(pts[:, 0], pts[:, 1], s=2.5, c="k", alpha=0.4, linewidths=0)
             ax.set_xlim(0, 1)
             ax.set_ylim(0, 1)
             ax.set_xticks([])

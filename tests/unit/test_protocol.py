@@ -33,5 +33,5 @@ def test_unknown_arch_and_bad_seeds():
 def test_every_job_carries_its_resolved_config():
     job = expand(SUITES.get("claw"), "paper", methods=["diffusion_bc"])[0]
     cfg = job.resolved()
-    assert cfg["method_config"] == {"n_timesteps": 50, "beta_min": 1e-4, "beta_max": 0.02}
+    assert cfg["method_config"] == {"n_timesteps": 50, "beta_min": 1e-4, "beta_max": 0.02, "variance": "posterior"}
     assert cfg["budget"]["batch_size"] == 32
