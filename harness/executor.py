@@ -1,6 +1,7 @@
 """Run a grid of jobs: a local process pool (``--workers``), one progress bar for the grid.
 
-Workers train and evaluate; the parent alone writes to the tracking store, one run at
+Jobs that share a trained model (sampling variants) run as one task: trained once,
+evaluated per job. Workers train and evaluate; the parent alone writes to the tracking store, one run at
 a time, as each job ends. A job whose id already has a FINISHED run is skipped.
 """
 
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from harness.job import run_job
+from harness.job import run_task, train_key
 from harness.specs import JobSpec
 from harness.tracking import JobRecord, Tracker
 
@@ -44,7 +45,7 @@ def _init_worker(lock, slots, threads: int) -> None:
 
 
 def _job_bar(job: JobSpec, position: int) -> tuple[tqdm, Callable[[int, int, float], None]]:
-    bar = tqdm(total=1, position=position, leave=False, desc=f"{job.method}/{job.arch}/s{job.seed}",
+    bar = tqdm(total=1, position=position, leave=False, desc=f"{train_key(job)[2]}/{job.arch}/s{job.seed}",
                unit="step", dynamic_ncols=True, mininterval=0.5, disable=None)
 
     def progress(step: int, total: int, loss: float) -> None:
@@ -58,12 +59,20 @@ def _job_bar(job: JobSpec, position: int) -> tuple[tqdm, Callable[[int, int, flo
     return bar, progress
 
 
-def _worker_run(job: JobSpec, staging_root: Path) -> JobRecord:
-    bar, progress = _job_bar(job, _slot + 1)
+def _worker_run(task: list[JobSpec], staging_root: Path) -> list[JobRecord]:
+    bar, progress = _job_bar(task[0], _slot + 1)
     try:
-        return run_job(job, staging_root, progress)
+        return run_task(task, staging_root, progress)
     finally:
         bar.close()
+
+
+def group_tasks(jobs: list[JobSpec]) -> list[list[JobSpec]]:
+    """Jobs that share a trained model form one task, in grid order."""
+    tasks: dict[tuple, list[JobSpec]] = {}
+    for job in jobs:
+        tasks.setdefault(train_key(job), []).append(job)
+    return list(tasks.values())
 
 
 def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, rerun: bool = False,
@@ -82,8 +91,9 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
         return summary
     staging_root = staging_root or Path("results") / "staging"
     staging_root.mkdir(parents=True, exist_ok=True)
+    tasks = group_tasks(todo)
     cores = os.cpu_count() or 1
-    workers = max(1, min(workers or cores, len(todo)))
+    workers = max(1, min(workers or cores, len(tasks)))
     overall = tqdm(total=len(todo), position=0, desc="grid", unit="job", dynamic_ncols=True, disable=None)
 
     def record(rec: JobRecord) -> None:
@@ -108,13 +118,14 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
             import torch
 
             torch.set_num_threads(cores)
-            for job in todo:
-                bar, progress = _job_bar(job, 1)
+            for task in tasks:
+                bar, progress = _job_bar(task[0], 1)
                 try:
-                    rec = run_job(job, staging_root, progress)
+                    recs = run_task(task, staging_root, progress)
                 finally:
                     bar.close()
-                record(rec)
+                for rec in recs:
+                    record(rec)
         else:
             ctx = mp.get_context("spawn")
             slots = ctx.Queue()
@@ -125,18 +136,21 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
             threads = max(1, cores // workers)
             with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                      initargs=(lock, slots, threads)) as pool:
-                pending: dict[Future, JobSpec] = {pool.submit(_worker_run, j, staging_root): j for j in todo}
+                pending: dict[Future, list[JobSpec]] = {pool.submit(_worker_run, t, staging_root): t
+                                                        for t in tasks}
                 try:
                     while pending:
                         finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                         for fut in finished:
-                            job = pending.pop(fut)
+                            task = pending.pop(fut)
                             try:
-                                rec = fut.result()
-                            except Exception as e:  # noqa: BLE001  (a dead worker fails its job only)
-                                rec = JobRecord(job.id, job.suite, "FAILED", job.resolved(),
-                                                tags={"failure_reason": f"worker died: {type(e).__name__}: {e}"})
-                            record(rec)
+                                recs = fut.result()
+                            except Exception as e:  # noqa: BLE001  (a dead worker fails its task only)
+                                recs = [JobRecord(j.id, j.suite, "FAILED", j.resolved(), tags={
+                                    "method": j.method, "failure_reason": f"worker died: {type(e).__name__}: {e}"})
+                                    for j in task]
+                            for rec in recs:
+                                record(rec)
                 except BaseException:
                     for fut in pending:
                         fut.cancel()

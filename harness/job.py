@@ -1,11 +1,14 @@
-"""One job: load data, fit under the budget, evaluate, and hand back a record.
+"""A task: load data, fit once under the budget, evaluate each of its jobs, hand back records.
 
-Runs inside a worker process (or in-process with one worker). It never raises for a
-failing job: the failure becomes a FAILED record with its reason, so the grid goes on.
+A task is the jobs that share one trained model (a method and its sampling variants, or
+a CFG model at several guidance weights). It runs inside a worker process (or in-process
+with one worker) and never raises for a failing job: the failure becomes a FAILED
+record with its reason, so the grid goes on.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import time
@@ -17,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from harness.api import Dataset, Env
+from harness.config import stable_hash
 from harness.registry import ENVS, METHODS
 from harness.specs import Budget, JobSpec
 from harness.tracking import JobRecord
@@ -42,44 +46,81 @@ class BoundPolicy:
         self.method = method
         self.sampler = sampler
 
+    @property
+    def options(self) -> dict[str, Any]:
+        """The resolved sampler options (envs whose metrics depend on them read these)."""
+        return dataclasses.asdict(self.method.sampler_options(self.sampler))
+
     def sample(self, obs: np.ndarray, n: int = 1, seed: int | None = None) -> np.ndarray:
         return self.method.sample(obs, n=n, seed=seed, sampler=self.sampler)
 
+    @property
+    def energy(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
+        """The method's energy function E(o, a), for energy-based methods (landscape figures)."""
+        return getattr(self.method, "energy", None)
 
-def run_job(job: JobSpec, staging_root: Path, progress: Callable[[int, int, float], None] | None = None
-            ) -> JobRecord:
-    """Train and evaluate one job; artifacts go to ``staging_root/<job id>``."""
+
+def train_key(job: JobSpec) -> tuple:
+    """Jobs with the same key share one trained model (sampling variants, CFG weights)."""
+    trains_as = getattr(METHODS.get(job.method), "trains_as", "") or job.method
+    training_budget = {k: v for k, v in job.budget_config.items() if k != "n_eval"}
+    return (job.suite, job.env, trains_as, job.arch, job.seed, job.budget,
+            stable_hash([job.method_config, training_budget]))
+
+
+def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, int, float], None] | None = None
+             ) -> list[JobRecord]:
+    """Train once, evaluate every job (sampling variant) of the task; artifacts go to ``staging_root/<job id>``.
+
+    Never raises: a failure becomes a FAILED record for each job it stopped.
+    """
     t0 = time.perf_counter()
-    staging = staging_root / job.id
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    tags = {"method": job.method, "arch": job.arch, "seed": str(job.seed), "budget": job.budget,
-            "env": job.env, "sampler": json.dumps(dict(job.sampler))}
-    params = job.resolved()
+    first = jobs[0]
+    records: list[JobRecord] = []
+    stage = {}
+    for job in jobs:
+        stage[job.id] = staging_root / job.id
+        shutil.rmtree(stage[job.id], ignore_errors=True)
+        stage[job.id].mkdir(parents=True)
+    tags = {"arch": first.arch, "seed": str(first.seed), "budget": first.budget, "env": first.env,
+            "trained_with": first.id}
     try:
-        budget = Budget(**job.budget_config)
-        env, data = env_and_data(job.env)
+        budget = Budget(**first.budget_config)
+        env, data = env_and_data(first.env)
         train = data.subset(budget.max_train_examples, seed=0)
-        tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint,
-                     "n_train": str(len(train))})
-        cls = METHODS.get(job.method)
-        cfg = cls.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in job.method_config.items()})
-        method = cls(cfg, env.obs_shape, env.action_dim, job.arch, seed=job.seed)
-        fit_metrics = method.fit(train, budget, progress)
-        method.save(staging / "model.pt")
-        t_eval = time.perf_counter()
-        metrics = env.evaluate(BoundPolicy(method, dict(job.sampler)), budget.n_eval, EVAL_SEED, staging)
-        metrics.update(fit_metrics)
-        metrics["eval/seconds"] = time.perf_counter() - t_eval
-        metrics["job/seconds"] = time.perf_counter() - t0
-        bad = [k for k, v in metrics.items() if not np.isfinite(v)]
-        if bad:
-            raise FloatingPointError(f"non-finite metric(s): {', '.join(bad)}")
-        (staging / "summary.json").write_text(json.dumps({"job_id": job.id, "metrics": metrics}, indent=1))
-        return JobRecord(job.id, job.suite, "FINISHED", params, metrics, tags, staging)
+        tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
+        trainer = METHODS.get(train_key(first)[2])
+        cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
+        model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed)
+        fit_metrics = {**model.fit(train, budget, progress), "train/task_seconds": time.perf_counter() - t0}
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
-        reason = f"{type(e).__name__}: {e}"
-        tags["failure_reason"] = reason[:5000]
-        (staging / "traceback.txt").write_text(traceback.format_exc())
-        return JobRecord(job.id, job.suite, "FAILED", params, {"job/seconds": time.perf_counter() - t0},
-                         tags, staging)
+        return [_failed(job, e, stage[job.id], tags, t0) for job in jobs]
+    for job in jobs:
+        t_job = time.perf_counter()
+        try:
+            method = model.as_variant(METHODS.get(job.method))
+            method.save(stage[job.id] / "model.pt")
+            metrics = env.evaluate(BoundPolicy(method, dict(job.sampler)), budget.n_eval, EVAL_SEED, stage[job.id])
+            metrics.update(fit_metrics)
+            metrics["eval/seconds"] = time.perf_counter() - t_job
+            metrics["job/seconds"] = fit_metrics["train/task_seconds"] + metrics["eval/seconds"]
+            bad = [k for k, v in metrics.items() if not np.isfinite(v)]
+            if bad:
+                raise FloatingPointError(f"non-finite metric(s): {', '.join(bad)}")
+            (stage[job.id] / "summary.json").write_text(json.dumps({"job_id": job.id, "metrics": metrics}, indent=1))
+            records.append(JobRecord(job.id, job.suite, "FINISHED", job.resolved(), metrics,
+                                     {**tags, **_job_tags(job)}, stage[job.id]))
+        except Exception as e:  # noqa: BLE001
+            records.append(_failed(job, e, stage[job.id], tags, t_job))
+    return records
+
+
+def _job_tags(job: JobSpec) -> dict[str, str]:
+    return {"method": job.method, "sampler": json.dumps(dict(job.sampler))}
+
+
+def _failed(job: JobSpec, e: Exception, staging: Path, tags: dict[str, str], t0: float) -> JobRecord:
+    reason = f"{type(e).__name__}: {e}"
+    (staging / "traceback.txt").write_text(traceback.format_exc())
+    return JobRecord(job.id, job.suite, "FAILED", job.resolved(), {"job/seconds": time.perf_counter() - t0},
+                     {**tags, **_job_tags(job), "failure_reason": reason[:5000]}, staging)

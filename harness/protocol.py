@@ -46,14 +46,17 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
     for entry in suite.grid:
         if methods and entry.method not in methods:
             continue
-        cfg = resolve_method_config(entry.method, entry.overrides, f"suite {suite.name}, method {entry.method}")
+        where = f"suite {suite.name}, method {entry.method}"
+        overrides, changes = entry.overrides_for(b.name)
+        cfg = resolve_method_config(entry.method, overrides, where)
+        entry_budget = budget_dict(replace_checked(b, changes, where + ", budget " + b.name))
         for arch in entry.archs:
             if archs and arch not in archs:
                 continue
             for sampler in entry.samplers:
                 for seed in range(n_seeds):
                     jobs.append(JobSpec(suite.name, suite.env, entry.method, arch, sampler, seed, b.name,
-                                        method_config=cfg, budget_config=budget_dict(b)))
+                                        method_config=cfg, budget_config=entry_budget))
     ids = [j.id for j in jobs]
     if len(set(ids)) != len(ids):
         raise ProtocolError(f"suite {suite.name}: the grid repeats a job")

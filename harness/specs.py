@@ -54,12 +54,24 @@ class GridEntry:
     archs: tuple[str, ...]
     overrides: tuple[tuple[str, Any], ...] = ()
     samplers: tuple[tuple[tuple[str, Any], ...], ...] = ((),)
+    #: per budget name, overrides that apply under that budget only: method-config fields, and
+    #: budget fields prefixed "budget." (e.g. fewer counter-examples and steps for an energy model
+    #: at the quick budget). Recorded with every run; reports list them under their tables.
+    budget_overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
 
     @staticmethod
     def of(method: str, archs: tuple[str, ...] | list[str], overrides: dict | None = None,
-           samplers: list[dict] | None = None) -> GridEntry:
+           samplers: list[dict] | None = None, budget_overrides: dict[str, dict] | None = None) -> GridEntry:
         return GridEntry(method, tuple(archs), _freeze(overrides),
-                         tuple(_freeze(s) for s in (samplers or [{}])))
+                         tuple(_freeze(s) for s in (samplers or [{}])),
+                         tuple(sorted((b, _freeze(o)) for b, o in (budget_overrides or {}).items())))
+
+    def overrides_for(self, budget: str) -> tuple[tuple[tuple[str, Any], ...], dict[str, Any]]:
+        """(method-config overrides, budget-field changes) under ``budget``."""
+        extra = dict(dict(self.budget_overrides).get(budget, ()))
+        changes = {k[len("budget."):]: v for k, v in extra.items() if k.startswith("budget.")}
+        method = {k: v for k, v in extra.items() if not k.startswith("budget.")}
+        return _freeze({**dict(self.overrides), **method}), changes
 
 
 @dataclass(frozen=True)

@@ -43,13 +43,18 @@ class Method(ABC):
     Config: ClassVar[type]
     Sampler: ClassVar[type] = NoSamplerOptions
     registry_name: ClassVar[str] = ""
+    #: a sampling variant names the method whose trained model it reuses (diffusion_x -> diffusion_bc)
+    trains_as: ClassVar[str] = ""
 
-    def __init__(self, config: Any, obs_shape: tuple[int, ...], action_dim: int, arch: str, seed: int = 0) -> None:
+    def __init__(self, config: Any, obs_shape: tuple[int, ...], action_dim: int, arch: str, seed: int = 0,
+                 encoder: str = "auto", encoder_weights: str = "") -> None:
         self.config = config
         self.obs_shape = tuple(obs_shape)
         self.action_dim = action_dim
         self.arch = arch
         self.seed = seed
+        #: what ``methods.nets.Network`` needs to build the observation encoder
+        self.encoder_options = {"encoder": encoder, "encoder_weights": encoder_weights}
         torch.manual_seed(seed)
         self.net = self.build()
         self.act_mean = torch.zeros(action_dim)
@@ -119,6 +124,14 @@ class Method(ABC):
                 "train/seconds": seconds, "train/steps": float(step),
                 "train/seconds_per_epoch": seconds / max(step / steps_per_epoch, 1e-9)}
 
+    def as_variant(self, cls: type[Method]) -> Method:
+        """This trained model as a sampling variant ``cls`` (which must train as this method)."""
+        if not (isinstance(self, cls) or issubclass(cls, type(self))):
+            raise TypeError(f"{cls.registry_name} cannot reuse a trained {self.registry_name}")
+        variant = cls.__new__(cls)
+        variant.__dict__.update(self.__dict__)
+        return variant
+
     def sampler_options(self, options: dict[str, Any] | None) -> Any:
         return replace_checked(self.Sampler(), dict(options or {}), f"sampler options of {self.registry_name}")
 
@@ -136,6 +149,7 @@ class Method(ABC):
         torch.save({
             "method": self.registry_name, "config": to_dict(self.config), "obs_shape": self.obs_shape,
             "action_dim": self.action_dim, "arch": self.arch, "seed": self.seed,
+            "encoder": self.encoder_options["encoder"],
             "state_dict": self.net.state_dict(), "act_mean": self.act_mean, "act_std": self.act_std,
             "extra_state": self.extra_state,
         }, path)
@@ -146,7 +160,9 @@ class Method(ABC):
         if cls.registry_name and ckpt["method"] != cls.registry_name:
             raise ValueError(f"{path}: a {ckpt['method']} checkpoint, not {cls.registry_name}")
         cfg = replace_checked(cls.Config(), {k: _untuple(v) for k, v in ckpt["config"].items()}, str(path))
-        m = cls(cfg, tuple(ckpt["obs_shape"]), ckpt["action_dim"], ckpt["arch"], ckpt["seed"])
+        # the weights file was only the starting point: the checkpoint holds the trained encoder
+        m = cls(cfg, tuple(ckpt["obs_shape"]), ckpt["action_dim"], ckpt["arch"], ckpt["seed"],
+                encoder=ckpt.get("encoder", "auto"))
         m.net.load_state_dict(ckpt["state_dict"])
         m.act_mean, m.act_std = ckpt["act_mean"], ckpt["act_std"]
         m.extra_state = ckpt["extra_state"]

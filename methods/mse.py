@@ -25,7 +25,7 @@ class MSE(Method):
     Config = MSEConfig
 
     def build(self) -> nn.Module:
-        return Network(self.arch, self.obs_shape, out_dim=self.action_dim)
+        return Network(self.arch, self.obs_shape, out_dim=self.action_dim, **self.encoder_options)
 
     def loss(self, obs: torch.Tensor, actions: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
         return ((self.net(obs) - actions) ** 2).mean()

@@ -1,21 +1,30 @@
 """Architectures shared by every method: observation encoders and trunks.
 
 Every method uses the same network for a given architecture; only the output size
-(and whether a noisy action and denoising timestep are inputs) differs. The
-observation is encoded once (``encode``) and the head (``head``) can then run many
-times on that context, which is what keeps diffusion sampling cheap.
+(and whether an action and a denoising timestep are inputs) differs. The observation
+is encoded once (``encode``) and the head (``head``) can then run many times on that
+context: this keeps diffusion sampling (T head calls) and energy-based inference
+(thousands of candidate actions) cheap.
+
+Observation shapes: ``(d,)`` a vector, ``(k, d)`` a history of k vectors, ``(c, h, w)``
+an image, ``(k, c, h, w)`` a history of k images. Each step of a history goes through
+the same encoder; MLP Sieve concatenates the embeddings, the transformer makes one
+token of each.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import torch
 from torch import nn
 
-ARCHS = ("basic_mlp", "mlp_sieve")
+ARCHS = ("basic_mlp", "mlp_sieve", "transformer")
+ENCODERS = ("auto", "mlp", "cnn", "resnet18")
 HIDDEN = 512
 EMBED = 128
+TF_DIM, TF_HEADS, TF_BLOCKS = 64, 16, 4
 
 
 def sinusoidal(t: torch.Tensor, dim: int, max_period: float = 1000.0) -> torch.Tensor:
@@ -26,12 +35,16 @@ def sinusoidal(t: torch.Tensor, dim: int, max_period: float = 1000.0) -> torch.T
     return torch.cat([torch.sin(args), torch.cos(args)], dim=-1)
 
 
+def _pixels(obs: torch.Tensor) -> torch.Tensor:
+    return obs.float() / 255.0 - 0.5 if obs.dtype == torch.uint8 else obs.float()
+
+
 class SmallCNN(nn.Module):
     """Small pixel encoder: two strided convolutions and a linear layer (uint8 images in)."""
 
-    def __init__(self, obs_shape: tuple[int, ...], out_dim: int) -> None:
+    def __init__(self, image_shape: tuple[int, ...], out_dim: int) -> None:
         super().__init__()
-        c, h, w = obs_shape
+        c, h, w = image_shape
         # Patchify first (4x4, stride 4), then one strided 3x3 convolution: cheap enough that the
         # encoder costs less than the denoiser on a CPU.
         self.conv = nn.Sequential(
@@ -44,8 +57,30 @@ class SmallCNN(nn.Module):
         self.fc = nn.Linear(n, out_dim)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = obs.float() / 255.0 - 0.5 if obs.dtype == torch.uint8 else obs.float()
-        return self.fc(self.conv(x))
+        return self.fc(self.conv(_pixels(obs)))
+
+
+class ResNet18(nn.Module):
+    """torchvision's ResNet-18, built without downloading weights; optionally loaded from a local file."""
+
+    def __init__(self, image_shape: tuple[int, ...], out_dim: int, weights: str = "") -> None:
+        super().__init__()
+        try:
+            from torchvision.models import resnet18
+        except Exception as e:  # noqa: BLE001  (torchvision missing or built for another torch)
+            raise RuntimeError(f"the resnet18 encoder needs torchvision matching this torch: {e}") from None
+        net = resnet18(weights=None)
+        if weights:
+            path = Path(weights)
+            if not path.is_file():
+                raise FileNotFoundError(f"--encoder-weights: no such file {path}")
+            state = torch.load(path, map_location="cpu", weights_only=True)
+            net.load_state_dict({k: v for k, v in state.items() if not k.startswith("fc.")}, strict=False)
+        net.fc = nn.Linear(net.fc.in_features, out_dim)
+        self.net = net
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(_pixels(obs))
 
 
 class VectorEmbed(nn.Module):
@@ -59,75 +94,126 @@ class VectorEmbed(nn.Module):
         return self.net(obs.float().flatten(1))
 
 
-def is_image(obs_shape: tuple[int, ...]) -> bool:
-    return len(obs_shape) == 3
+def split_history(obs_shape: tuple[int, ...]) -> tuple[int, tuple[int, ...]]:
+    """(history length k, shape of one observation)."""
+    if len(obs_shape) in (2, 4):
+        return obs_shape[0], tuple(obs_shape[1:])
+    return 1, tuple(obs_shape)
+
+
+def is_image(step_shape: tuple[int, ...]) -> bool:
+    return len(step_shape) == 3
+
+
+def make_encoder(kind: str, step_shape: tuple[int, ...], out_dim: int, weights: str = "") -> nn.Module:
+    if kind not in ENCODERS:
+        raise ValueError(f"unknown encoder {kind!r}; valid encoders: {', '.join(ENCODERS)}")
+    if kind == "auto":
+        kind = "cnn" if is_image(step_shape) else "mlp"
+    if kind == "mlp":
+        return VectorEmbed(math.prod(step_shape), out_dim)
+    if not is_image(step_shape):
+        raise ValueError(f"encoder {kind} needs image observations (c, h, w), not {step_shape}")
+    return SmallCNN(step_shape, out_dim) if kind == "cnn" else ResNet18(step_shape, out_dim, weights)
 
 
 class Network(nn.Module):
-    """An architecture (``basic_mlp`` or ``mlp_sieve``) with a method-specific output size.
+    """An architecture with a method-specific output size.
 
-    ``action_dim`` > 0 makes the noisy action and the denoising timestep inputs (diffusion);
-    0 makes it a plain observation -> output network (mse and the other point/class heads).
+    ``action_dim`` > 0 makes an action an input (diffusion's noisy action, an energy model's
+    candidate); ``timestep`` adds the denoising timestep. With neither it is a plain
+    observation -> output network (mse, mean_var, the classifiers).
     """
 
     def __init__(self, arch: str, obs_shape: tuple[int, ...], out_dim: int, action_dim: int = 0,
-                 n_timesteps: int = 1) -> None:
+                 timestep: bool = False, n_timesteps: int = 1, encoder: str = "auto",
+                 encoder_weights: str = "") -> None:
         super().__init__()
         if arch not in ARCHS:
             raise ValueError(f"unknown architecture {arch!r}; valid architectures: {', '.join(ARCHS)}")
         self.arch = arch
         self.action_dim = action_dim
+        self.timestep = timestep and action_dim > 0
         self.n_timesteps = max(n_timesteps, 1)
-        image = is_image(obs_shape)
-        obs_dim = math.prod(obs_shape)
-        denoise = action_dim > 0
+        self.history, step_shape = split_history(tuple(obs_shape))
+        self.step_shape = step_shape
+        k = self.history
+        raw = action_dim + (1 if self.timestep else 0)  # raw inputs beside the context
         if arch == "basic_mlp":
             # Concatenate the inputs as they are: pixels need an encoder, vectors go in raw.
-            self.obs_encoder = SmallCNN(obs_shape, EMBED) if image else nn.Flatten()
-            ctx_dim = EMBED if image else obs_dim
-            in_dim = ctx_dim + (action_dim + 1 if denoise else 0)
+            raw_vectors = not is_image(step_shape) and encoder == "auto"
+            self.obs_encoder = nn.Flatten() if raw_vectors else make_encoder(encoder, step_shape, EMBED,
+                                                                               encoder_weights)
+            ctx_dim = k * (math.prod(step_shape) if raw_vectors else EMBED)
             self.mlp = nn.Sequential(
-                nn.Linear(in_dim, HIDDEN), nn.GELU(), nn.Linear(HIDDEN, HIDDEN), nn.GELU(),
+                nn.Linear(ctx_dim + raw, HIDDEN), nn.GELU(), nn.Linear(HIDDEN, HIDDEN), nn.GELU(),
                 nn.Linear(HIDDEN, HIDDEN), nn.GELU(), nn.Linear(HIDDEN, out_dim),
             )
-        else:
-            self.obs_encoder = SmallCNN(obs_shape, EMBED) if image else VectorEmbed(obs_dim, EMBED)
-            raw = action_dim + 1 if denoise else 0  # raw tau and action re-concatenated after each layer
-            if denoise:
-                self.t_embed = nn.Sequential(nn.Linear(EMBED, EMBED), nn.LeakyReLU(), nn.Linear(EMBED, EMBED))
-                self.a_embed = nn.Sequential(nn.Linear(action_dim, EMBED), nn.LeakyReLU(),
-                                             nn.Linear(EMBED, EMBED))
-            in_dim = EMBED * (3 if denoise else 1)
-            self.l1 = nn.Linear(in_dim, HIDDEN)
+            return
+        self.obs_encoder = make_encoder(encoder, step_shape, EMBED, encoder_weights)
+        if self.timestep:
+            self.t_embed = nn.Sequential(nn.Linear(EMBED, EMBED), nn.LeakyReLU(), nn.Linear(EMBED, EMBED))
+        if action_dim:
+            self.a_embed = nn.Sequential(nn.Linear(action_dim, EMBED), nn.LeakyReLU(), nn.Linear(EMBED, EMBED))
+        if arch == "mlp_sieve":
+            n_embed = k + (1 if self.timestep else 0) + (1 if action_dim else 0)
+            self.l1 = nn.Linear(EMBED * n_embed, HIDDEN)
             self.l2 = nn.Linear(HIDDEN + raw, HIDDEN)
             self.l3 = nn.Linear(HIDDEN + raw, HIDDEN)
             self.out = nn.Linear(HIDDEN + raw, out_dim)
             self.act = nn.GELU()
+        else:
+            n_tokens = k + (1 if self.timestep else 0) + 1  # the last token is the action (or an output query)
+            self.to_token = nn.Linear(EMBED, TF_DIM)
+            self.pos = nn.Parameter(torch.zeros(1, n_tokens, TF_DIM))
+            nn.init.normal_(self.pos, std=0.02)
+            if not action_dim:
+                self.query = nn.Parameter(torch.zeros(1, 1, TF_DIM))
+            block = nn.TransformerEncoderLayer(TF_DIM, TF_HEADS, dim_feedforward=4 * TF_DIM, dropout=0.0,
+                                               activation="gelu", batch_first=True, norm_first=True)
+            self.blocks = nn.TransformerEncoder(block, TF_BLOCKS, enable_nested_tensor=False)
+            self.norm = nn.LayerNorm(TF_DIM)
+            self.out = nn.Linear(TF_DIM, out_dim)
 
     def encode(self, obs: torch.Tensor) -> torch.Tensor:
-        """The observation context, computed once per observation."""
-        return self.obs_encoder(obs)
+        """The observation context, computed once per observation: (B, k, e) or (B, e) for basic_mlp."""
+        b = obs.shape[0]
+        steps = obs.reshape(b * self.history, *self.step_shape)
+        emb = self.obs_encoder(steps).reshape(b, self.history, -1)
+        return emb.flatten(1) if self.arch == "basic_mlp" else emb
 
     def head(self, ctx: torch.Tensor, action: torch.Tensor | None = None,
              t: torch.Tensor | None = None) -> torch.Tensor:
-        """Output from the context (and, for denoisers, the noisy action and integer timestep)."""
+        """Output from the context (and the action, and the integer timestep, where they are inputs)."""
+        raws = []
         if self.action_dim:
-            assert action is not None and t is not None
-            t_raw = (t.float() / self.n_timesteps).reshape(-1, 1)
+            assert action is not None, "this network takes an action"
+            raws.append(action)
+        if self.timestep:
+            assert t is not None, "this network takes a timestep"
+            raws.insert(0, (t.float() / self.n_timesteps).reshape(-1, 1))
         if self.arch == "basic_mlp":
-            x = torch.cat([ctx, action, t_raw], dim=-1) if self.action_dim else ctx
-            return self.mlp(x)
+            return self.mlp(torch.cat([ctx, *raws], dim=-1))
+        embeds = [ctx[:, i] for i in range(ctx.shape[1])]
+        if self.timestep:
+            embeds.append(self.t_embed(sinusoidal(t, EMBED)))
         if self.action_dim:
-            x = torch.cat([ctx, self.t_embed(sinusoidal(t, EMBED)), self.a_embed(action)], dim=-1)
-            raw = torch.cat([t_raw, action], dim=-1)
-            join = lambda h: torch.cat([h, raw], dim=-1)
-        else:
-            x = ctx
-            join = lambda h: h
-        h = self.act(self.l1(x))
-        h = h + self.act(self.l2(join(h)))
-        h = h + self.act(self.l3(join(h)))
-        return self.out(join(h))
+            embeds.append(self.a_embed(action))
+        if self.arch == "mlp_sieve":
+            raw = torch.cat(raws, dim=-1) if raws else None
+
+            def join(h: torch.Tensor) -> torch.Tensor:
+                return h if raw is None else torch.cat([h, raw], dim=-1)
+
+            h = self.act(self.l1(torch.cat(embeds, dim=-1)))
+            h = h + self.act(self.l2(join(h)))
+            h = h + self.act(self.l3(join(h)))
+            return self.out(join(h))
+        tokens = self.to_token(torch.stack(embeds, dim=1))
+        if not self.action_dim:
+            tokens = torch.cat([tokens, self.query.expand(len(tokens), -1, -1)], dim=1)
+        h = self.blocks(tokens + self.pos)
+        return self.out(self.norm(h[:, -1]))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor | None = None,
                 t: torch.Tensor | None = None) -> torch.Tensor:

@@ -79,6 +79,8 @@ class ClawEnv(Env):
     action_high = np.ones(2)
     #: a toy counts as covered when it receives at least this share of an image's samples
     coverage_threshold = 0.05
+    #: resolution of the energy landscapes saved for energy-based methods
+    energy_grid = 64
 
     def __init__(self, n_demos: int = 20000, seed: int = 0) -> None:
         self.scenes = SCENES
@@ -119,8 +121,17 @@ class ClawEnv(Env):
         for name in ("valid_share", "mode_coverage", "wasserstein"):
             metrics[name] = float(np.mean([metrics[f"img{i}/{name}"] for i in range(len(self.scenes))]))
         artifact_dir.mkdir(parents=True, exist_ok=True)
+        extra = {}
+        energy = getattr(policy, "energy", None)
+        if energy is not None:  # the learnt energy over the action square, for landscape figures
+            ticks = (np.arange(self.energy_grid) + 0.5) / self.energy_grid
+            gx, gy = np.meshgrid(ticks, ticks)
+            grid = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+            extra["energy"] = np.stack([
+                energy(self.images[i : i + 1], grid[None])[0].reshape(self.energy_grid, self.energy_grid)
+                for i in range(len(self.scenes))])
         np.savez_compressed(artifact_dir / "claw_samples.npz", samples=np.stack(samples),
-                            true=np.stack(truths), images=self.images)
+                            true=np.stack(truths), images=self.images, **extra)
         (artifact_dir / "claw_scenes.json").write_text(json.dumps(
             [[type(t).__name__ for t in s] for s in self.scenes]))
         return metrics

@@ -1,25 +1,48 @@
-"""The claw suite: every method on the single-step claw game (the paper's section 2)."""
+"""The claw suite: every method on the single-step claw game (the paper's section 2 and appendix).
+
+Diffusion BC, Diffusion-X (M = 8, 32) and Diffusion-KDE are sampling schemes of one trained
+diffusion model per (architecture, seed); the CFG weights share one model trained with
+observation dropout. The energy models' training cost grows with their counter-examples
+and MCMC steps, so at the quick budget they run with fewer (listed under each table).
+"""
 
 from harness.registry import SUITES
 from harness.specs import Budget, GridEntry, Suite
 
-ARCHS = ("basic_mlp", "mlp_sieve")
+BOTH = ("basic_mlp", "mlp_sieve")
+SIEVE = ("mlp_sieve",)
+CFG_WEIGHTS = (0.0, 1.0, 2.0, 4.0, 8.0)
 
 CLAW = SUITES.add("claw", Suite(
     name="claw",
     env="claw-v0",
     description="single-step claw game: 7 toy images, 2-D grab action, 20000 synthetic demonstrations",
     grid=(
-        GridEntry.of("mse", ARCHS),
-        GridEntry.of("diffusion_bc", ARCHS),
+        GridEntry.of("mse", BOTH),
+        GridEntry.of("mean_var", SIEVE),
+        GridEntry.of("discretised", SIEVE),
+        GridEntry.of("kmeans", SIEVE, overrides={"n_clusters": 10}),
+        GridEntry.of("kmeans_residual", SIEVE, overrides={"n_clusters": 10}),
+        GridEntry.of("ebm_dfo", SIEVE, budget_overrides={
+            "smoke": {"counter_examples": 16, "inference_samples": 1000},
+            "quick": {"counter_examples": 32, "inference_samples": 4096, "budget.epochs": 10}}),
+        GridEntry.of("ebm_langevin", SIEVE, budget_overrides={
+            "smoke": {"counter_examples": 4, "mcmc_steps": 5, "extra_sampling_steps": 5},
+            "quick": {"counter_examples": 8, "mcmc_steps": 10, "extra_sampling_steps": 40, "budget.epochs": 3}}),
+        GridEntry.of("diffusion_bc", BOTH),
+        GridEntry.of("diffusion_x", SIEVE, samplers=[{"M": 8}, {"M": 32}]),
+        # 100 diffusion samples per returned action: fewer returned actions per image keep it cheap
+        GridEntry.of("diffusion_kde", SIEVE, budget_overrides={"quick": {"budget.n_eval": 100},
+                                                                "smoke": {"budget.n_eval": 16}}),
+        GridEntry.of("diffusion_cfg", SIEVE, samplers=[{"w": w} for w in CFG_WEIGHTS]),
     ),
     budgets=(
         Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=8, max_train_examples=512,
                n_eval=64, n_seeds=2),
-        # A laptop: about 1.5 minutes of one core per job (see the README for what it reaches).
+        # A laptop: about 1.5 minutes of one core per model (see the README for what it reaches).
         Budget(name="quick", epochs=40, batch_size=256, lr=3e-3, n_eval=500, n_seeds=3),
         # The paper's appendix: 100 epochs, batch 32, Adam, decaying lr from 1e-4.
         Budget(name="paper", epochs=100, batch_size=32, lr=1e-4, n_eval=1000, n_seeds=3),
     ),
-    feeds=("claw_metrics", "claw_methods"),
+    feeds=("claw_metrics", "claw_methods", "claw_full", "claw_sampling", "claw_cfg", "claw_energy"),
 ))

@@ -4,6 +4,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from harness.protocol import expand
+from harness.registry import SUITES
 from harness.tracking import Tracker
 
 HARNESS = [sys.executable, "-m", "harness.cli"]
@@ -16,14 +18,15 @@ def harness(*args, cwd):
 
 
 def test_run_resume_and_report(workdir):
+    n = len(expand(SUITES.get("claw"), "smoke"))
     first = harness("run", "--suite", "claw", "--budget", "smoke", "--workers", "2", cwd=workdir)
     assert first.returncode == 0, first.stderr[-3000:]
-    assert "0 done, 8 to run" in first.stdout
-    assert "8 finished, 0 failed" in first.stdout
+    assert f"0 done, {n} to run" in first.stdout
+    assert f"{n} finished, 0 failed" in first.stdout
 
     tracker = Tracker("sqlite:///" + str(workdir / "results" / "mlflow.db"))
     runs = tracker.runs("claw")
-    assert len(runs) == 8
+    assert len(runs) == n
     run = runs[0]
     assert run.status == "FINISHED"
     for tag in ("suite", "budget", "job_id", "git_sha", "version.torch", "version.numpy", "version.mujoco",
@@ -39,20 +42,29 @@ def test_run_resume_and_report(workdir):
 
     second = harness("run", "--suite", "claw", "--budget", "smoke", cwd=workdir)
     assert second.returncode == 0, second.stderr[-3000:]
-    assert "8 done, 0 to run" in second.stdout
-    assert len(tracker.runs("claw", status=None)) == 8  # nothing trained twice
+    assert f"{n} done, 0 to run" in second.stdout
+    assert len(tracker.runs("claw", status=None)) == n  # nothing trained twice
 
     rep = harness("report", cwd=workdir)
     assert rep.returncode == 0, rep.stderr[-3000:]
     out = workdir / "reports"
-    for f in ("claw/smoke/claw_metrics.md", "claw/smoke/claw_metrics.tex", "claw/smoke/claw_methods.png",
-              "claw/smoke/claw_methods.pdf", "index.md"):
+    figures = ("claw_methods", "claw_full", "claw_sampling", "claw_cfg", "claw_energy")
+    for f in ("claw/smoke/claw_metrics.md", "claw/smoke/claw_metrics.tex", "index.md",
+              *(f"claw/smoke/{name}.{ext}" for name in figures for ext in ("png", "pdf"))):
         assert (out / f).is_file() and (out / f).stat().st_size > 0, f
     md = (out / "claw/smoke/claw_metrics.md").read_text()
     assert "| diffusion_bc | mlp_sieve |" in md and "| mse | basic_mlp |" in md
     index = (out / "index.md").read_text()
     assert "budget `smoke`" in index and "claw-synthetic-20000" in index and runs[0].run_id in index
-    assert (workdir / "results" / "runs.csv").read_text().count("\n") == 9
+    assert "| diffusion_cfg (w=8) | mlp_sieve |" in md and "| ebm_langevin | mlp_sieve |" in md
+    import csv
+
+    assert len(list(csv.DictReader((workdir / "results" / "runs.csv").open()))) == n
+    # sampling variants share one trained model: the training seconds are identical
+    variants = [r for r in runs if r.tags["method"] in ("diffusion_bc", "diffusion_x", "diffusion_kde")
+                and r.tags["arch"] == "mlp_sieve" and r.tags["seed"] == "0"]
+    assert len(variants) == 4 and len({r.metrics["train/seconds"] for r in variants}) == 1
+    assert len({r.tags["trained_with"] for r in variants}) == 1
 
 
 def test_bad_input_fails_with_one_line_before_training(workdir):

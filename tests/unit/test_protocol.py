@@ -19,12 +19,12 @@ def test_selection_by_method_arch_and_seeds():
 
 def test_unknown_method_for_the_suite_names_the_valid_ones():
     with pytest.raises(ProtocolError, match=r"unknown method 'diffusion_bcc' for suite claw \(did you mean "
-                                            r"'diffusion_bc'\?\); valid methods: mse, diffusion_bc"):
+                                            r"'diffusion_bc'\?\); valid methods: mse, mean_var, "):
         expand(SUITES.get("claw"), "quick", methods=["diffusion_bcc"])
 
 
 def test_unknown_arch_and_bad_seeds():
-    with pytest.raises(ProtocolError, match="valid architectures: basic_mlp, mlp_sieve"):
+    with pytest.raises(ProtocolError, match="valid architectures: basic_mlp, mlp_sieve$"):
         expand(SUITES.get("claw"), "quick", archs=["resnet"])
     with pytest.raises(ProtocolError, match="at least 1"):
         expand(SUITES.get("claw"), "quick", seeds=-1)

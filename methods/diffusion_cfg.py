@@ -1,0 +1,52 @@
+"""Diffusion with classifier-free guidance (the paper's section 3.3).
+
+Training replaces the observation context by zeros with probability ``obs_dropout``,
+so one network predicts both the conditional and the unconditional noise; sampling
+uses eps = (1 + w) eps(a, o, tau) - w eps(a, tau). With w = 0 the unconditional
+network is never called, so the samples equal the plain sampler's for the same seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from harness.config import option
+from harness.registry import METHODS
+from methods.diffusion import DiffusionBC, DiffusionConfig, DiffusionSampler
+
+
+@dataclass(frozen=True)
+class DiffusionCFGConfig(DiffusionConfig):
+    """Diffusion BC's schedule plus the observation dropout of classifier-free guidance."""
+
+    obs_dropout: float = option(0.1, "probability of training on a zeroed observation context")
+
+
+@dataclass(frozen=True)
+class DiffusionCFGSampler(DiffusionSampler):
+    """The guidance weight."""
+
+    w: float = option(0.0, "guidance weight w: eps = (1 + w) eps_cond - w eps_uncond")
+
+
+@METHODS.register("diffusion_cfg")
+class DiffusionCFG(DiffusionBC):
+    """Diffusion trained with observation dropout 0.1, sampled with classifier-free guidance weight w."""
+
+    Config = DiffusionCFGConfig
+    Sampler = DiffusionCFGSampler
+
+    def context(self, obs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+        ctx = self.net.encode(obs)
+        keep = (torch.rand(len(obs), generator=gen) >= self.config.obs_dropout).float()
+        return ctx * keep.reshape(-1, *([1] * (ctx.dim() - 1)))
+
+    def eps(self, ctx: torch.Tensor, a: torch.Tensor, t: torch.Tensor, sampler: Any) -> torch.Tensor:
+        cond = self.net.head(ctx, a, t)
+        if sampler.w == 0:
+            return cond
+        uncond = self.net.head(torch.zeros_like(ctx), a, t)
+        return (1 + sampler.w) * cond - sampler.w * uncond
