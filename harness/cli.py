@@ -37,6 +37,8 @@ class RunArgs:
     workers: int = option(0, "worker processes (default: the number of CPU cores)")
     tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
     rerun: bool = option(False, "run every job again, even those with a FINISHED run")
+    encoder_weights: str = option("", "local file of weights for the suite's pixel encoder (e.g. ResNet-18); "
+                                      "nothing is downloaded")
 
 
 @dataclass(frozen=True)
@@ -116,7 +118,7 @@ def cmd_run(args: RunArgs) -> int:
         raise CLIError(f"--workers must be positive, not {args.workers}")
     suite = SUITES.get(args.suite)
     jobs = expand(suite, args.budget, methods=_csv(args.methods) or None, archs=_csv(args.archs) or None,
-                  seeds=args.seeds or None)
+                  seeds=args.seeds or None, encoder_weights=args.encoder_weights)
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
     print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} jobs; tracking {tracker.uri}")

@@ -19,6 +19,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from harness.job import run_task, train_key
+from harness.registry import METHODS
 from harness.specs import JobSpec
 from harness.tracking import JobRecord, Tracker
 
@@ -68,11 +69,16 @@ def _worker_run(task: list[JobSpec], staging_root: Path) -> list[JobRecord]:
 
 
 def group_tasks(jobs: list[JobSpec]) -> list[list[JobSpec]]:
-    """Jobs that share a trained model form one task, in grid order."""
+    """Jobs that share a trained model form one task. Tasks with more evaluations, then methods
+    with a costlier training step, start first, so that the pool does not end on one long task."""
     tasks: dict[tuple, list[JobSpec]] = {}
     for job in jobs:
         tasks.setdefault(train_key(job), []).append(job)
-    return list(tasks.values())
+
+    def cost(task: list[JobSpec]) -> tuple[int, float]:
+        return (len(task), getattr(METHODS.get(train_key(task[0])[2]), "relative_cost", 1.0))
+
+    return sorted(tasks.values(), key=cost, reverse=True)
 
 
 def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, rerun: bool = False,

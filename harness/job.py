@@ -65,7 +65,7 @@ def train_key(job: JobSpec) -> tuple:
     trains_as = getattr(METHODS.get(job.method), "trains_as", "") or job.method
     training_budget = {k: v for k, v in job.budget_config.items() if k != "n_eval"}
     return (job.suite, job.env, trains_as, job.arch, job.seed, job.budget,
-            stable_hash([job.method_config, training_budget]))
+            stable_hash([job.method_config, training_budget, job.encoder, job.encoder_weights]))
 
 
 def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, int, float], None] | None = None
@@ -91,7 +91,8 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
         trainer = METHODS.get(train_key(first)[2])
         cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
-        model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed)
+        model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
+                        encoder_weights=first.encoder_weights)
         fit_metrics = {**model.fit(train, budget, progress), "train/task_seconds": time.perf_counter() - t0}
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
         return [_failed(job, e, stage[job.id], tags, t0) for job in jobs]
@@ -100,7 +101,8 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         try:
             method = model.as_variant(METHODS.get(job.method))
             method.save(stage[job.id] / "model.pt")
-            metrics = env.evaluate(BoundPolicy(method, dict(job.sampler)), budget.n_eval, EVAL_SEED, stage[job.id])
+            n_eval = job.budget_config["n_eval"]  # a variant may evaluate on fewer samples than its task
+            metrics = env.evaluate(BoundPolicy(method, dict(job.sampler)), n_eval, EVAL_SEED, stage[job.id])
             metrics.update(fit_metrics)
             metrics["eval/seconds"] = time.perf_counter() - t_job
             metrics["job/seconds"] = fit_metrics["train/task_seconds"] + metrics["eval/seconds"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import Any
 
 from harness.config import replace_checked, to_dict
@@ -31,7 +32,8 @@ def resolve_method_config(method: str, overrides: tuple[tuple[str, Any], ...], w
 
 
 def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
-           archs: Sequence[str] | None = None, seeds: int | None = None) -> list[JobSpec]:
+           archs: Sequence[str] | None = None, seeds: int | None = None,
+           encoder_weights: str = "") -> list[JobSpec]:
     """Every job of ``suite`` under ``budget``, optionally restricted to some methods/archs."""
     b = suite.budget(budget)
     ENVS.get(suite.env)  # fail early on an unknown env
@@ -40,6 +42,11 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
     if archs:
         _check_subset("architecture", archs, suite.archs(), suite.name)
     n_seeds = b.n_seeds if seeds is None else seeds
+    if encoder_weights and suite.encoder != "resnet18":
+        raise ProtocolError(f"--encoder-weights loads a ResNet-18 encoder; suite {suite.name} uses the "
+                            f"{suite.encoder} encoder")
+    if encoder_weights and not Path(encoder_weights).is_file():
+        raise ProtocolError(f"--encoder-weights: no such file {encoder_weights}")
     if n_seeds < 1:
         raise ProtocolError(f"--seeds must be at least 1, not {n_seeds}")
     jobs: list[JobSpec] = []
@@ -56,7 +63,8 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
             for sampler in entry.samplers:
                 for seed in range(n_seeds):
                     jobs.append(JobSpec(suite.name, suite.env, entry.method, arch, sampler, seed, b.name,
-                                        method_config=cfg, budget_config=entry_budget))
+                                        method_config=cfg, budget_config=entry_budget,
+                                        encoder=suite.encoder, encoder_weights=encoder_weights))
     ids = [j.id for j in jobs]
     if len(set(ids)) != len(ids):
         raise ProtocolError(f"suite {suite.name}: the grid repeats a job")

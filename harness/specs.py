@@ -84,6 +84,8 @@ class Suite:
     grid: tuple[GridEntry, ...]
     budgets: tuple[Budget, ...]
     feeds: tuple[str, ...] = ()
+    #: observation encoder of every method (methods.nets.ENCODERS; auto: CNN for images, MLP for vectors)
+    encoder: str = "auto"
 
     def budget(self, name: str) -> Budget:
         for b in self.budgets:
@@ -126,6 +128,9 @@ class JobSpec:
     budget: str
     method_config: dict[str, Any] = dataclasses.field(compare=False, hash=False, default_factory=dict)
     budget_config: dict[str, Any] = dataclasses.field(compare=False, hash=False, default_factory=dict)
+    #: observation encoder (methods.nets.ENCODERS) and an optional local weights file for it
+    encoder: str = dataclasses.field(compare=False, default="auto")
+    encoder_weights: str = dataclasses.field(compare=False, default="")
 
     def resolved(self) -> dict[str, Any]:
         """The fully resolved config: what the MLflow run's params record."""
@@ -133,6 +138,7 @@ class JobSpec:
             "suite": self.suite, "env": self.env, "method": self.method, "arch": self.arch,
             "sampler": dict(self.sampler), "seed": self.seed, "budget": self.budget_config,
             "method_config": self.method_config,
+            "encoder": {"name": self.encoder, "weights": self.encoder_weights},
         }
 
     @property

@@ -45,6 +45,8 @@ class Method(ABC):
     registry_name: ClassVar[str] = ""
     #: a sampling variant names the method whose trained model it reuses (diffusion_x -> diffusion_bc)
     trains_as: ClassVar[str] = ""
+    #: rough cost of a training step relative to a plain network's (schedules long tasks first)
+    relative_cost: ClassVar[float] = 1.0
 
     def __init__(self, config: Any, obs_shape: tuple[int, ...], action_dim: int, arch: str, seed: int = 0,
                  encoder: str = "auto", encoder_weights: str = "") -> None:
@@ -126,7 +128,8 @@ class Method(ABC):
 
     def as_variant(self, cls: type[Method]) -> Method:
         """This trained model as a sampling variant ``cls`` (which must train as this method)."""
-        if not (isinstance(self, cls) or issubclass(cls, type(self))):
+        family = (self.trains_as or self.registry_name) == (cls.trains_as or cls.registry_name)
+        if not (family or isinstance(self, cls) or issubclass(cls, type(self))):
             raise TypeError(f"{cls.registry_name} cannot reuse a trained {self.registry_name}")
         variant = cls.__new__(cls)
         variant.__dict__.update(self.__dict__)

@@ -16,6 +16,7 @@ import torch
 from harness.config import option
 from harness.registry import METHODS
 from methods.diffusion import DiffusionBC, DiffusionConfig, DiffusionSampler
+from methods.nets import drop_context
 
 
 @dataclass(frozen=True)
@@ -40,9 +41,7 @@ class DiffusionCFG(DiffusionBC):
     Sampler = DiffusionCFGSampler
 
     def context(self, obs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
-        ctx = self.net.encode(obs)
-        keep = (torch.rand(len(obs), generator=gen) >= self.config.obs_dropout).float()
-        return ctx * keep.reshape(-1, *([1] * (ctx.dim() - 1)))
+        return drop_context(self.net.encode(obs), self.config.obs_dropout, gen)
 
     def eps(self, ctx: torch.Tensor, a: torch.Tensor, t: torch.Tensor, sampler: Any) -> torch.Tensor:
         cond = self.net.head(ctx, a, t)

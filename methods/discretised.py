@@ -21,7 +21,7 @@ from torch.nn import functional as F
 from harness.config import option
 from harness.registry import METHODS
 from methods.base import Method
-from methods.nets import Network
+from methods.nets import Network, drop_context
 
 
 @dataclass(frozen=True)
@@ -61,8 +61,7 @@ class Discretised(Method):
         if drop_all:
             ctx = torch.zeros_like(ctx)
         elif gen is not None and self.config.obs_dropout > 0:
-            keep = (torch.rand(len(obs), generator=gen) >= self.config.obs_dropout).float()
-            ctx = ctx * keep.reshape(-1, *([1] * (ctx.dim() - 1)))
+            ctx = drop_context(ctx, self.config.obs_dropout, gen)
         return self.net.head(ctx).reshape(len(obs), self.action_dim, self.config.n_bins)
 
     def _bin(self, actions: torch.Tensor) -> torch.Tensor:

@@ -48,6 +48,7 @@ class EnergyModel(Method):
     """What both implicit-BC variants share: the energy network, the action box, the InfoNCE loss."""
 
     Sampler = EBMSampler
+    relative_cost = 4.0  # the energy of every counter-example is a forward pass
 
     def build(self) -> nn.Module:
         return Network(self.arch, self.obs_shape, out_dim=1, action_dim=self.action_dim, **self.encoder_options)

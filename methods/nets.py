@@ -35,6 +35,12 @@ def sinusoidal(t: torch.Tensor, dim: int, max_period: float = 1000.0) -> torch.T
     return torch.cat([torch.sin(args), torch.cos(args)], dim=-1)
 
 
+def drop_context(ctx: torch.Tensor, p: float, gen: torch.Generator) -> torch.Tensor:
+    """Zero each row's observation context with probability p (classifier-free guidance training)."""
+    keep = (torch.rand(len(ctx), generator=gen) >= p).float()
+    return ctx * keep.reshape(-1, *([1] * (ctx.dim() - 1)))
+
+
 def _pixels(obs: torch.Tensor) -> torch.Tensor:
     return obs.float() / 255.0 - 0.5 if obs.dtype == torch.uint8 else obs.float()
 

@@ -49,13 +49,22 @@ def _label(key: Key) -> tuple[str, str]:
 
 
 def _overrides_note(ctx: Context, runs: list[RunRecord]) -> list[str]:
-    """Budget fields that some cells ran with, where they differ from the suite's budget."""
+    """What some cells ran with beyond the suite's budget and the method's defaults."""
+    import dataclasses
+
+    from harness.registry import METHODS
+
     base = {f"budget.{k}": str(v) for k, v in vars(ctx.suite.budget(ctx.budget)).items()}
     notes = []
-    for key, rs in cells(runs).items():
-        diff = {k: v for k, v in rs[0].params.items() if k in base and base[k] != v}
-        if diff:
-            notes.append(f"{_label(key)[0]} ran with " + ", ".join(f"{k[7:]}={v}" for k, v in sorted(diff.items())))
+    seen = set()
+    for key, rs in sorted(cells(runs).items(), key=lambda kv: _order(ctx, kv[0])):
+        defaults = {f"method_config.{f.name}": str(f.default) for f in dataclasses.fields(METHODS.get(key[0]).Config)}
+        diff = {k: v for k, v in rs[0].params.items() if (k in base and base[k] != v)
+                or (k in defaults and defaults[k] != v)}
+        text = ", ".join(f"{k.split('.', 1)[1]}={v}" for k, v in sorted(diff.items()))
+        if diff and (key[0], text) not in seen:
+            seen.add((key[0], text))
+            notes.append(f"{key[0]} ran with {text}.")
     return notes
 
 

@@ -25,14 +25,15 @@ CLAW = SUITES.add("claw", Suite(
         GridEntry.of("kmeans_residual", SIEVE, overrides={"n_clusters": 10}),
         GridEntry.of("ebm_dfo", SIEVE, budget_overrides={
             "smoke": {"counter_examples": 16, "inference_samples": 1000},
-            "quick": {"counter_examples": 32, "inference_samples": 4096, "budget.epochs": 10}}),
+            "quick": {"counter_examples": 16, "inference_samples": 4096, "budget.max_steps": 600}}),
         GridEntry.of("ebm_langevin", SIEVE, budget_overrides={
             "smoke": {"counter_examples": 4, "mcmc_steps": 5, "extra_sampling_steps": 5},
-            "quick": {"counter_examples": 8, "mcmc_steps": 10, "extra_sampling_steps": 40, "budget.epochs": 3}}),
+            "quick": {"counter_examples": 8, "mcmc_steps": 10, "extra_sampling_steps": 40,
+                      "budget.max_steps": 150}}),
         GridEntry.of("diffusion_bc", BOTH),
         GridEntry.of("diffusion_x", SIEVE, samplers=[{"M": 8}, {"M": 32}]),
         # 100 diffusion samples per returned action: fewer returned actions per image keep it cheap
-        GridEntry.of("diffusion_kde", SIEVE, budget_overrides={"quick": {"budget.n_eval": 100},
+        GridEntry.of("diffusion_kde", SIEVE, budget_overrides={"quick": {"budget.n_eval": 50},
                                                                 "smoke": {"budget.n_eval": 16}}),
         GridEntry.of("diffusion_cfg", SIEVE, samplers=[{"w": w} for w in CFG_WEIGHTS]),
     ),

@@ -57,3 +57,50 @@ def test_every_method_has_a_documented_frozen_config(name):
     for f in dataclasses.fields(cls.Config):
         assert f.metadata.get("help"), f"{name}.{f.name} has no help text"
     assert (cls.__doc__ or "").strip(), f"{name} has no docstring (harness list shows it)"
+
+
+@pytest.mark.parametrize("arch", ["mlp_sieve", "transformer"])
+@pytest.mark.parametrize("name", ["diffusion_bc", "diffusion_x", "ebm_dfo"])
+def test_the_observation_is_encoded_once_per_call(name, arch):
+    """Only the head runs T (or thousands of candidate) times; the encoder runs once."""
+    cls = METHODS.get(name)
+    cfg = cls.Config(inference_samples=64) if name == "ebm_dfo" else cls.Config()
+    m = cls(cfg, OBS["image"], 2, arch, seed=0)
+    m.prepare(np.random.default_rng(0).normal(size=(32, 2)).astype(np.float32))
+    calls = []
+    m.net.obs_encoder.register_forward_hook(lambda *a: calls.append(1))
+    m.sample(tiny_data("image").obs[:3], n=4, seed=0)
+    assert len(calls) == 1
+
+
+def test_history_observations_are_encoded_per_step():
+    from methods.nets import Network
+
+    for arch in ("basic_mlp", "mlp_sieve", "transformer"):
+        net = Network(arch, (2, 30), out_dim=9, action_dim=9, timestep=True, n_timesteps=50)
+        import torch
+
+        obs = torch.randn(5, 2, 30)
+        out = net(obs, torch.randn(5, 9), torch.randint(1, 51, (5,)))
+        assert out.shape == (5, 9)
+        # the older observation matters
+        obs2 = obs.clone()
+        obs2[:, 0] += 1.0
+        torch.manual_seed(0)
+        assert not torch.allclose(net(obs2, torch.zeros(5, 9), torch.ones(5, dtype=torch.long)),
+                                  net(obs, torch.zeros(5, 9), torch.ones(5, dtype=torch.long)))
+
+
+def test_resnet18_encoder_is_built_without_downloads_or_fails_clearly():
+    from methods.nets import make_encoder
+
+    try:
+        import torchvision  # noqa: F401
+    except Exception:  # noqa: BLE001
+        with pytest.raises(RuntimeError, match="needs torchvision"):
+            make_encoder("resnet18", (3, 32, 32), 128)
+        return
+    enc = make_encoder("resnet18", (3, 32, 32), 128)
+    import torch
+
+    assert enc(torch.zeros(2, 3, 32, 32, dtype=torch.uint8)).shape == (2, 128)

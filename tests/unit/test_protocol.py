@@ -35,3 +35,43 @@ def test_every_job_carries_its_resolved_config():
     cfg = job.resolved()
     assert cfg["method_config"] == {"n_timesteps": 50, "beta_min": 1e-4, "beta_max": 0.02, "variance": "posterior"}
     assert cfg["budget"]["batch_size"] == 32
+
+
+def test_budget_overrides_apply_to_one_budget_and_are_recorded():
+    suite = SUITES.get("claw")
+    quick = {j.method: j for j in expand(suite, "quick", methods=["ebm_dfo", "diffusion_kde", "mse"], seeds=1)}
+    paper = {j.method: j for j in expand(suite, "paper", methods=["ebm_dfo", "mse"], seeds=1)}
+    assert quick["ebm_dfo"].method_config["counter_examples"] == 16
+    assert quick["ebm_dfo"].budget_config["max_steps"] == 600
+    assert paper["ebm_dfo"].method_config["counter_examples"] == 256  # the paper's default
+    assert paper["ebm_dfo"].budget_config["max_steps"] == 0
+    assert quick["mse"].budget_config["max_steps"] == 0
+    assert quick["diffusion_kde"].budget_config["n_eval"] == 50
+
+
+def test_sampling_variants_share_a_training_key_and_other_methods_do_not():
+    from harness.job import train_key
+
+    jobs = expand(SUITES.get("claw"), "quick", archs=["mlp_sieve"], seeds=1)
+    keys = {}
+    for j in jobs:
+        keys.setdefault(train_key(j), []).append((j.method, dict(j.sampler)))
+    diffusion = next(v for v in keys.values() if ("diffusion_bc", {}) in v)
+    assert sorted(m for m, _ in diffusion) == ["diffusion_bc", "diffusion_kde", "diffusion_x", "diffusion_x"]
+    cfg = next(v for v in keys.values() if v[0][0] == "diffusion_cfg")
+    assert [s["w"] for _, s in cfg] == [0.0, 1.0, 2.0, 4.0, 8.0]
+    assert all(len(v) == 1 for v in keys.values() if v[0][0] not in ("diffusion_bc", "diffusion_cfg"))
+
+
+def test_encoder_weights_need_a_resnet_suite_and_an_existing_file(tmp_path):
+    import dataclasses
+
+    with pytest.raises(ProtocolError, match="suite claw uses the auto encoder"):
+        expand(SUITES.get("claw"), "quick", encoder_weights=str(tmp_path))
+    resnet_suite = dataclasses.replace(SUITES.get("claw"), encoder="resnet18")
+    with pytest.raises(ProtocolError, match="--encoder-weights: no such file"):
+        expand(resnet_suite, "quick", encoder_weights="/nonexistent/resnet.pt")
+    weights = tmp_path / "w.pt"
+    weights.write_bytes(b"")
+    job = expand(resnet_suite, "quick", encoder_weights=str(weights), seeds=1)[0]
+    assert job.resolved()["encoder"] == {"name": "resnet18", "weights": str(weights)}
