@@ -18,7 +18,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from harness.job import run_task, train_key
+from harness.job import job_tags, run_task, train_key, trainer_name
 from harness.registry import METHODS
 from harness.specs import JobSpec
 from harness.tracking import JobRecord, Tracker
@@ -46,7 +46,7 @@ def _init_worker(lock, slots, threads: int) -> None:
 
 
 def _job_bar(job: JobSpec, position: int) -> tuple[tqdm, Callable[[int, int, float], None]]:
-    bar = tqdm(total=1, position=position, leave=False, desc=f"{train_key(job)[2]}/{job.arch}/s{job.seed}",
+    bar = tqdm(total=1, position=position, leave=False, desc=f"{trainer_name(job)}/{job.arch}/s{job.seed}",
                unit="step", dynamic_ncols=True, mininterval=0.5, disable=None)
 
     def progress(step: int, total: int, loss: float) -> None:
@@ -76,7 +76,7 @@ def group_tasks(jobs: list[JobSpec]) -> list[list[JobSpec]]:
         tasks.setdefault(train_key(job), []).append(job)
 
     def cost(task: list[JobSpec]) -> tuple[int, float]:
-        return (len(task), getattr(METHODS.get(train_key(task[0])[2]), "relative_cost", 1.0))
+        return (len(task), getattr(METHODS.get(trainer_name(task[0])), "relative_cost", 1.0))
 
     return sorted(tasks.values(), key=cost, reverse=True)
 
@@ -152,9 +152,9 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
                             try:
                                 recs = fut.result()
                             except Exception as e:  # noqa: BLE001  (a dead worker fails its task only)
-                                recs = [JobRecord(j.id, j.suite, "FAILED", j.resolved(), tags={
-                                    "method": j.method, "failure_reason": f"worker died: {type(e).__name__}: {e}"})
-                                    for j in task]
+                                reason = f"worker died: {type(e).__name__}: {e}"
+                                recs = [JobRecord(j.id, j.suite, "FAILED", j.resolved(),
+                                                  tags={**job_tags(j), "failure_reason": reason}) for j in task]
                             for rec in recs:
                                 record(rec)
                 except BaseException:

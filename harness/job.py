@@ -60,11 +60,15 @@ class BoundPolicy:
         return getattr(self.method, "energy", None)
 
 
+def trainer_name(job: JobSpec) -> str:
+    """The method whose training a job uses (diffusion_x -> diffusion_bc; most methods: their own)."""
+    return getattr(METHODS.get(job.method), "trains_as", "") or job.method
+
+
 def train_key(job: JobSpec) -> tuple:
     """Jobs with the same key share one trained model (sampling variants, CFG weights)."""
-    trains_as = getattr(METHODS.get(job.method), "trains_as", "") or job.method
     training_budget = {k: v for k, v in job.budget_config.items() if k != "n_eval"}
-    return (job.suite, job.env, trains_as, job.arch, job.seed, job.budget,
+    return (job.suite, job.env, trainer_name(job), job.arch, job.seed, job.budget,
             stable_hash([job.method_config, training_budget, job.encoder, job.encoder_weights]))
 
 
@@ -89,7 +93,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         env, data = env_and_data(first.env)
         train = data.subset(budget.max_train_examples, seed=0)
         tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
-        trainer = METHODS.get(train_key(first)[2])
+        trainer = METHODS.get(trainer_name(first))
         cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
         model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
                         encoder_weights=first.encoder_weights)
@@ -111,13 +115,14 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
                 raise FloatingPointError(f"non-finite metric(s): {', '.join(bad)}")
             (stage[job.id] / "summary.json").write_text(json.dumps({"job_id": job.id, "metrics": metrics}, indent=1))
             records.append(JobRecord(job.id, job.suite, "FINISHED", job.resolved(), metrics,
-                                     {**tags, **_job_tags(job)}, stage[job.id]))
+                                     {**tags, **job_tags(job)}, stage[job.id]))
         except Exception as e:  # noqa: BLE001
             records.append(_failed(job, e, stage[job.id], tags, t_job))
     return records
 
 
-def _job_tags(job: JobSpec) -> dict[str, str]:
+def job_tags(job: JobSpec) -> dict[str, str]:
+    """The tags that name a job's grid cell beside its task's (what reports group by)."""
     return {"method": job.method, "sampler": json.dumps(dict(job.sampler))}
 
 
@@ -125,4 +130,4 @@ def _failed(job: JobSpec, e: Exception, staging: Path, tags: dict[str, str], t0:
     reason = f"{type(e).__name__}: {e}"
     (staging / "traceback.txt").write_text(traceback.format_exc())
     return JobRecord(job.id, job.suite, "FAILED", job.resolved(), {"job/seconds": time.perf_counter() - t0},
-                     {**tags, **_job_tags(job), "failure_reason": reason[:5000]}, staging)
+                     {**tags, **job_tags(job), "failure_reason": reason[:5000]}, staging)
