@@ -3,4 +3,4 @@
 Each environment module imports its heavy dependencies (MuJoCo) only when an env is made.
 """
 
-from envs import claw, gridworld  # noqa: F401  (registers claw-v0, gridworld-v0)
+from envs import claw, gridworld, kitchen  # noqa: F401  (registers claw-v0, gridworld-v0, kitchen-v0)

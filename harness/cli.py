@@ -1,4 +1,4 @@
-"""The ``harness`` command: list, run, report.
+"""The ``harness`` command: list, run, report, data.
 
 Each subcommand's options are a frozen config dataclass; its field help texts are
 the ``--help``. Bad input exits with status 2 and one line, before any training.
@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import re
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -50,6 +51,22 @@ class ReportArgs:
     tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
 
 
+@dataclass(frozen=True)
+class DataArgs:
+    """Build, verify or import a demonstration dataset and print its summary."""
+
+    what: str = option("", "which dataset: kitchen")
+    demos: int = option(566, "number of scripted demonstrations (the paper's count)")
+    seed: int = option(0, "generator seed")
+    rebuild: bool = option(False, "build again even when a cached set exists")
+    import_: str = option("", "read real demonstrations from this local path instead (D4RL/Minari .hdf5, or a "
+                              "directory with observations_seq.npy, actions_seq.npy, existence_mask.npy)")
+    layout: str = option("", "layout of --import: d4rl, minari or relay (default: detected)")
+    name: str = option("kitchen-imported", "dataset name for --import (kitchen-real-v0 reads kitchen-imported)")
+    workers: int = option(0, "worker processes for generation (default: the number of CPU cores)")
+    json: bool = option(False, "print the summary as one JSON object")
+
+
 class CLIError(Exception):
     """Bad input: printed as one line, exit status 2."""
 
@@ -60,13 +77,13 @@ def _add_options(p: argparse.ArgumentParser, cls: type, positional: Sequence[str
         if f.name in positional:
             p.add_argument(f.name, nargs="?", default=f.default, help=help_)
             continue
-        flag = "--" + f.name.replace("_", "-")
+        flag = "--" + f.name.strip("_").replace("_", "-")
         if f.type in (bool, "bool"):
-            p.add_argument(flag, action="store_true", default=f.default, help=help_)
+            p.add_argument(flag, dest=f.name, action="store_true", default=f.default, help=help_)
         else:
             typ = int if f.type in (int, "int") else str
-            p.add_argument(flag, type=typ, default=f.default, help=help_ + (f" (default: {f.default})"
-                                                                         if f.default not in ("", 0) else ""))
+            p.add_argument(flag, dest=f.name, type=typ, default=f.default,
+                           help=help_ + (f" (default: {f.default})" if f.default not in ("", 0) else ""))
 
 
 def _parse(cls: type, ns: argparse.Namespace) -> Any:
@@ -78,7 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 "train, evaluate and report the methods of 'Imitating Human Behaviour "
                                 "with Diffusion Models' and your own.")
     sub = p.add_subparsers(dest="command", required=True)
-    for name, cls, pos in (("list", ListArgs, ("what",)), ("run", RunArgs, ()), ("report", ReportArgs, ())):
+    for name, cls, pos in (("list", ListArgs, ("what",)), ("run", RunArgs, ()), ("report", ReportArgs, ()),
+                           ("data", DataArgs, ("what",))):
         sp = sub.add_parser(name, help=cls.__doc__.splitlines()[0], description=cls.__doc__)
         _add_options(sp, cls, pos)
     return p
@@ -121,10 +139,51 @@ def cmd_run(args: RunArgs) -> int:
                   seeds=args.seeds or None, encoder_weights=args.encoder_weights)
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
+    _prepare_envs(sorted({job.env for job in jobs}))
     print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} jobs; tracking {tracker.uri}")
     summary = run_grid(jobs, tracker, workers=args.workers or None, rerun=args.rerun)
     print(f"{summary.finished} finished, {summary.failed} failed, {summary.skipped} skipped")
     return min(summary.failed, 100)
+
+
+def _prepare_envs(names: list[str]) -> None:
+    """Let each env build what its jobs share (the kitchen's demonstrations) once, in this process."""
+    from harness.registry import ENVS
+
+    for name in names:
+        env = ENVS.get(name)()
+        if hasattr(env, "prepare"):
+            env.prepare()
+
+
+def cmd_data(args: DataArgs) -> int:
+    import json
+
+    if args.what != "kitchen":
+        raise CLIError(f"unknown dataset {args.what!r}; valid choices: kitchen")
+    if args.demos <= 0:
+        raise CLIError(f"--demos must be positive, not {args.demos}")
+    if args.workers < 0:
+        raise CLIError(f"--workers must be positive, not {args.workers}")
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", args.name):
+        raise CLIError(f"--name {args.name!r}: use letters, digits, '.', '_' and '-' (it names a directory)")
+    from envs.kitchen import dataset as kd
+
+    if args.import_:
+        from envs.kitchen.importers import import_dataset
+
+        data, built = import_dataset(Path(args.import_), name=args.name, layout=args.layout), True
+    else:
+        data, built = kd.scripted_with_bar(args.demos, args.seed, rebuild=args.rebuild,
+                                           workers=args.workers or None, quiet=args.json)
+    card = kd.write_card(data, kd.data_dir() / data.name)
+    summary = kd.summary(data) | {"built_now": built, "path": str(kd.data_dir() / data.name), "card": str(card)}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(("built " if built else "verified cached ") + kd.summary_text(summary))
+        print(f"  stored in {summary['path']}; card {card}")
+    return 0
 
 
 def cmd_report(args: ReportArgs) -> int:
@@ -159,11 +218,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             stream.reconfigure(line_buffering=True)  # progress lines show up promptly in logs too
     parser = build_parser()
     ns = parser.parse_args(argv)
-    handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run), "report": (ReportArgs, cmd_report)}
+    handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run), "report": (ReportArgs, cmd_report),
+                "data": (DataArgs, cmd_data)}
     cls, handler = handlers[ns.command]
     try:
         return handler(_parse(cls, ns))
-    except (CLIError, RegistryError, ProtocolError, TrackingError, ValueError) as e:
+    except (CLIError, RegistryError, ProtocolError, TrackingError, ValueError) as e:  # data errors are ValueErrors
         msg = e.args[0] if isinstance(e, RegistryError) and e.args else str(e)
         print(f"harness: error: {msg}", file=sys.stderr)
         return 2

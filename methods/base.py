@@ -23,6 +23,7 @@ from torch import nn
 from harness.api import Dataset
 from harness.config import replace_checked, to_dict
 from harness.specs import Budget
+from methods.nets import split_history
 
 #: progress(step, total_steps, loss) is called during training
 Progress = Callable[[int, int, float], None]
@@ -61,6 +62,9 @@ class Method(ABC):
         self.net = self.build()
         self.act_mean = torch.zeros(action_dim)
         self.act_std = torch.ones(action_dim)
+        #: per-feature statistics of vector observations (None: images, or not fitted: no scaling)
+        self.obs_mean: torch.Tensor | None = None
+        self.obs_std: torch.Tensor | None = None
         self.extra_state: dict[str, Any] = {}
 
     # --- what a method defines -------------------------------------------------------------
@@ -85,7 +89,8 @@ class Method(ABC):
         acts = np.asarray(dataset.actions, dtype=np.float32)
         self.act_mean = torch.from_numpy(acts.mean(0))
         self.act_std = torch.from_numpy(acts.std(0) + 1e-6)
-        obs_t = torch.from_numpy(np.ascontiguousarray(dataset.obs))
+        self.fit_obs_scaling(np.asarray(dataset.obs))
+        obs_t = self.scale_obs(torch.from_numpy(np.ascontiguousarray(dataset.obs)))
         act_t = (torch.from_numpy(acts) - self.act_mean) / self.act_std
         self.prepare(act_t.numpy())
         gen = torch.Generator().manual_seed(self.seed)
@@ -135,6 +140,22 @@ class Method(ABC):
         variant.__dict__.update(self.__dict__)
         return variant
 
+    def fit_obs_scaling(self, obs: np.ndarray) -> None:
+        """Standardise vector observations per feature (over every step of a history); images keep
+        their pixel scaling. A floor of 1e-3 on the deviation keeps near-constant features (a joint
+        that only carries sensor noise) from being blown up."""
+        _, step_shape = split_history(self.obs_shape)
+        if len(step_shape) != 1:
+            return
+        flat = obs.reshape(-1, step_shape[0]).astype(np.float64)
+        self.obs_mean = torch.from_numpy(flat.mean(0).astype(np.float32))
+        self.obs_std = torch.from_numpy(np.maximum(flat.std(0), 1e-3).astype(np.float32))
+
+    def scale_obs(self, obs: torch.Tensor) -> torch.Tensor:
+        if self.obs_mean is None:
+            return obs
+        return (obs - self.obs_mean) / self.obs_std
+
     def sampler_options(self, options: dict[str, Any] | None) -> Any:
         return replace_checked(self.Sampler(), dict(options or {}), f"sampler options of {self.registry_name}")
 
@@ -144,7 +165,7 @@ class Method(ABC):
         """``n`` actions per observation, shape (batch, n, action_dim), in the env's action units."""
         self.net.eval()
         gen = torch.Generator().manual_seed(self.seed if seed is None else seed)
-        obs_t = torch.as_tensor(np.ascontiguousarray(obs))
+        obs_t = self.scale_obs(torch.as_tensor(np.ascontiguousarray(obs)))
         out = self.sample_normalised(obs_t, n, gen, self.sampler_options(sampler))
         return (out * self.act_std + self.act_mean).numpy()
 
@@ -154,7 +175,7 @@ class Method(ABC):
             "action_dim": self.action_dim, "arch": self.arch, "seed": self.seed,
             "encoder": self.encoder_options["encoder"],
             "state_dict": self.net.state_dict(), "act_mean": self.act_mean, "act_std": self.act_std,
-            "extra_state": self.extra_state,
+            "obs_mean": self.obs_mean, "obs_std": self.obs_std, "extra_state": self.extra_state,
         }, path)
 
     @classmethod
@@ -168,6 +189,7 @@ class Method(ABC):
                 encoder=ckpt.get("encoder", "auto"))
         m.net.load_state_dict(ckpt["state_dict"])
         m.act_mean, m.act_std = ckpt["act_mean"], ckpt["act_std"]
+        m.obs_mean, m.obs_std = ckpt.get("obs_mean"), ckpt.get("obs_std")
         m.extra_state = ckpt["extra_state"]
         m.net.eval()
         return m

@@ -88,7 +88,7 @@ class EnergyModel(Method):
     @torch.no_grad()
     def energy(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Energies of env-unit actions (B, K, D) for observations (B, ...): for landscape figures."""
-        ctx = self.net.encode(torch.as_tensor(np.ascontiguousarray(obs)))
+        ctx = self.net.encode(self.scale_obs(torch.as_tensor(np.ascontiguousarray(obs))))
         a = (torch.as_tensor(actions, dtype=torch.float32) - self.act_mean) / self.act_std
         return self.energies(ctx, a).numpy()
 

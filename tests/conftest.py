@@ -15,3 +15,17 @@ def workdir(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     return tmp_path
+
+
+@pytest.fixture(scope="session", autouse=True)
+def kitchen_data(tmp_path_factory):
+    """A session data directory: 3 scripted kitchen demonstrations (built on first use) and a small
+    imported set for ``kitchen-real-v0``, so no test builds the 566-demonstration default."""
+    root = tmp_path_factory.mktemp("data")
+    os.environ["HARNESS_DATA_DIR"] = str(root)
+    os.environ["HARNESS_KITCHEN_DEMOS"] = "3"
+    from envs.kitchen.importers import import_dataset
+    from tests.kitchen_files import write_relay
+
+    import_dataset(write_relay(root / "relay-src", demos=4, steps=30), name="kitchen-imported", root=root)
+    return root

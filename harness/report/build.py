@@ -94,7 +94,7 @@ def export_runs(runs: list[RunRecord], path: Path) -> Path:
 
 
 def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results: Path = Path("results")) -> Path:
-    from harness.report import claw, gridworld  # noqa: F401  (registers their builders)
+    from harness.report import claw, gridworld, kitchen  # noqa: F401  (registers their builders)
 
     runs = tracker.runs(suite)
     export_runs(runs, results / "runs.csv")

@@ -1,3 +1,3 @@
 """Built-in suites, as data. Importing this package registers them (``harness.registry.SUITES``)."""
 
-from harness.suites import claw, gridworld  # noqa: F401
+from harness.suites import claw, gridworld, kitchen  # noqa: F401

@@ -1,0 +1,388 @@
+"""Kitchen demonstration sets: the scripted default, imported real data, the cache and its checks.
+
+On-disk format (one directory per dataset under ``$HARNESS_DATA_DIR``, default ``results/data``):
+
+``demos.npz`` (uncompressed NumPy arrays; ``T`` = total steps over all demonstrations, ``D`` = demos)
+    ``states``      (T, 30) float64  the paper's state before each step: robot qpos (9) + object qpos (21)
+    ``actions``     (T, 9)  float64  the action sent at that step (joint velocities in [-1, 1])
+    ``lengths``     (D,)    int64    steps of each demonstration (they follow each other in ``states``)
+    ``sequences``   (D, 4)  int8     completed tasks in order, as indices into ``TASKS`` (-1: none)
+    ``steps``       (D, 4)  int32    the step at which each of those tasks completed (-1: none)
+    ``reset_seeds`` (D,)    int64    the env reset seed of each demonstration (-1 for imported data)
+``manifest.json``
+    name, source (``scripted`` or the imported path and layout), generator version, seed, count,
+    attempts, the SHA-256 of ``demos.npz`` and the dataset fingerprint derived from it.
+
+A dataset is used only after ``demos.npz`` hashes to the manifest's value: a truncated or edited
+file is an error that names it, never silently used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import shutil
+import tempfile
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from envs.kitchen.tasks import EPISODE_STEPS, TASKS
+
+DEFAULT_DEMOS = 566  # the paper's human demonstration count
+DEFAULT_SEED = 0
+N_SEQ = 4
+ARRAYS = ("states", "actions", "lengths", "sequences", "steps", "reset_seeds")
+
+
+class DatasetError(ValueError):
+    """A dataset that is missing, damaged or in a layout we cannot read (the CLI prints it as one line)."""
+
+
+def data_dir() -> Path:
+    return Path(os.environ.get("HARNESS_DATA_DIR", "results/data"))
+
+
+@dataclass(frozen=True)
+class KitchenData:
+    """A loaded kitchen dataset (see the module docstring for the arrays)."""
+
+    name: str
+    states: np.ndarray
+    actions: np.ndarray
+    lengths: np.ndarray
+    sequences: np.ndarray
+    steps: np.ndarray
+    reset_seeds: np.ndarray
+    manifest: dict[str, Any]
+
+    @property
+    def fingerprint(self) -> str:
+        return self.manifest["fingerprint"]
+
+    @property
+    def starts(self) -> np.ndarray:
+        return np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(np.int64)
+
+    def episode(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        s = int(self.starts[i])
+        return self.states[s:s + self.lengths[i]], self.actions[s:s + self.lengths[i]]
+
+    def task_sequences(self) -> list[tuple[str, ...]]:
+        return [tuple(TASKS[j] for j in row if j >= 0) for row in self.sequences]
+
+
+# ---------------------------------------------------------------------------- storage
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write(directory: Path, arrays: dict[str, np.ndarray], manifest: dict[str, Any]) -> KitchenData:
+    """Write a dataset atomically: a temporary directory beside it, renamed into place when complete."""
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", dir=directory.parent))
+    try:
+        np.savez(tmp / "demos.npz", **{k: arrays[k] for k in ARRAYS})
+        digest = _sha256(tmp / "demos.npz")
+        manifest = {**manifest, "name": directory.name, "sha256": digest,
+                    "fingerprint": hashlib.sha256(f"{manifest.get('generator', '')}:{digest}".encode()).hexdigest()[:12],
+                    "demos": len(arrays["lengths"]), "steps_total": int(arrays["lengths"].sum())}
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
+        tmp.chmod(0o755)
+        if directory.exists():
+            shutil.rmtree(directory)
+        tmp.rename(directory)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return load(directory)
+
+
+def load(directory: Path) -> KitchenData:
+    """Load and verify a dataset directory; DatasetError names the file that is wrong."""
+    manifest_path, npz_path = directory / "manifest.json", directory / "demos.npz"
+    if not manifest_path.is_file():
+        raise DatasetError(f"{manifest_path}: missing (build it with `harness data kitchen`)")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise DatasetError(f"{manifest_path}: unreadable ({e})") from None
+    if not npz_path.is_file():
+        raise DatasetError(f"{npz_path}: missing")
+    digest = _sha256(npz_path)
+    if digest != manifest.get("sha256"):
+        raise DatasetError(f"{npz_path}: content does not match its manifest (sha256 {digest[:12]}, expected "
+                           f"{str(manifest.get('sha256'))[:12]}): the file is truncated or edited; rebuild it "
+                           f"with `harness data kitchen --rebuild`")
+    try:
+        with np.load(npz_path) as z:
+            arrays = {k: z[k] for k in ARRAYS}
+    except (OSError, ValueError, KeyError) as e:
+        raise DatasetError(f"{npz_path}: unreadable ({e})") from None
+    if int(arrays["lengths"].sum()) != len(arrays["states"]) or len(arrays["states"]) != len(arrays["actions"]):
+        raise DatasetError(f"{npz_path}: lengths do not add up to the number of states/actions")
+    return KitchenData(name=manifest["name"], manifest=manifest, **arrays)
+
+
+# ---------------------------------------------------------------------------- scripted generation
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker() -> None:
+    from envs.kitchen.demonstrator import Demonstrator
+    from envs.kitchen.sim import KitchenSim
+
+    sim = KitchenSim()
+    _WORKER["demo"] = Demonstrator(sim, np.random.default_rng(0))
+
+
+def attempt(seed: int, index: int) -> dict[str, Any]:
+    """Demonstration attempt ``index`` of dataset seed ``seed`` (deterministic; run in a worker)."""
+    from envs.kitchen.demonstrator import sample_sequence
+
+    if "demo" not in _WORKER:
+        _init_worker()
+    demo = _WORKER["demo"]
+    rng = np.random.default_rng([seed, index])
+    sequence = sample_sequence(rng)
+    demo.rng = rng
+    reset_seed = int(np.random.default_rng([seed, index, 1]).integers(2**31))
+    ok = demo.run(sequence, seed=reset_seed)
+    out: dict[str, Any] = {"index": index, "ok": ok, "sequence": sequence, "reset_seed": reset_seed,
+                           "completions": list(demo.sim.completions)}
+    if ok:
+        out["states"] = np.asarray(demo.rec.states, dtype=np.float64)
+        out["actions"] = np.asarray(demo.rec.actions, dtype=np.float64)
+    return out
+
+
+def _attempt_star(args: tuple[int, int]) -> dict[str, Any]:
+    return attempt(*args)
+
+
+def generate(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, workers: int | None = None,
+             progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Scripted demonstrations: attempts in index order until ``n_demos`` succeed.
+
+    The result depends only on (n_demos, seed): the first ``n_demos`` successful attempt indices
+    are kept, whatever the number of workers.
+    """
+    from envs.kitchen.demonstrator import GENERATOR_VERSION
+
+    workers = workers or os.cpu_count() or 1
+    results: dict[int, dict[str, Any]] = {}
+    next_index, t0 = 0, time.perf_counter()
+
+    def kept() -> list[dict[str, Any]]:
+        ok, out = 0, []
+        for i in range(next_index):
+            if i not in results:
+                break
+            if results[i]["ok"]:
+                out.append(results[i])
+                ok += 1
+                if ok == n_demos:
+                    break
+        return out
+
+    def run_batch(pool: Any, indices: list[int]) -> None:
+        it = pool.imap(_attempt_star, [(seed, i) for i in indices], chunksize=1) if pool else (
+            attempt(seed, i) for i in indices)
+        for r in it:
+            results[r["index"]] = r
+            if progress:
+                progress(sum(x["ok"] for x in results.values()), len(results))
+
+    ctx = mp.get_context("spawn")
+    pool = ctx.Pool(workers, initializer=_init_worker) if workers > 1 else None
+    try:
+        while len(kept()) < n_demos:
+            have = len(kept())
+            batch = max(workers, int((n_demos - have) * 1.1) + workers)
+            run_batch(pool, list(range(next_index, next_index + batch)))
+            next_index += batch
+    finally:
+        if pool:
+            pool.terminate()
+    demos = kept()
+    last = max(d["index"] for d in demos)
+    attempts = last + 1
+    failed = [results[i] for i in range(attempts) if not results[i]["ok"]]
+    arrays = {
+        "states": np.concatenate([d["states"] for d in demos]),
+        "actions": np.concatenate([d["actions"] for d in demos]),
+        "lengths": np.array([len(d["actions"]) for d in demos], dtype=np.int64),
+        "sequences": np.array([[TASKS.index(t) for t, _ in d["completions"][:N_SEQ]] for d in demos], dtype=np.int8),
+        "steps": np.array([[s for _, s in d["completions"][:N_SEQ]] for d in demos], dtype=np.int32),
+        "reset_seeds": np.array([d["reset_seed"] for d in demos], dtype=np.int64),
+    }
+    manifest = {"source": "scripted", "generator": GENERATOR_VERSION, "seed": seed, "count": n_demos,
+                "attempts": attempts, "failed_attempts": len(failed),
+                "failed_at": dict(Counter(_failure_point(f) for f in failed)),
+                "seconds": round(time.perf_counter() - t0, 1), "workers": workers}
+    return arrays, manifest
+
+
+def _failure_point(r: dict[str, Any]) -> str:
+    done = [t for t, _ in r["completions"]]
+    seq = list(r["sequence"])
+    if done != seq[:len(done)]:
+        return "wrong task completed"
+    return f"task {len(done) + 1} ({seq[len(done)]})" if len(done) < len(seq) else "time"
+
+
+def scripted_name(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED) -> str:
+    return "kitchen-scripted" if (n_demos, seed) == (DEFAULT_DEMOS, DEFAULT_SEED) else \
+        f"kitchen-scripted-n{n_demos}-s{seed}"
+
+
+def scripted(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, rebuild: bool = False,
+             workers: int | None = None, progress: Callable[[int, int], None] | None = None,
+             root: Path | None = None) -> tuple[KitchenData, bool]:
+    """The cached scripted dataset (built when missing or on ``rebuild``); also whether it was built now.
+
+    A cached set whose manifest does not match (n_demos, seed, generator version) is an error:
+    it is never silently replaced or used.
+    """
+    from envs.kitchen.demonstrator import GENERATOR_VERSION
+
+    directory = (root or data_dir()) / scripted_name(n_demos, seed)
+    if directory.exists() and not rebuild:
+        data = load(directory)
+        m = data.manifest
+        want = {"generator": GENERATOR_VERSION, "seed": seed, "count": n_demos}
+        have = {k: m.get(k) for k in want}
+        if have != want:
+            raise DatasetError(f"{directory / 'manifest.json'}: built with {have}, this harness makes {want}; "
+                               f"rebuild it with `harness data kitchen --rebuild`")
+        return data, False
+    arrays, manifest = generate(n_demos, seed, workers=workers, progress=progress)
+    return write(directory, arrays, manifest), True
+
+
+def scripted_with_bar(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, rebuild: bool = False,
+                      workers: int | None = None, quiet: bool = False) -> tuple[KitchenData, bool]:
+    """:func:`scripted` with a progress bar (successful demonstrations; attempts beside it) while it builds."""
+    from tqdm import tqdm
+
+    bar: Any = None
+
+    def progress(done: int, attempts: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=n_demos, desc="kitchen demonstrations", unit="demo", disable=quiet, mininterval=1.0)
+        bar.n = min(done, n_demos)
+        bar.set_postfix(attempts=attempts, refresh=False)
+        bar.refresh()
+
+    try:
+        return scripted(n_demos, seed, rebuild=rebuild, workers=workers, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+# ---------------------------------------------------------------------------- summaries
+
+
+def summary(data: KitchenData) -> dict[str, Any]:
+    """What a dataset holds: counts, sequences, first-task shares, steps per task, episode lengths."""
+    seqs = data.task_sequences()
+    counts = Counter(seqs)
+    first = Counter(s[0] if s else "none" for s in seqs)
+    per_task: dict[str, list[int]] = {t: [] for t in TASKS}
+    nth: list[list[int]] = [[] for _ in range(N_SEQ)]
+    for row_t, row_s in zip(data.sequences, data.steps, strict=True):
+        prev = 0
+        for k, (t, s) in enumerate(zip(row_t, row_s, strict=True)):
+            if t < 0:
+                break
+            per_task[TASKS[t]].append(int(s) - prev)
+            nth[k].append(int(s))
+            prev = int(s)
+    m = data.manifest
+    lengths = data.lengths
+    return {
+        "name": data.name, "fingerprint": data.fingerprint, "source": m.get("source"),
+        "demos": len(lengths), "attempts": m.get("attempts"), "failed_attempts": m.get("failed_attempts"),
+        "attempt_success": round(len(lengths) / m["attempts"], 4) if m.get("attempts") else None,
+        "distinct_sequences": len(counts),
+        "top_sequences": [{"sequence": list(s), "demos": c} for s, c in counts.most_common(10)],
+        "first_task_shares": {t: round(c / len(seqs), 4) for t, c in first.most_common()},
+        "steps_per_task": {t: {"mean": round(float(np.mean(v)), 1), "sd": round(float(np.std(v)), 1), "n": len(v)}
+                           for t, v in per_task.items() if v},
+        "steps_to_complete": {f"{k + 1} tasks": round(float(np.mean(v)), 1) for k, v in enumerate(nth) if v},
+        "episode_length": {"mean": round(float(lengths.mean()), 1), "min": int(lengths.min()),
+                           "max": int(lengths.max()), "limit": EPISODE_STEPS},
+        "steps_total": int(lengths.sum()), "generation_seconds": m.get("seconds"),
+    }
+
+
+def summary_text(s: dict[str, Any]) -> str:
+    lines = [f"dataset {s['name']} (fingerprint {s['fingerprint']}, {s['source']})",
+             f"  demonstrations: {s['demos']}" + (f" from {s['attempts']} attempts ({s['failed_attempts']} failed, "
+                                                  f"{100 * s['attempt_success']:.1f}% succeeded)"
+                                                  if s.get("attempts") else ""),
+             f"  distinct task sequences: {s['distinct_sequences']}",
+             "  first task: " + ", ".join(f"{t} {100 * v:.1f}%" for t, v in s["first_task_shares"].items()),
+             "  steps per task (mean +- sd): " + ", ".join(f"{t} {v['mean']:.0f}+-{v['sd']:.0f}"
+                                                           for t, v in s["steps_per_task"].items()),
+             "  steps to complete: " + ", ".join(f"{k} {v:.0f}" for k, v in s["steps_to_complete"].items()),
+             (f"  episode length: mean {s['episode_length']['mean']:.0f}, min {s['episode_length']['min']}, "
+              f"max {s['episode_length']['max']} (limit {s['episode_length']['limit']})")]
+    return "\n".join(lines)
+
+
+def write_card(data: KitchenData, out_dir: Path) -> Path:
+    """A dataset card (Markdown + PNG/PDF figure: sequences, first-task shares, time to complete)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    s = summary(data)
+    seqs = Counter(data.task_sequences()).most_common()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    ax = axes[0]
+    ax.bar(range(len(seqs)), [c for _, c in seqs], color="#4c72b0")
+    ax.set(title=f"{len(seqs)} distinct task sequences", xlabel="sequence (by frequency)", ylabel="demonstrations")
+    ax = axes[1]
+    names = list(s["first_task_shares"])
+    ax.bar(names, [s["first_task_shares"][n] for n in names], color="#55a868")
+    ax.set(title="first task", ylabel="share of demonstrations")
+    ax.tick_params(axis="x", rotation=20)
+    ax = axes[2]
+    for k in range(N_SEQ):
+        v = data.steps[:, k][data.steps[:, k] >= 0]
+        if len(v):
+            ax.hist(v, bins=30, range=(0, EPISODE_STEPS), alpha=0.55, label=f"{k + 1} task{'s' if k else ''}")
+    ax.set(title="steps to complete n tasks", xlabel="step", ylabel="demonstrations")
+    ax.legend()
+    fig.suptitle(f"{data.name} ({data.fingerprint})")
+    fig.tight_layout()
+    stem = out_dir / f"{data.name}_card"
+    fig.savefig(stem.with_suffix(".png"), dpi=110)
+    fig.savefig(stem.with_suffix(".pdf"))
+    plt.close(fig)
+    rows = "\n".join(f"| {' > '.join(q)} | {c} |" for q, c in seqs[:20])
+    md = (f"# Dataset card: {data.name}\n\n```\n{summary_text(s)}\n```\n\n![card]({stem.name}.png)\n\n"
+          f"| sequence (top 20) | demonstrations |\n|---|---|\n{rows}\n\n"
+          f"Manifest: `{json.dumps({k: v for k, v in data.manifest.items() if k != 'failed_at'})}`\n")
+    path = stem.with_suffix(".md")
+    path.write_text(md)
+    return path

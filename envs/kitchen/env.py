@@ -1,0 +1,132 @@
+"""The Franka kitchen env ``kitchen-v0``: FrankaKitchen-v1 with all 7 tasks, 280-step episodes.
+
+Observations are the paper's 30-d state with a history of ``history`` steps (default 2: shape
+(2, 30)); actions are the env's 9-d joint velocities in [-1, 1]. Training pairs are the
+demonstrations' (history window, action) at every step; the first window of a demonstration
+repeats its initial state, as rollouts do.
+
+Evaluation rolls out ``n_eval`` episodes (rollout ``i`` resets with seed 1_000_000 + i) with
+one policy call per step for the whole batch, and records, per rollout, the ordered tasks it
+completed and the step of each. Artifacts: ``rollouts.json`` (completions per rollout) and
+``rollouts.npz`` (states, actions), which the kitchen metrics read.
+
+Demonstrations: ``kitchen-v0`` uses the scripted set ``kitchen-scripted`` (built and cached by
+``harness data kitchen``; ``HARNESS_KITCHEN_DEMOS`` sets another count, for quick checks);
+``kitchen-real-v0`` uses the set imported by ``harness data kitchen --import PATH``.
+MuJoCo is imported only when a simulator is made.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from envs.kitchen import dataset as kd
+from envs.kitchen.tasks import ACTION_DIM, EPISODE_STEPS, STATE_DIM, TASKS
+from harness.api import Dataset, Env, Policy
+from harness.registry import ENVS
+
+#: how rollouts step their batch: 0 = in-process, N > 1 = N worker processes (default: see rollout_workers)
+ROLLOUT_WORKERS_ENV = "HARNESS_KITCHEN_ROLLOUT_WORKERS"
+
+
+def rollout_workers() -> int:
+    """Worker processes for a job's rollouts: ``$HARNESS_KITCHEN_ROLLOUT_WORKERS``, else the cores the job owns.
+
+    A job owns ``cores / grid workers`` torch threads. With one core (a grid running a job per
+    core) the slots step in-process; a job alone on the machine steps them in that many
+    processes, which measured faster on 2 cores (README, Benchmarks).
+    """
+    import torch
+
+    value = os.environ.get(ROLLOUT_WORKERS_ENV, "")
+    if value:
+        return int(value)
+    threads = torch.get_num_threads()
+    return threads if threads > 1 else 0
+
+
+def history_windows(states: np.ndarray, lengths: np.ndarray, history: int) -> np.ndarray:
+    """(T, history, d) windows ending at each step; before an episode's start its first state repeats."""
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    first = np.repeat(starts, lengths)  # each step's episode start
+    idx = np.arange(len(states))[:, None] - np.arange(history - 1, -1, -1)[None, :]
+    return states[np.maximum(idx, first[:, None])]
+
+
+@ENVS.register("kitchen-v0")
+class KitchenEnv(Env):
+    """Franka kitchen (MuJoCo): 7 tasks, 30-d state with history 2, 9-d joint-velocity actions, 280 steps."""
+
+    history = 2
+    obs_shape = (history, STATE_DIM)
+    action_dim = ACTION_DIM
+    action_low = -np.ones(ACTION_DIM)
+    action_high = np.ones(ACTION_DIM)
+
+    def __init__(self) -> None:
+        self._data: kd.KitchenData | None = None
+
+    # --- data ---
+    def load_data(self, progress: Any = None) -> kd.KitchenData:
+        if self._data is None:
+            n = int(os.environ.get("HARNESS_KITCHEN_DEMOS", kd.DEFAULT_DEMOS))
+            self._data, _ = kd.scripted(n_demos=n, progress=progress)
+        return self._data
+
+    def prepare(self) -> None:
+        """Build the demonstrations once, in the parent process, before any job runs."""
+        if self._data is None:
+            n = int(os.environ.get("HARNESS_KITCHEN_DEMOS", kd.DEFAULT_DEMOS))
+            self._data, _ = kd.scripted_with_bar(n)
+
+    def demonstrations(self) -> Dataset:
+        data = self.load_data()
+        obs = history_windows(data.states, data.lengths, self.history).astype(np.float32)
+        return Dataset(data.name, obs, data.actions.astype(np.float32), data.fingerprint)
+
+    # --- evaluation ---
+    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
+        from envs.kitchen.rollout import ROLLOUT_SEED_BASE, rollout
+
+        def act(obs: np.ndarray, step: int) -> np.ndarray:
+            return policy.sample(obs, n=1, seed=seed * 1_000_003 + step)[:, 0]
+
+        r = rollout(act, n_eval, history=self.history, steps=EPISODE_STEPS, workers=rollout_workers())
+        artifact_dir.mkdir(parents=True, exist_ok=True)
+        np.savez(artifact_dir / "rollouts.npz", states=r.states.astype(np.float32),
+                 actions=r.actions.astype(np.float32), seeds=ROLLOUT_SEED_BASE + np.arange(n_eval))
+        (artifact_dir / "rollouts.json").write_text(json.dumps({
+            "tasks": list(TASKS), "episode_steps": EPISODE_STEPS, "seconds": r.seconds,
+            "rollouts": [{"seed": int(ROLLOUT_SEED_BASE + i), "completed": [[t, s] for t, s in c]}
+                         for i, c in enumerate(r.completions)]}, indent=0))
+        return rollout_metrics(r.completions) | {f"eval/{k}_seconds": v for k, v in r.seconds.items()}
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "episode_steps": EPISODE_STEPS, "tasks": list(TASKS)}
+
+
+def rollout_metrics(completions: list[list[tuple[str, int]]]) -> dict[str, float]:
+    """Tasks completed per rollout (mean, share >= k for k = 1..5) and the first-task shares."""
+    n = np.array([len(c) for c in completions])
+    out = {"tasks_mean": float(n.mean())}
+    out.update({f"tasks_ge_{k}": float((n >= k).mean()) for k in range(1, 6)})
+    firsts = [c[0][0] if c else "none" for c in completions]
+    out.update({f"first/{t}": float(np.mean([f == t for f in firsts])) for t in (*TASKS, "none")})
+    return out
+
+
+@ENVS.register("kitchen-real-v0")
+class KitchenRealEnv(KitchenEnv):
+    """Franka kitchen trained on real demonstrations imported with `harness data kitchen --import PATH`."""
+
+    dataset_name = "kitchen-imported"
+
+    def load_data(self, progress: Any = None) -> kd.KitchenData:
+        if self._data is None:
+            self._data = kd.load(kd.data_dir() / self.dataset_name)
+        return self._data

@@ -1,0 +1,6 @@
+"""The kitchen's tasks and sizes (no MuJoCo import)."""
+
+TASKS = ("microwave", "kettle", "bottom burner", "top burner", "light switch", "slide cabinet", "hinge cabinet")
+EPISODE_STEPS = 280
+STATE_DIM = 30
+ACTION_DIM = 9

@@ -1,0 +1,161 @@
+"""The MuJoCo kitchen: simulator slots, demonstrator replay, rollouts, the data command, the smoke suite."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def harness(*args, cwd, **env):
+    base = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(cwd), "MPLBACKEND": "Agg",
+            "HARNESS_DATA_DIR": str(cwd / "data")}
+    return subprocess.run([sys.executable, "-m", "harness.cli", *args], cwd=cwd, env={**base, **env},
+                          capture_output=True, text=True, timeout=900, check=False)
+
+
+def test_mujoco_is_imported_only_when_a_simulator_is_made():
+    code = ("import sys, envs, methods, harness.cli\n"
+            "from harness.registry import ENVS\n"
+            "env = ENVS.get('kitchen-v0')()\n"
+            "assert env.obs_shape == (2, 30) and env.action_dim == 9\n"
+            "assert 'mujoco' not in sys.modules and 'gymnasium_robotics' not in sys.modules\n"
+            "from envs.kitchen.sim import KitchenSim\n"
+            "KitchenSim()\n"
+            "assert 'mujoco' in sys.modules\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=False,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_slots_behave_exactly_like_separate_envs():
+    from envs.kitchen.sim import KitchenSim
+
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (3, 25, 9))
+    separate = []
+    for i in range(3):
+        sim = KitchenSim()
+        states = [sim.reset(50 + i)] + [sim.step(a) for a in actions[i]]
+        separate.append(np.array(states))
+    batch = KitchenSim(slots=3)
+    together = [[batch.reset(50 + i, slot=i)] for i in range(3)]
+    for k in range(25):
+        for i in range(3):
+            together[i].append(batch.step(actions[i, k], slot=i))
+    for i in range(3):
+        np.testing.assert_array_equal(np.array(together[i]), separate[i])
+
+
+def test_demonstrations_replay_to_the_same_task_sequence():
+    from envs.kitchen.dataset import attempt
+    from envs.kitchen.sim import KitchenSim
+
+    sim = KitchenSim()
+    done = [r for r in (attempt(7, i) for i in range(3)) if r["ok"]]
+    assert len(done) >= 2
+    for r in done:
+        assert len(r["completions"]) == 4 and tuple(t for t, _ in r["completions"]) == r["sequence"]
+        states = [sim.reset(r["reset_seed"])]
+        for a in r["actions"]:
+            states.append(sim.step(a))
+        assert sim.completions == r["completions"]
+        np.testing.assert_array_equal(np.array(states[:-1]), r["states"])
+        assert np.abs(r["actions"]).max() <= 1.0
+
+
+def test_attempts_are_deterministic_and_differ_between_indices():
+    from envs.kitchen.dataset import attempt
+
+    a, b, c = attempt(3, 0), attempt(3, 0), attempt(3, 1)
+    np.testing.assert_array_equal(a["actions"], b["actions"])
+    assert a["sequence"] == b["sequence"] and a["reset_seed"] != c["reset_seed"]
+
+
+def test_rollouts_meet_fixed_initial_conditions_and_record_completions():
+    from envs.kitchen.rollout import ROLLOUT_SEED_BASE, rollout
+    from envs.kitchen.sim import KitchenSim
+
+    zero = lambda obs, k: np.zeros((len(obs), 9))
+    r1, r2 = rollout(zero, 3, steps=20), rollout(zero, 3, steps=20)
+    np.testing.assert_array_equal(r1.states, r2.states)
+    assert r1.states.shape == (3, 21, 30) and r1.actions.shape == (3, 20, 9)
+    np.testing.assert_array_equal(r1.states[1, 0], KitchenSim().reset(ROLLOUT_SEED_BASE + 1))
+    assert r1.completions == [[], [], []]
+    procs = rollout(zero, 3, steps=20, workers=2)
+    np.testing.assert_array_equal(procs.states, r1.states)
+
+
+def test_data_command_builds_verifies_and_refuses_a_damaged_file(tmp_path):
+    first = harness("data", "kitchen", "--demos", "2", "--json", "--workers", "2", cwd=tmp_path)
+    assert first.returncode == 0, first.stderr[-3000:]
+    s = json.loads(first.stdout)
+    assert s["demos"] == 2 and s["built_now"] and s["attempts"] >= 2 and s["distinct_sequences"] >= 1
+    assert set(s) >= {"first_task_shares", "steps_per_task", "episode_length", "fingerprint"}
+    assert Path(s["card"]).is_file()
+    again = harness("data", "kitchen", "--demos", "2", cwd=tmp_path)
+    assert again.returncode == 0 and again.stdout.startswith("verified cached dataset"), again.stdout
+    npz = tmp_path / "data" / "kitchen-scripted-n2-s0" / "demos.npz"
+    npz.write_bytes(npz.read_bytes()[:1000])
+    bad = harness("data", "kitchen", "--demos", "2", cwd=tmp_path)
+    assert bad.returncode == 2 and str(npz) in bad.stderr and "truncated or edited" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_data_command_imports_real_layouts(tmp_path):
+    from tests.kitchen_files import write_d4rl
+
+    src = write_d4rl(tmp_path / "kitchen-complete.hdf5")
+    r = harness("data", "kitchen", "--import", str(src), "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads(r.stdout)
+    assert s["name"] == "kitchen-imported" and s["demos"] == 2 and s["source"].startswith("imported d4rl")
+    missing = harness("data", "kitchen", "--import", str(tmp_path / "nope.hdf5"), cwd=tmp_path)
+    assert missing.returncode == 2 and "nope.hdf5" in missing.stderr
+
+
+@pytest.mark.parametrize("suite", ["kitchen"])
+def test_kitchen_smoke_suite_runs_logs_and_reports(tmp_path, suite):
+    run = harness("run", "--suite", suite, "--budget", "smoke", "--workers", "2", cwd=tmp_path,
+                  HARNESS_KITCHEN_DEMOS="3")
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "2 finished, 0 failed" in run.stdout
+    from harness.tracking import Tracker
+
+    runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs(suite)
+    assert {r.tags["method"] for r in runs} == {"mse", "diffusion_bc"}
+    for r in runs:
+        assert r.tags["dataset"] == "kitchen-scripted-n3-s0" and r.tags["dataset_fingerprint"]
+        assert 0 <= r.metrics["tasks_mean"] <= 7 and r.metrics["eval/env_seconds"] > 0
+        art = tmp_path / "results" / "artifacts" / suite
+        rollouts = list(art.rglob("rollouts.json"))
+        assert rollouts
+    log = json.loads(rollouts[0].read_text())
+    assert len(log["rollouts"]) == 4 and log["rollouts"][0]["seed"] == 1_000_000
+    with np.load(next(art.rglob("rollouts.npz"))) as z:
+        assert z["states"].shape == (4, 281, 30) and z["actions"].shape == (4, 280, 9)
+    rep = harness("report", cwd=tmp_path)
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    table = (tmp_path / "reports" / suite / "smoke" / "kitchen_tasks.md").read_text()
+    assert "diffusion_bc" in table and "Tasks>=4" in table
+    assert "Kitchen dataset card" in (tmp_path / "reports" / "index.md").read_text()
+
+
+def test_task_orders_follow_the_human_first_task_shares():
+    from collections import Counter
+
+    from envs.kitchen.demonstrator import FIRST_TASK, sample_sequence
+
+    rng = np.random.default_rng(0)
+    seqs = [sample_sequence(rng) for _ in range(4000)]
+    first = Counter(s[0] for s in seqs)
+    for task, share in FIRST_TASK.items():
+        assert abs(first[task] / len(seqs) - share) < 0.025, task
+    assert all(len(set(s)) == 4 for s in seqs)
+    assert all("hinge cabinet" not in s[:3] for s in seqs)  # the open hinge door blocks the upper cabinets
+    assert len(set(seqs)) >= 20
