@@ -22,9 +22,9 @@ KITCHEN = SUITES.add("kitchen", Suite(
     budgets=(
         Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=8, max_train_examples=2048,
                n_eval=4, n_seeds=1),
-        # 2 cores, one thread per model: diffusion_bc 45000 steps (about 12 minutes; 8000 and 20000
-        # steps completed a task in 11% and 38% of rollouts), mse 20000 (4 minutes); 100 rollouts
-        # take 1-1.5 minutes per model. The whole grid: about half an hour with 2 workers.
+        # 2 cores, one thread per model: diffusion_bc 45000 steps (12-17 minutes; one seed at 20000
+        # steps completed a task in 38% of 50 rollouts, at 45000 in 64%), mse 20000 (4-8 minutes);
+        # 100 rollouts take 1-2 minutes per model. The whole grid: about 40 minutes with 2 workers.
         Budget(name="quick", epochs=100, batch_size=256, lr=1e-3, max_steps=45000, n_eval=100, n_seeds=3),
         # The paper's appendix: 100 epochs, batch 32, Adam, decaying lr from 1e-4.
         Budget(name="paper", epochs=100, batch_size=32, lr=1e-4, n_eval=100, n_seeds=3),
