@@ -82,7 +82,7 @@ def _add_options(p: argparse.ArgumentParser, cls: type, positional: Sequence[str
             p.add_argument(flag, dest=f.name, action="store_true", default=f.default, help=help_)
         else:
             typ = int if f.type in (int, "int") else str
-            p.add_argument(flag, dest=f.name, type=typ, default=f.default,
+            p.add_argument(flag, dest=f.name, type=typ, default=f.default, metavar=f.name.strip("_").upper(),
                            help=help_ + (f" (default: {f.default})" if f.default not in ("", 0) else ""))
 
 
