@@ -72,17 +72,16 @@ class KitchenEnv(Env):
         self._data: kd.KitchenData | None = None
 
     # --- data ---
-    def load_data(self, progress: Any = None) -> kd.KitchenData:
+    def load_data(self, show_progress: bool = False) -> kd.KitchenData:
+        """The demonstrations, built and cached on first use (with a progress bar if asked)."""
         if self._data is None:
             n = int(os.environ.get("HARNESS_KITCHEN_DEMOS", kd.DEFAULT_DEMOS))
-            self._data, _ = kd.scripted(n_demos=n, progress=progress)
+            self._data, _ = kd.scripted_with_bar(n, quiet=not show_progress)
         return self._data
 
     def prepare(self) -> None:
         """Build the demonstrations once, in the parent process, before any job runs."""
-        if self._data is None:
-            n = int(os.environ.get("HARNESS_KITCHEN_DEMOS", kd.DEFAULT_DEMOS))
-            self._data, _ = kd.scripted_with_bar(n)
+        self.load_data(show_progress=True)
 
     def demonstrations(self) -> Dataset:
         data = self.load_data()
@@ -91,7 +90,7 @@ class KitchenEnv(Env):
 
     # --- evaluation ---
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
-        from envs.kitchen.rollout import ROLLOUT_SEED_BASE, rollout
+        from envs.kitchen.rollout import rollout
 
         def act(obs: np.ndarray, step: int) -> np.ndarray:
             return policy.sample(obs, n=1, seed=seed * 1_000_003 + step)[:, 0]
@@ -99,11 +98,11 @@ class KitchenEnv(Env):
         r = rollout(act, n_eval, history=self.history, steps=EPISODE_STEPS, workers=rollout_workers())
         artifact_dir.mkdir(parents=True, exist_ok=True)
         np.savez(artifact_dir / "rollouts.npz", states=r.states.astype(np.float32),
-                 actions=r.actions.astype(np.float32), seeds=ROLLOUT_SEED_BASE + np.arange(n_eval))
+                 actions=r.actions.astype(np.float32), seeds=r.seeds)
         (artifact_dir / "rollouts.json").write_text(json.dumps({
             "tasks": list(TASKS), "episode_steps": EPISODE_STEPS, "seconds": r.seconds,
-            "rollouts": [{"seed": int(ROLLOUT_SEED_BASE + i), "completed": [[t, s] for t, s in c]}
-                         for i, c in enumerate(r.completions)]}, indent=0))
+            "rollouts": [{"seed": int(seed), "completed": [[t, s] for t, s in c]}
+                         for seed, c in zip(r.seeds, r.completions, strict=True)]}, indent=0))
         return rollout_metrics(r.completions) | {f"eval/{k}_seconds": v for k, v in r.seconds.items()}
 
     def describe(self) -> dict[str, Any]:
@@ -126,7 +125,7 @@ class KitchenRealEnv(KitchenEnv):
 
     dataset_name = "kitchen-imported"
 
-    def load_data(self, progress: Any = None) -> kd.KitchenData:
+    def load_data(self, show_progress: bool = False) -> kd.KitchenData:
         if self._data is None:
             self._data = kd.load(kd.data_dir() / self.dataset_name)
         return self._data

@@ -98,8 +98,9 @@ def make_batch(n: int, workers: int = 0) -> InProcessBatch | ProcessBatch:
 
 @dataclass
 class Rollouts:
-    """What ``n`` episodes did: states (n, steps + 1, 30), actions (n, steps, 9), completions per episode."""
+    """What ``n`` episodes did: reset seeds, states (n, steps + 1, 30), actions (n, steps, 9), completions."""
 
+    seeds: np.ndarray
     states: np.ndarray
     actions: np.ndarray
     completions: list[list[tuple[str, int]]]
@@ -148,4 +149,4 @@ def rollout(act: Callable[[np.ndarray, int], np.ndarray], n: int, history: int =
     finally:
         batch.close()
     total = time.perf_counter() - t0
-    return Rollouts(states, actions, completions, {"policy": t_policy, "env": t_env, "total": total})
+    return Rollouts(seeds, states, actions, completions, {"policy": t_policy, "env": t_env, "total": total})

@@ -140,3 +140,12 @@ def test_obs59_helper_is_consistent_with_the_state_columns():
 
     s = episode_states(5, np.random.default_rng(1))
     np.testing.assert_array_equal(state_of(obs59(s)), s)
+
+
+def test_real_env_prepares_the_imported_set_not_a_scripted_one():
+    from harness.registry import ENVS
+
+    env = ENVS.get("kitchen-real-v0")()
+    env.prepare()
+    assert env.load_data().name == "kitchen-imported"
+    assert env.demonstrations().obs.shape[1:] == (2, 30)
