@@ -12,8 +12,12 @@ def pytest_terminal_summary(terminalreporter, config):
     rollouts = [b for b in session.benchmarks if b.name.startswith("test_kitchen_rollouts")]
     if rollouts:
         _rollout_summary(terminalreporter, rollouts)
+    metrics = [b for b in session.benchmarks if b.fullname.startswith("benchmarks/test_kitchen_metrics")]
+    if metrics:
+        _metrics_summary(terminalreporter, metrics)
     means = {b.name: b.stats.mean for b in session.benchmarks
-             if b.stats is not None and not b.name.startswith("test_kitchen_rollouts")}
+             if b.stats is not None and not b.name.startswith("test_kitchen_rollouts")
+             and not b.fullname.startswith("benchmarks/test_kitchen_metrics")}
     if not means:
         return
     base = next((v for k, v in means.items() if "[mse]" in k), None)
@@ -33,3 +37,28 @@ def _rollout_summary(terminalreporter, benches):
         if zero and diff:
             terminalreporter.write_line(f"{mode:12s} zero policy {zero:7.1f} s   diffusion_bc {diff:7.1f} s   "
                                         f"policy share {(diff - zero) / diff:6.1%}")
+
+
+def _metrics_summary(terminalreporter, benches):
+    """The kitchen metrics of one evaluation, density/coverage against prdc, the protocol's error."""
+    by = {b.name: b for b in benches if b.stats is not None}
+    terminalreporter.write_sep("-", "kitchen metrics (one 100-rollout evaluation against every demonstration)")
+    one = by.get("test_kitchen_metrics_of_one_evaluation")
+    if one:
+        parts = ", ".join(f"{k.split('/')[1]} {v:.1f} s" for k, v in one.extra_info.items()
+                          if k.startswith("metrics/") and k != "metrics/seconds")
+        terminalreporter.write_line(f"all metrics: {one.stats.mean:.1f} s ({one.extra_info['n_fake']} rollout x "
+                                    f"{one.extra_info['n_real']} demonstration states; {parts})")
+    p, h = by.get("test_density_coverage_against_prdc[prdc]"), by.get("test_density_coverage_against_prdc[harness]")
+    if p and h:
+        same = (p.extra_info["density"], p.extra_info["coverage"]) == (h.extra_info["density"], h.extra_info["coverage"])
+        terminalreporter.write_line(
+            f"density/coverage at {p.extra_info['n_real']} real x {p.extra_info['n_fake']} fake: prdc "
+            f"{p.stats.mean:.1f} s, harness {h.stats.mean:.2f} s ({p.stats.mean / h.stats.mean:.0f}x faster); "
+            f"values {'equal' if same else 'DIFFER'}: {h.extra_info['density']:.4f} / {h.extra_info['coverage']:.4f}")
+    e = by.get("test_state_wasserstein_protocol_error")
+    if e:
+        x = e.extra_info
+        terminalreporter.write_line(
+            f"state W at {x['size']} x {x['size']}: exact {x['exact']:.4f} ({e.stats.mean:.0f} s), protocol "
+            f"{x['protocol']:.4f} +- {x['protocol_sd']:.4f} (relative error {x['relative_error']:+.1%})")

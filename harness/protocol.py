@@ -60,8 +60,10 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
         for arch in entry.archs:
             if archs and arch not in archs:
                 continue
-            for sampler in entry.samplers:
-                for seed in range(n_seeds):
+            for sampler in entry.samplers_for(b.name):
+                replace_checked(METHODS.get(entry.method).Sampler(), dict(sampler), where + ", sampler options")
+                # a "budget.n_seeds" override sets an entry's own seed count unless --seeds is given
+                for seed in range(entry_budget["n_seeds"] if seeds is None else seeds):
                     jobs.append(JobSpec(suite.name, suite.env, entry.method, arch, sampler, seed, b.name,
                                         method_config=cfg, budget_config=entry_budget,
                                         encoder=suite.encoder, encoder_weights=encoder_weights))

@@ -54,9 +54,11 @@ class GridEntry:
     archs: tuple[str, ...]
     overrides: tuple[tuple[str, Any], ...] = ()
     samplers: tuple[tuple[tuple[str, Any], ...], ...] = ((),)
-    #: per budget name, overrides that apply under that budget only: method-config fields, and
-    #: budget fields prefixed "budget." (e.g. fewer counter-examples and steps for an energy model
-    #: at the quick budget). Recorded with every run; reports list them under their tables.
+    #: per budget name, overrides that apply under that budget only: method-config fields, budget
+    #: fields prefixed "budget." (e.g. fewer counter-examples and steps for an energy model at the
+    #: quick budget, or "budget.n_seeds") and sampler options prefixed "sampler." (merged into every
+    #: sampler variant, so they show in the job id and the table label). Recorded with every run;
+    #: reports list them under their tables.
     budget_overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
 
     @staticmethod
@@ -70,8 +72,14 @@ class GridEntry:
         """(method-config overrides, budget-field changes) under ``budget``."""
         extra = dict(dict(self.budget_overrides).get(budget, ()))
         changes = {k[len("budget."):]: v for k, v in extra.items() if k.startswith("budget.")}
-        method = {k: v for k, v in extra.items() if not k.startswith("budget.")}
+        method = {k: v for k, v in extra.items() if not k.startswith(("budget.", "sampler."))}
         return _freeze({**dict(self.overrides), **method}), changes
+
+    def samplers_for(self, budget: str) -> tuple[tuple[tuple[str, Any], ...], ...]:
+        """The sampler variants under ``budget``, with its "sampler." overrides merged in."""
+        extra = {k[len("sampler."):]: v for k, v in dict(dict(self.budget_overrides).get(budget, ())).items()
+                 if k.startswith("sampler.")}
+        return tuple(_freeze({**dict(s), **extra}) for s in self.samplers) if extra else self.samplers
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,8 @@ repeats its initial state, as rollouts do.
 Evaluation rolls out ``n_eval`` episodes (rollout ``i`` resets with seed 1_000_000 + i) with
 one policy call per step for the whole batch, and records, per rollout, the ordered tasks it
 completed and the step of each. Artifacts: ``rollouts.json`` (completions per rollout) and
-``rollouts.npz`` (states, actions), which the kitchen metrics read.
+``rollouts.npz`` (states, actions). The run's metrics are ``envs.kitchen.scoring.score`` of
+the rollouts against the demonstrations (tasks, time and state Wasserstein, density, coverage).
 
 Demonstrations: ``kitchen-v0`` uses the scripted set ``kitchen-scripted`` (built and cached by
 ``harness data kitchen``; ``HARNESS_KITCHEN_DEMOS`` sets another count, for quick checks);
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from envs.kitchen import dataset as kd
+from envs.kitchen.scoring import reference, rollout_states, score
 from envs.kitchen.tasks import ACTION_DIM, EPISODE_STEPS, STATE_DIM, TASKS
 from harness.api import Dataset, Env, Policy
 from harness.registry import ENVS
@@ -103,20 +105,11 @@ class KitchenEnv(Env):
             "tasks": list(TASKS), "episode_steps": EPISODE_STEPS, "seconds": r.seconds,
             "rollouts": [{"seed": int(seed), "completed": [[t, s] for t, s in c]}
                          for seed, c in zip(r.seeds, r.completions, strict=True)]}, indent=0))
-        return rollout_metrics(r.completions) | {f"eval/{k}_seconds": v for k, v in r.seconds.items()}
+        metrics = score(rollout_states(r.states), r.completions, reference(self.load_data()))
+        return metrics | {f"eval/{k}_seconds": v for k, v in r.seconds.items()}
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "episode_steps": EPISODE_STEPS, "tasks": list(TASKS)}
-
-
-def rollout_metrics(completions: list[list[tuple[str, int]]]) -> dict[str, float]:
-    """Tasks completed per rollout (mean, share >= k for k = 1..5) and the first-task shares."""
-    n = np.array([len(c) for c in completions])
-    out = {"tasks_mean": float(n.mean())}
-    out.update({f"tasks_ge_{k}": float((n >= k).mean()) for k in range(1, 6)})
-    firsts = [c[0][0] if c else "none" for c in completions]
-    out.update({f"first/{t}": float(np.mean([f == t for f in firsts])) for t in (*TASKS, "none")})
-    return out
 
 
 @ENVS.register("kitchen-real-v0")

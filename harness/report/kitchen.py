@@ -1,40 +1,387 @@
-"""Kitchen reports: tasks completed per rollout, per method, beside the dataset card."""
+"""Kitchen reports: the paper's robotic-control tables and figures, and the dataset card.
+
+Tables (Markdown + LaTeX): the main table grouped by architecture (Tasks>=4, Tasks / Time /
+State Wasserstein, Density, Coverage), the task-completion table (Tasks>=1..5), the time
+Wasserstein per number of tasks, the guidance table (suite ``kitchen-cfg``) and, for each, a
+"paper vs this run" table. Figures (PNG + PDF): time to complete 1..4 tasks, and a scatter
+matrix of the 9 action dimensions sampled from diffusion_bc along one rollout.
+
+The reference rows come from the demonstration set the runs trained on (its local cache):
+"demonstrations" (all of them) and "demonstrations sub-sampled" (100 drawn without
+replacement, 5 draws, scored like a method: envs/kitchen/scoring.py).
+"""
 
 from __future__ import annotations
 
-from collections import defaultdict
+import csv
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
 
-from harness.report.build import Context, Item, builder, write_table
+import numpy as np
+
+from harness.report.build import Context, Item, builder, datasets_of, write_table
+from harness.report.claw import Key, _order, _overrides_note, cells, sampler_label
+from harness.report.figures import save_figure
 from harness.report.table import Cell, Column, Row, Table
+from harness.tracking import RunRecord
+from methods.nets import ARCHS
+
+PAPER_DIR = Path(__file__).parent / "paper"
+
+MAIN = (
+    Column("tasks_ge_4", "Tasks>=4", "higher", 2),
+    Column("tasks_wasserstein", "Tasks W", "lower", 2),
+    Column("time_wasserstein", "Time W", "lower", 2),
+    Column("state_wasserstein", "State W", "lower", 3),
+    Column("density", "Density", "higher", 2),
+    Column("coverage", "Coverage", "higher", 2),
+)
+TASKS_COLS = (Column("tasks_mean", "Tasks", "higher", 2),
+              *(Column(f"tasks_ge_{k}", f"Tasks>={k}", "higher", 2) for k in range(1, 6)))
+TIME_COLS = (*(Column(f"time_wasserstein/{k}", f"{k} task{'s' if k > 1 else ''}", "lower", 2) for k in range(1, 5)),
+             Column("time_wasserstein", "Mean", "lower", 2))
+CFG_FIRST = ("microwave", "kettle", "bottom burner")
+RUNS = Column("runs", "Runs", None, 0)
+
+DEFINITIONS = (
+    "Each run: 100 rollouts of 280 steps from fixed reset seeds (rollout i: seed 1000000 + i); a task counts once, "
+    "when its object is within 0.3 (L2) of its goal. Tasks W: exact EMD between the distributions of completed task "
+    "sequences of rollouts and demonstrations, ground metric the Levenshtein edit distance between sequences (ours; "
+    "the paper does not state one). Time W: per N = 1..4, 1-D Wasserstein between the step at which the N-th task "
+    "completed (rollouts and demonstrations that completed N), then their mean; blank where a method never completed "
+    "N tasks. State W: EMD (Euclidean) between rollout states (28,000) and demonstration states, as the mean of "
+    "5 exact EMDs between fixed-seed subsamples of 2000 states per side (README: its error against the exact EMD). "
+    "Density, Coverage: Naeem et al. (2020), k = 10, real = every demonstration state, fake = the rollout states."
+)
+
+TASKS_NOTE = ("Tasks: mean number of tasks completed per rollout; Tasks>=N: share of rollouts that completed at "
+              "least N of the 7 tasks (the demonstrations do 4).")
+TIME_NOTE = ("Per N: 1-D Wasserstein (in env steps) between the step at which the N-th task completed in rollouts "
+             "and in demonstrations; blank where no rollout of a run completed N tasks (a cell averages the runs "
+             "where it is defined).")
+CFG_NOTE = ("diffusion_cfg on the MLP sieve, trained with observation dropout 0.1 (one model per seed, sampled at "
+            "every w). First-task columns: share of rollouts (%) whose first completed task is each; other or none: "
+            "another task first, or no task.")
 
 
-@builder("kitchen_tasks")
-def kitchen_tasks(ctx: Context) -> list[Item]:
-    cells: dict[tuple[str, str, str], list] = defaultdict(list)
-    for r in ctx.runs:
-        cells[(r.tags.get("method", "?"), r.tags.get("arch", "?"), r.tags.get("sampler", "{}"))].append(r)
-    if not cells:
-        return []
-    table = Table(
-        name="kitchen_tasks", title="Kitchen: tasks completed per rollout",
-        label_columns=("Method", "Architecture"),
-        columns=(Column("tasks", "Tasks (mean)", "higher"),
-                 *(Column(f"ge{k}", f"Tasks>={k}", "higher") for k in range(1, 5)),
-                 Column("runs", "Runs", None, 0)),
-        notes=[("Each run: 100 rollouts of 280 steps from fixed reset seeds (rollout i: seed 1000000 + i); "
-                "a task counts once, when its object is within 0.3 (L2) of its goal.")],
+# --- data -------------------------------------------------------------------------------------
+def _dataset(runs: Sequence[RunRecord]):
+    """The demonstration set the runs trained on, from the local cache (None when it is not here)."""
+    from envs.kitchen import dataset as kd
+
+    for name in sorted({r.tags.get("dataset", "") for r in runs} - {""}):
+        try:
+            data = kd.load(kd.data_dir() / name)
+        except kd.DatasetError:
+            continue
+        # a run on a fixed-seed subset (smoke) records "<fingerprint>:<size>"
+        prints = {r.tags.get("dataset_fingerprint", "").split(":")[0] for r in runs if r.tags.get("dataset") == name}
+        if prints <= {data.fingerprint}:  # a set rebuilt since the runs is not their reference
+            return data
+    return None
+
+
+def _cell(rs: Sequence[RunRecord], key: str) -> Cell:
+    return Cell.of([r.metrics.get(key, math.nan) for r in rs])
+
+
+def _label(key: Key) -> tuple[str, str]:
+    m, a, s = key
+    extra = sampler_label(s)
+    return (a, f"{m} ({extra})" if extra else m)
+
+
+def _ordered(ctx: Context) -> list[tuple[Key, list[RunRecord]]]:
+    """Grid cells grouped by architecture (the suite's order), then method."""
+    groups = cells(ctx.runs)
+
+    def order(k: Key) -> tuple:
+        m, _, s = _order(ctx, k)
+        return (ARCHS.index(k[1]) if k[1] in ARCHS else len(ARCHS), m, s)
+
+    return [(k, groups[k]) for k in sorted(groups, key=order)]
+
+
+def _reference_rows(ctx: Context, columns: Sequence[Column]) -> tuple[list[Row], list[str]]:
+    """The demonstrations' rows (all; sub-sampled) for ``columns``, and a note on where they come from."""
+    from envs.kitchen.scoring import (
+        SUBSAMPLE_DEMOS,
+        SUBSAMPLE_DRAWS,
+        demo_completions,
+        subsample_scores,
+        task_metrics,
     )
-    for (method, arch, sampler), rs in sorted(cells.items()):
-        label = method if sampler in ("{}", "") else f"{method} {sampler}"
-        table.rows.append(Row((label, arch), {
-            "tasks": Cell.of([r.metrics["tasks_mean"] for r in rs]),
-            **{f"ge{k}": Cell.of([r.metrics[f"tasks_ge_{k}"] for r in rs]) for k in range(1, 5)},
-            "runs": Cell(text=str(len(rs)))}))
+
+    data = _dataset(ctx.runs)
+    if data is None:
+        return [], ["Reference rows left out: the runs' demonstration set is not in the local data cache."]
+    full = task_metrics(demo_completions(data, np.arange(len(data.lengths))))
+    rows = [Row(("dataset", "demonstrations"), {c.key: Cell.of([full[c.key]]) for c in columns if c.key in full}
+                | {"runs": Cell(text="")}, ranked=False)]
+    subs = subsample_scores(data)
+    rows.append(Row(("dataset", "demonstrations sub-sampled"),
+                    {c.key: Cell.of([s.get(c.key, math.nan) for s in subs]) for c in columns}
+                    | {"runs": Cell(text=f"{len(subs)} draws")}, ranked=False))
+    note = (f"Reference rows: all {len(data.lengths)} demonstrations of {data.name} ({data.fingerprint}), and "
+            f"{min(SUBSAMPLE_DEMOS, len(data.lengths))} of them drawn without replacement ({SUBSAMPLE_DRAWS} fixed-seed draws, mean ± SE over "
+            "draws) scored like a method's rollouts against all of them.")
+    return rows, [note]
+
+
+def _metric_table(ctx: Context, name: str, title: str, columns: Sequence[Column], notes: list[str],
+                  reference: bool = True) -> tuple[Table, list[tuple[Key, list[RunRecord]]]]:
+    ordered = _ordered(ctx)
+    table = Table(name=name, title=title, label_columns=("Architecture", "Method"), columns=(*columns, RUNS),
+                  notes=[*notes, *_overrides_note(ctx, ctx.runs)])
+    for key, rs in ordered:
+        table.rows.append(Row(_label(key), {c.key: _cell(rs, c.key) for c in columns}
+                              | {"runs": Cell(text=str(len(rs)))}))
+    if reference:
+        rows, ref_notes = _reference_rows(ctx, columns)
+        table.rows.extend(rows)
+        table.notes.extend(ref_notes)
+    return table, ordered
+
+
+# --- tables -----------------------------------------------------------------------------------
+@builder("kitchen_main")
+def kitchen_main(ctx: Context) -> list[Item]:
+    if not ctx.runs:
+        return []
+    table, _ = _metric_table(ctx, "kitchen_main", "Kitchen: tasks, and Wasserstein, density and coverage against "
+                             "the demonstrations", MAIN, [DEFINITIONS])
     items = [write_table(ctx, table, ctx.runs)]
     card = _dataset_card(ctx)
     if card:
         items.append(card)
     return items
+
+
+@builder("kitchen_tasks")
+def kitchen_tasks(ctx: Context) -> list[Item]:
+    if not ctx.runs:
+        return []
+    table, _ = _metric_table(ctx, "kitchen_tasks", "Kitchen: tasks completed per rollout", TASKS_COLS,
+                             [TASKS_NOTE])
+    return [write_table(ctx, table, ctx.runs)]
+
+
+@builder("kitchen_time")
+def kitchen_time(ctx: Context) -> list[Item]:
+    if not ctx.runs:
+        return []
+    table, _ = _metric_table(ctx, "kitchen_time_wasserstein", "Kitchen: time Wasserstein per number of tasks",
+                             TIME_COLS, [TIME_NOTE], reference=False)
+    return [write_table(ctx, table, ctx.runs)]
+
+
+@builder("kitchen_cfg")
+def kitchen_cfg(ctx: Context) -> list[Item]:
+    if not ctx.runs:
+        return []
+    cols = (Column("tasks_ge_4", "Tasks>=4", "higher", 2),
+            *(Column(f"first/{t}", f"{t} first (%)", None, 1) for t in CFG_FIRST),
+            Column("first/other", "other or none first (%)", None, 1), RUNS)
+    table = Table(name="kitchen_cfg", title="Kitchen: classifier-free guidance, Tasks>=4 and the first task completed",
+                  label_columns=("Guidance w",), columns=cols,
+                  notes=[CFG_NOTE, *_overrides_note(ctx, ctx.runs)])
+    by_w: dict[float, list[RunRecord]] = {}
+    for r in ctx.runs:
+        by_w.setdefault(float(json.loads(r.tags.get("sampler", "{}")).get("w", 0.0)), []).append(r)
+
+    def shares(m: dict[str, float]) -> dict[str, float]:
+        out = {f"first/{t}": 100 * m.get(f"first/{t}", 0.0) for t in CFG_FIRST}
+        out["first/other"] = 100 - sum(out.values())
+        return out
+
+    for w, rs in sorted(by_w.items()):
+        per = [shares(r.metrics) for r in rs]
+        table.rows.append(Row((f"{w:g}",), {"tasks_ge_4": _cell(rs, "tasks_ge_4"),
+                                            **{k: Cell.of([p[k] for p in per]) for k in per[0]},
+                                            "runs": Cell(text=str(len(rs)))}))
+    data = _dataset(ctx.runs)
+    if data is not None:
+        from envs.kitchen.scoring import demo_completions, task_metrics
+
+        full = task_metrics(demo_completions(data, np.arange(len(data.lengths))))
+        table.rows.append(Row(("demonstrations",), {"tasks_ge_4": Cell.of([full["tasks_ge_4"]]),
+                                                    **{k: Cell.of([v]) for k, v in shares(full).items()},
+                                                    "runs": Cell(text="")}, ranked=False))
+    items = [write_table(ctx, table, ctx.runs)]
+    paper = _paper_rows("kitchen_cfg.csv")
+    cmp = Table(name="kitchen_cfg_paper", title="Kitchen guidance: the paper's values beside this run's",
+                label_columns=("Guidance w", "Metric"), columns=PAPER_COLS, notes=[PAPER_NOTE])
+    for row in table.rows:
+        w = row.label[0]
+        ref = next((p for p in paper if _same_w(p["guidance_w"], w)), None)
+        for col, pkey, scale in (("tasks_ge_4", "tasks_ge4", 1.0), ("first/microwave", "first_microwave_pct", 1.0),
+                                 ("first/kettle", "first_kettle_pct", 1.0),
+                                 ("first/bottom burner", "first_bottom_burner_pct", 1.0),
+                                 ("first/other", "first_other_or_failure_pct", 1.0)):
+            title = next(c.title for c in cols if c.key == col)
+            cmp.rows.append(_paper_row((w, title), row.cells.get(col, Cell()), _num(ref, pkey, scale)))
+    items.append(write_table(ctx, cmp, ctx.runs))
+    return items
+
+
+def _same_w(paper_w: str, w: str) -> bool:
+    if w == "demonstrations":
+        return paper_w == "human"
+    try:
+        return float(paper_w) == float(w)
+    except ValueError:
+        return False
+
+
+# --- paper vs this run ------------------------------------------------------------------------
+PAPER_COLS = (Column("paper", "Paper", None, 3), Column("run", "This run", None, 3),
+              Column("diff", "This run - paper", None, 3))
+PAPER_NOTE = ("Paper: the published value (Pearce et al., ICLR 2023; harness/report/paper/, transcribed as reference "
+              "data), obtained on 566 human demonstrations at the paper's budget. This run: this harness's runs, on "
+              "the dataset and budget named below; the difference is not a test of the method at another budget.")
+PAPER_MAIN = {"tasks_ge_4": "tasks_ge4", "tasks_wasserstein": "tasks_wasserstein",
+              "time_wasserstein": "time_wasserstein", "state_wasserstein": "state_wasserstein",
+              "density": "density", "coverage": "coverage"}
+PAPER_TASKS = {"tasks_mean": "tasks_completed", **{f"tasks_ge_{k}": f"tasks_ge{k}" for k in range(1, 6)}}
+PAPER_TIME = {f"time_wasserstein/{k}": f"task{k}" for k in range(1, 5)}
+
+
+def _paper_rows(name: str) -> list[dict[str, str]]:
+    with (PAPER_DIR / name).open() as f:
+        return list(csv.DictReader(f))
+
+
+def _num(row: dict[str, str] | None, key: str, scale: float = 1.0) -> float:
+    if row is None or not row.get(key, ""):
+        return math.nan
+    return float(row[key]) * scale
+
+
+def _paper_row(label: tuple[str, ...], run: Cell, paper: float) -> Row:
+    diff = Cell(run.mean - paper, math.nan, 1) if not (run.empty or math.isnan(paper)) else Cell()
+    return Row(label, {"paper": Cell(paper, math.nan, 1) if not math.isnan(paper) else Cell(), "run": run,
+                       "diff": diff})
+
+
+@builder("kitchen_paper")
+def kitchen_paper(ctx: Context) -> list[Item]:
+    if not ctx.runs:
+        return []
+    tables = {"kitchen_main.csv": (PAPER_MAIN, MAIN), "kitchen_tasks.csv": (PAPER_TASKS, TASKS_COLS),
+              "kitchen_time_wasserstein.csv": (PAPER_TIME, TIME_COLS)}
+    cmp = Table(name="kitchen_paper", title="Kitchen: the paper's values beside this run's",
+                label_columns=("Architecture", "Method", "Metric"), columns=PAPER_COLS, notes=[PAPER_NOTE])
+    ordered = _ordered(ctx)
+    for key, rs in ordered:
+        method, arch, _ = key
+        for fname, (mapping, columns) in tables.items():
+            ref = next((p for p in _paper_rows(fname) if p["architecture"] == arch and p["method"] == method), None)
+            for col in columns:
+                if col.key not in mapping or (fname != "kitchen_main.csv" and col.key in PAPER_MAIN):
+                    continue  # each metric once: from the main table where it is there
+                cmp.rows.append(_paper_row((*_label(key), col.title), _cell(rs, col.key), _num(ref, mapping[col.key])))
+    return [write_table(ctx, cmp, ctx.runs)]
+
+
+# --- figures ----------------------------------------------------------------------------------
+def _completions(ctx: Context, rs: Sequence[RunRecord]) -> list[list[int]]:
+    """Completion steps of every rollout of the runs (from their rollouts.json artifacts)."""
+    out = []
+    for r in rs:
+        log = json.loads(ctx.artifact(r, "rollouts.json").read_text())
+        out.extend([[int(s) for _, s in ro["completed"]] for ro in log["rollouts"]])
+    return out
+
+
+@builder("kitchen_time_figure")
+def kitchen_time_figure(ctx: Context) -> list[Item]:
+    import matplotlib.pyplot as plt
+
+    data = _dataset(ctx.runs)
+    groups = cells(ctx.runs)
+    wanted = [(k, groups[k]) for k in sorted(groups) if k[1] == "transformer" and k[0] in ("mse", "diffusion_x")]
+    if data is None or not wanted:
+        return []
+    demo = [[int(s) for s in row if s >= 0] for row in data.steps]
+    series = [(_label(k)[1], _completions(ctx, rs), rs) for k, rs in wanted]
+    bins = np.arange(0, 281, 10)
+    fig, axes = plt.subplots(1, 4, figsize=(12, 2.8), sharey=True)
+    for n, ax in enumerate(axes, 1):
+        ax.hist([s[n - 1] for s in demo if len(s) >= n], bins=bins, density=True, color="0.75",
+                label="demonstrations")
+        for (label, steps, _), color in zip(series, ("tab:blue", "tab:red"), strict=False):
+            x = [s[n - 1] for s in steps if len(s) >= n]
+            if x:
+                ax.hist(x, bins=bins, density=True, histtype="step", lw=1.6, color=color,
+                        label=f"{label} ({len(x)} rollouts)")
+            ax.set_title(f"{n} task{'s' if n > 1 else ''} completed", fontsize=9)
+        ax.set_xlabel("env step")
+        ax.legend(fontsize=6)
+    axes[0].set_ylabel("density")
+    fig.suptitle(f"Kitchen: time to complete 1-4 tasks (transformer, all seeds, budget {ctx.budget})", fontsize=9)
+    fig.tight_layout()
+    files = save_figure(fig, ctx.out_dir / "kitchen_time_to_complete")
+    plt.close(fig)
+    runs = [r for _, _, rs in series for r in rs]
+    return [Item("Kitchen: time to complete 1-4 tasks", files, ctx.suite.name, ctx.budget, datasets_of(runs),
+                 [r.run_id for r in runs])]
+
+
+ACTION_STEPS = (0, 50, 100, 150, 200, 250)
+N_ACTION_SAMPLES = 200
+
+
+@builder("kitchen_actions_figure")
+def kitchen_actions_figure(ctx: Context) -> list[Item]:
+    """9 x 9 scatter matrix of diffusion_bc's action samples at six timesteps of its first rollout."""
+    import matplotlib.pyplot as plt
+
+    from methods.base import load_checkpoint
+
+    groups = cells(ctx.runs)
+    keys = [k for k in groups if k[0] == "diffusion_bc"]
+    if not keys:
+        return []
+    key = min(keys, key=lambda k: ({"mlp_sieve": 0, "transformer": 1}.get(k[1], 2), k))
+    run = groups[key][0]
+    model = load_checkpoint(ctx.artifact(run, "model.pt"))
+    with np.load(ctx.artifact(run, "rollouts.npz")) as z:
+        states = z["states"][0]
+    history = model.obs_shape[0]
+    samples = []
+    for t in ACTION_STEPS:
+        obs = np.stack([states[max(t - h, 0)] for h in range(history - 1, -1, -1)])[None].astype(np.float32)
+        samples.append(model.sample(obs, n=N_ACTION_SAMPLES, seed=t)[0])
+    d = samples[0].shape[1]
+    colors = plt.cm.viridis(np.linspace(0, 0.95, len(ACTION_STEPS)))
+    fig, axes = plt.subplots(d, d, figsize=(11, 11))
+    for i in range(d):
+        for j in range(d):
+            ax = axes[i, j]
+            for s, c in zip(samples, colors, strict=True):
+                if i == j:
+                    ax.hist(s[:, i], bins=25, range=(-1, 1), color=c, alpha=0.5)
+                else:
+                    ax.scatter(s[:, j], s[:, i], s=1.5, color=c, alpha=0.5, linewidths=0, rasterized=True)
+            ax.set(xlim=(-1, 1), xticks=[], yticks=[])
+            if i != j:
+                ax.set_ylim(-1, 1)
+            if i == d - 1:
+                ax.set_xlabel(f"a{j}", fontsize=7)
+            if j == 0:
+                ax.set_ylabel(f"a{i}", fontsize=7)
+    handles = [plt.Line2D([], [], ls="", marker="o", color=c, label=f"t={t}") for t, c in zip(ACTION_STEPS, colors,
+                                                                                                 strict=True)]
+    fig.legend(handles=handles, loc="upper right", fontsize=8)
+    fig.suptitle(f"Kitchen: {N_ACTION_SAMPLES} diffusion_bc ({key[1]}, seed {run.tags.get('seed')}) action samples at "
+                 f"six timesteps of rollout 0 (budget {ctx.budget})", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 0.93, 0.97))
+    files = save_figure(fig, ctx.out_dir / "kitchen_action_samples", dpi=100)
+    plt.close(fig)
+    return [Item("Kitchen: diffusion_bc action samples along a rollout", files, ctx.suite.name, ctx.budget,
+                 datasets_of([run]), [run.run_id])]
 
 
 def _dataset_card(ctx: Context) -> Item | None:

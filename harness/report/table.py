@@ -44,6 +44,8 @@ class Cell:
 class Row:
     label: tuple[str, ...]
     cells: dict[str, Cell]
+    #: False for reference rows (the demonstrations, the paper): never marked best
+    ranked: bool = True
 
 
 @dataclass
@@ -61,7 +63,7 @@ class Table:
         if col.better is None:
             return set()
         vals = [(i, r.cells[key].mean) for i, r in enumerate(self.rows)
-                if key in r.cells and not r.cells[key].empty]
+                if r.ranked and key in r.cells and not r.cells[key].empty]
         if not vals:
             return set()
         pick = max if col.better == "higher" else min

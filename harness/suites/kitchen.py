@@ -1,33 +1,71 @@
-"""The Franka kitchen suite: methods on the MuJoCo kitchen with the scripted demonstrations.
+"""The Franka kitchen suites: the paper's robotic-control grid and its guidance sweep.
 
 State observations (30-d) with a history of 2, 9-d joint-velocity actions, 100 rollouts of
-280 steps per trained model (3 seeds). This issue's grid is mse and diffusion_bc on the MLP
-sieve; the metrics issue adds the paper's other methods and tables.
+280 steps per trained model (3 seeds), scored against the demonstrations (envs/kitchen/scoring.py).
+
+``kitchen`` is the paper's main table: the three diffusion samplers on every architecture
+(Diffusion-X and Diffusion-KDE sample diffusion_bc's trained model), and mse, discretised,
+kmeans, kmeans_residual on the MLP sieve and the transformer, ebm_dfo on the sieve.
+``kitchen-cfg`` trains diffusion with observation dropout 0.1 and samples it at w = 0, 1, 4, 8.
+
+The quick budget is sized so the whole ``kitchen`` grid runs on a 2-core machine in under two
+hours (README, "Kitchen"): the same 4000 optimiser steps for every method, except the energy
+model and Diffusion-KDE, whose costs grow with their sample counts (listed under each table).
 """
 
 from harness.registry import SUITES
 from harness.specs import Budget, GridEntry, Suite
 
+ALL = ("basic_mlp", "mlp_sieve", "transformer")
+SIEVE_TF = ("mlp_sieve", "transformer")
 SIEVE = ("mlp_sieve",)
+CFG_WEIGHTS = (0.0, 1.0, 4.0, 8.0)
+
+
+def _budgets(quick_steps: int) -> tuple[Budget, ...]:
+    return (
+        Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=8, max_train_examples=2048,
+               n_eval=4, n_seeds=1),
+        # 2 cores, one thread per model: 4000 steps take about 1 minute for an MLP, 3 for the
+        # transformer; 100 rollouts take 1-2 minutes (more for the samplers that draw many samples).
+        Budget(name="quick", epochs=100, batch_size=256, lr=1e-3, max_steps=quick_steps, n_eval=100, n_seeds=3),
+        # The paper's appendix: 100 epochs, batch 32, Adam, decaying lr from 1e-4.
+        Budget(name="paper", epochs=100, batch_size=32, lr=1e-4, n_eval=100, n_seeds=3),
+    )
+
 
 KITCHEN = SUITES.add("kitchen", Suite(
     name="kitchen",
     env="kitchen-v0",
     description="Franka kitchen (MuJoCo, gymnasium-robotics): 7 tasks, 566 scripted demonstrations, 100 rollouts",
     grid=(
-        # a regression converges in fewer steps than the diffusion model (measured: README)
-        GridEntry.of("mse", SIEVE, budget_overrides={"quick": {"budget.max_steps": 20000}}),
-        GridEntry.of("diffusion_bc", SIEVE),
+        GridEntry.of("mse", SIEVE_TF),
+        GridEntry.of("discretised", SIEVE_TF),
+        GridEntry.of("kmeans", SIEVE_TF),
+        GridEntry.of("kmeans_residual", SIEVE_TF),
+        # every counter-example and inference candidate is a forward pass: 256 / 16000 would
+        # take hours per model here (the paper ran it once, for 0 tasks>=4)
+        GridEntry.of("ebm_dfo", SIEVE, budget_overrides={
+            "smoke": {"counter_examples": 4, "inference_samples": 32},
+            "quick": {"counter_examples": 16, "inference_samples": 256, "budget.max_steps": 2000,
+                      "budget.n_seeds": 1}}),
+        GridEntry.of("diffusion_bc", ALL),
+        GridEntry.of("diffusion_x", ALL),
+        # 100 diffusion samples per action cost 100 diffusion rollouts: 4 at quick
+        GridEntry.of("diffusion_kde", ALL, budget_overrides={"smoke": {"sampler.kde_samples": 2},
+                                                              "quick": {"sampler.kde_samples": 4}}),
     ),
-    budgets=(
-        Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=8, max_train_examples=2048,
-               n_eval=4, n_seeds=1),
-        # 2 cores, one thread per model: diffusion_bc 45000 steps (12-17 minutes; one seed at 20000
-        # steps completed a task in 38% of 50 rollouts, at 45000 in 64%), mse 20000 (4-8 minutes);
-        # 100 rollouts take 1-2 minutes per model. The whole grid: about 40 minutes with 2 workers.
-        Budget(name="quick", epochs=100, batch_size=256, lr=1e-3, max_steps=45000, n_eval=100, n_seeds=3),
-        # The paper's appendix: 100 epochs, batch 32, Adam, decaying lr from 1e-4.
-        Budget(name="paper", epochs=100, batch_size=32, lr=1e-4, n_eval=100, n_seeds=3),
-    ),
-    feeds=("kitchen_tasks",),
+    budgets=_budgets(4000),
+    feeds=("kitchen_main", "kitchen_tasks", "kitchen_time", "kitchen_time_figure", "kitchen_actions_figure",
+           "kitchen_paper"),
+))
+
+KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
+    name="kitchen-cfg",
+    env="kitchen-v0",
+    description="Franka kitchen: diffusion (MLP sieve) trained with observation dropout 0.1, guidance w = 0, 1, 4, 8",
+    grid=(GridEntry.of("diffusion_cfg", SIEVE, overrides={"obs_dropout": 0.1},
+                       samplers=[{"w": w} for w in CFG_WEIGHTS]),),
+    budgets=_budgets(4000),
+    feeds=("kitchen_cfg",),
 ))

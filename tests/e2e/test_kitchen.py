@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -119,31 +118,50 @@ def test_data_command_imports_real_layouts(tmp_path):
     assert missing.returncode == 2 and "nope.hdf5" in missing.stderr
 
 
-@pytest.mark.parametrize("suite", ["kitchen"])
-def test_kitchen_smoke_suite_runs_logs_and_reports(tmp_path, suite):
-    run = harness("run", "--suite", suite, "--budget", "smoke", "--workers", "2", cwd=tmp_path,
+def test_kitchen_smoke_suites_run_score_and_report(tmp_path):
+    run = harness("run", "--suite", "kitchen", "--budget", "smoke", "--workers", "2", cwd=tmp_path,
                   HARNESS_KITCHEN_DEMOS="3")
     assert run.returncode == 0, run.stderr[-3000:]
-    assert "2 finished, 0 failed" in run.stdout
+    assert "18 finished, 0 failed" in run.stdout
+    cfg = harness("run", "--suite", "kitchen-cfg", "--budget", "smoke", "--workers", "2", cwd=tmp_path,
+                  HARNESS_KITCHEN_DEMOS="3")
+    assert cfg.returncode == 0, cfg.stderr[-3000:]
+    assert "4 finished, 0 failed" in cfg.stdout
     from harness.tracking import Tracker
 
-    runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs(suite)
-    assert {r.tags["method"] for r in runs} == {"mse", "diffusion_bc"}
+    runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("kitchen")
+    cells = {(r.tags["method"], r.tags["arch"]) for r in runs}
+    assert len(cells) == 18 and ("ebm_dfo", "mlp_sieve") in cells and ("diffusion_kde", "basic_mlp") in cells
+    assert ("mse", "basic_mlp") not in cells and ("ebm_dfo", "transformer") not in cells
     for r in runs:
         assert r.tags["dataset"] == "kitchen-scripted-n3-s0" and r.tags["dataset_fingerprint"]
         assert 0 <= r.metrics["tasks_mean"] <= 7 and r.metrics["eval/env_seconds"] > 0
-        art = tmp_path / "results" / "artifacts" / suite
-        rollouts = list(art.rglob("rollouts.json"))
-        assert rollouts
-    log = json.loads(rollouts[0].read_text())
+        assert r.metrics["state_wasserstein"] > 0 and 0 <= r.metrics["coverage"] <= 1
+        assert 0 <= r.metrics["tasks_wasserstein"] <= 7 and r.metrics["density"] >= 0
+    art = tmp_path / "results" / "artifacts" / "kitchen"
+    log = json.loads(next(art.rglob("rollouts.json")).read_text())
     assert len(log["rollouts"]) == 4 and log["rollouts"][0]["seed"] == 1_000_000
     with np.load(next(art.rglob("rollouts.npz"))) as z:
         assert z["states"].shape == (4, 281, 30) and z["actions"].shape == (4, 280, 9)
     rep = harness("report", cwd=tmp_path)
     assert rep.returncode == 0, rep.stderr[-3000:]
-    table = (tmp_path / "reports" / suite / "smoke" / "kitchen_tasks.md").read_text()
-    assert "diffusion_bc" in table and "Tasks>=4" in table
-    assert "Kitchen dataset card" in (tmp_path / "reports" / "index.md").read_text()
+    out = tmp_path / "reports" / "kitchen" / "smoke"
+    main = (out / "kitchen_main.md").read_text()
+    for text in ("basic_mlp", "diffusion_kde (kde_samples=2)", "State W", "Coverage", "demonstrations sub-sampled",
+                 "Levenshtein", "ebm_dfo ran with counter_examples=4, inference_samples=32"):
+        assert text in main, text
+    assert main.index("| basic_mlp |") < main.index("| mlp_sieve |") < main.index("| transformer |")
+    assert "Tasks>=5" in (out / "kitchen_tasks.md").read_text()
+    assert "4 tasks" in (out / "kitchen_time_wasserstein.md").read_text()
+    paper = (out / "kitchen_paper.md").read_text()
+    assert "| transformer | diffusion_x | Tasks>=4 | 0.880 |" in paper  # the paper's value, labelled
+    for fig in ("kitchen_time_to_complete", "kitchen_action_samples"):
+        assert (out / f"{fig}.png").stat().st_size > 10_000 and (out / f"{fig}.pdf").is_file()
+    cfg_table = (tmp_path / "reports" / "kitchen-cfg" / "smoke" / "kitchen_cfg.md").read_text()
+    assert all(f"| {w} |" in cfg_table for w in ("0", "1", "4", "8")) and "| demonstrations |" in cfg_table
+    assert "| 8 | Tasks>=4 | 0.080 |" in (tmp_path / "reports" / "kitchen-cfg" / "smoke" / "kitchen_cfg_paper.md").read_text()
+    index = (tmp_path / "reports" / "index.md").read_text()
+    assert "Kitchen dataset card" in index and "Kitchen: time to complete 1-4 tasks" in index
 
 
 def test_task_orders_follow_the_human_first_task_shares():

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from envs.kitchen import dataset as kd
-from envs.kitchen.env import history_windows, rollout_metrics
+from envs.kitchen.env import history_windows
 from envs.kitchen.importers import completions, import_dataset
+from envs.kitchen.scoring import task_metrics
 from envs.kitchen.tasks import TASKS
 from tests.kitchen_files import episode_states, obs59, write_d4rl, write_minari, write_relay
 
@@ -76,8 +77,8 @@ def test_history_windows_repeat_the_first_state_of_each_episode():
     np.testing.assert_array_equal(w[:, :, 0], [[0, 0], [0, 1], [1, 2], [2, 3], [4, 4], [4, 5], [5, 6]])
 
 
-def test_rollout_metrics():
-    m = rollout_metrics([[("kettle", 5), ("microwave", 9)], [], [("microwave", 3)], [("kettle", 1)]])
+def test_task_metrics():
+    m = task_metrics([[("kettle", 5), ("microwave", 9)], [], [("microwave", 3)], [("kettle", 1)]])
     assert m["tasks_mean"] == 1.0 and m["tasks_ge_1"] == 0.75 and m["tasks_ge_2"] == 0.25
     assert m["first/kettle"] == 0.5 and m["first/none"] == 0.25 and m["first/microwave"] == 0.25
 

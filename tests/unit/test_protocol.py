@@ -2,6 +2,7 @@ import pytest
 
 from harness.protocol import ProtocolError, expand
 from harness.registry import SUITES
+from harness.specs import GridEntry
 
 
 def test_grid_times_seeds():
@@ -75,3 +76,30 @@ def test_encoder_weights_need_a_resnet_suite_and_an_existing_file(tmp_path):
     weights.write_bytes(b"")
     job = expand(resnet_suite, "quick", encoder_weights=str(weights), seeds=1)[0]
     assert job.resolved()["encoder"] == {"name": "resnet18", "weights": str(weights)}
+
+
+def test_sampler_and_seed_count_overrides_apply_to_one_budget():
+    suite = SUITES.get("kitchen")
+    quick = expand(suite, "quick", methods=["diffusion_kde", "ebm_dfo"])
+    kde = [j for j in quick if j.method == "diffusion_kde"]
+    assert {dict(j.sampler)["kde_samples"] for j in kde} == {4} and len(kde) == 9  # 3 archs x 3 seeds
+    assert "kde_samples=4" in kde[0].id
+    assert [j.seed for j in quick if j.method == "ebm_dfo"] == [0]  # budget.n_seeds: 1
+    paper = expand(suite, "paper", methods=["diffusion_kde", "ebm_dfo"])
+    assert all(j.sampler == () for j in paper if j.method == "diffusion_kde")
+    assert len([j for j in paper if j.method == "ebm_dfo"]) == 3
+    assert len(expand(suite, "quick", methods=["ebm_dfo"], seeds=2)) == 2  # --seeds wins
+    from harness.job import train_key
+
+    keys = {train_key(j) for j in expand(suite, "quick", methods=["diffusion_bc", "diffusion_x", "diffusion_kde"])}
+    assert len(keys) == 9  # one diffusion model per architecture and seed, three samplers each
+
+
+def test_an_unknown_sampler_override_names_the_valid_options():
+    import dataclasses
+
+    kitchen = SUITES.get("kitchen")
+    bad = dataclasses.replace(kitchen, grid=(GridEntry.of("diffusion_kde", ["mlp_sieve"],
+                                                          budget_overrides={"quick": {"sampler.kde_sample": 4}}),))
+    with pytest.raises(ValueError, match=r"diffusion_kde, sampler options: unknown field\(s\) kde_sample.*kde_samples"):
+        expand(bad, "quick")

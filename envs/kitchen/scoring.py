@@ -1,0 +1,157 @@
+"""Kitchen scores: a rollout set against the demonstrations, with the metrics of ``harness.metrics``.
+
+``score`` gives, for one evaluation (100 rollouts of 280 steps): tasks completed (mean, >= 1..5),
+first-task shares, the tasks Wasserstein (Levenshtein ground metric), the time Wasserstein for
+N = 1..4 and its mean, the state Wasserstein (subsample protocol of ``harness.metrics.transport``)
+with its spread, and density and coverage (k = 10) of the rollout states against every
+demonstration state. States are the 30-d state before each action (28,000 per evaluation).
+
+``subsample_scores`` is the reference row "demonstrations sub-sampled": 100 demonstrations drawn
+without replacement, 5 draws, each scored as if it were a method's rollouts. It is computed once
+per dataset and cached beside it (``reference_scores.json``, keyed by the dataset fingerprint and
+``SCORES_VERSION``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from envs.kitchen.dataset import KitchenData, data_dir
+from envs.kitchen.tasks import EPISODE_STEPS, STATE_DIM, TASKS
+from harness.metrics import (
+    density_coverage,
+    first_task_shares,
+    knn_radii,
+    mean_tasks,
+    state_wasserstein,
+    tasks_at_least,
+    tasks_wasserstein,
+    time_wasserstein,
+)
+
+#: bump when a score's definition changes (invalidates cached reference scores)
+SCORES_VERSION = "kitchen-scores-1"
+K = 10
+SUBSAMPLE_DEMOS = 100
+SUBSAMPLE_DRAWS = 5
+
+Completions = Sequence[Sequence[tuple[str, int]]]
+
+
+@dataclass
+class Reference:
+    """The demonstrations as the scores' reference; the k-NN radii are computed on first use."""
+
+    data: KitchenData
+    _radii: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def states(self) -> np.ndarray:
+        return self.data.states
+
+    @property
+    def sequences(self) -> list[tuple[str, ...]]:
+        return self.data.task_sequences()
+
+    @property
+    def steps(self) -> list[list[int]]:
+        return [[int(s) for s in row if s >= 0] for row in self.data.steps]
+
+    @property
+    def radii(self) -> np.ndarray:
+        if self._radii is None:
+            self._radii = knn_radii(self.data.states, K)
+        return self._radii
+
+
+_REFERENCES: dict[str, Reference] = {}
+
+
+def reference(data: KitchenData) -> Reference:
+    """One reference per dataset and process (its radii take seconds on 130,000 states)."""
+    key = f"{data.name}:{data.fingerprint}"
+    if key not in _REFERENCES:
+        _REFERENCES[key] = Reference(data)
+    return _REFERENCES[key]
+
+
+def task_metrics(completions: Completions) -> dict[str, float]:
+    """Tasks completed per episode (mean, share >= k for k = 1..5) and the first-task shares."""
+    seqs = [tuple(t for t, _ in c) for c in completions]
+    out = {"tasks_mean": mean_tasks(seqs)}
+    out.update({f"tasks_ge_{k}": tasks_at_least(seqs, k) for k in range(1, 6)})
+    shares = first_task_shares(seqs, TASKS)
+    out.update({f"first/{t}": shares[t] for t in (*TASKS, "none")})
+    return out
+
+
+def score(states: np.ndarray, completions: Completions, ref: Reference) -> dict[str, float]:
+    """Every kitchen score of one set of episodes; ``states`` holds their states (any leading shape, 30-d)."""
+    t0 = time.perf_counter()
+    seqs = [tuple(t for t, _ in c) for c in completions]
+    out = task_metrics(completions)
+    out["tasks_wasserstein"] = tasks_wasserstein(seqs, ref.sequences)
+    times = time_wasserstein([[s for _, s in c] for c in completions], ref.steps)
+    out.update({("time_wasserstein" if k == "mean" else f"time_wasserstein/{k}"): v for k, v in times.items()})
+    t1 = time.perf_counter()
+    fake = np.asarray(states, dtype=np.float64).reshape(-1, STATE_DIM)
+    sw = state_wasserstein(fake, ref.states)
+    out["state_wasserstein"], out["state_wasserstein_sd"] = sw.value, sw.sd
+    t2 = time.perf_counter()
+    out["density"], out["coverage"] = density_coverage(ref.states, fake, K, radii=ref.radii)
+    t3 = time.perf_counter()
+    out.update({"metrics/tasks_seconds": t1 - t0, "metrics/state_wasserstein_seconds": t2 - t1,
+                "metrics/density_coverage_seconds": t3 - t2, "metrics/seconds": t3 - t0})
+    return out
+
+
+def rollout_states(states: np.ndarray) -> np.ndarray:
+    """The state before each of a rollout set's 280 actions: (n, 281, 30) -> (n * 280, 30)."""
+    return states[:, :EPISODE_STEPS].reshape(-1, STATE_DIM)
+
+
+def demo_completions(data: KitchenData, idx: np.ndarray) -> list[list[tuple[str, int]]]:
+    return [[(TASKS[t], int(s)) for t, s in zip(data.sequences[i], data.steps[i], strict=True) if t >= 0]
+            for i in idx]
+
+
+def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = SUBSAMPLE_DRAWS, seed: int = 0,
+                     cache: bool = True) -> list[dict[str, float]]:
+    """The reference row: ``draws`` fixed-seed draws of ``n`` demonstrations (without replacement),
+    each scored against the whole set like a method's rollouts; cached beside the dataset."""
+    key = {"version": SCORES_VERSION, "fingerprint": data.fingerprint, "n": n, "draws": draws, "seed": seed}
+    path = data_dir() / data.name / "reference_scores.json"
+    if cache and path.is_file():
+        try:
+            saved = json.loads(path.read_text())
+            if saved.get("key") == key:
+                return saved["scores"]
+        except (OSError, ValueError):
+            pass  # a damaged cache is recomputed
+    ref = reference(data)
+    n = min(n, len(data.lengths))
+    scores = []
+    for d in range(draws):
+        idx = np.sort(np.random.default_rng([seed, d]).choice(len(data.lengths), n, replace=False))
+        states = np.concatenate([data.episode(int(i))[0] for i in idx])
+        scores.append(score(states, demo_completions(data, idx), ref))
+    if cache and path.parent.is_dir():
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(json.dumps({"key": key, "scores": scores}, indent=1))
+        tmp.replace(path)
+    return scores
+
+
+def describe() -> dict[str, Any]:
+    """The protocol's fixed numbers, for report notes."""
+    from harness.metrics import transport
+
+    return {"k": K, "sample_size": transport.SAMPLE_SIZE, "repeats": transport.REPEATS,
+            "subsample_demos": SUBSAMPLE_DEMOS, "subsample_draws": SUBSAMPLE_DRAWS}
