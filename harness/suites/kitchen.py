@@ -43,11 +43,12 @@ KITCHEN = SUITES.add("kitchen", Suite(
         GridEntry.of("discretised", SIEVE_TF),
         GridEntry.of("kmeans", SIEVE_TF),
         GridEntry.of("kmeans_residual", SIEVE_TF),
-        # every counter-example and inference candidate is a forward pass: 256 / 16000 would
-        # take hours per model here (the paper ran it once, for 0 tasks>=4)
+        # every counter-example and inference candidate is a forward pass: 256 / 16000 would take
+        # hours per model here (measured: 16 counter-examples, 2000 steps trained in 23 minutes);
+        # the paper ran it once, for 0 tasks>=4
         GridEntry.of("ebm_dfo", SIEVE, budget_overrides={
             "smoke": {"counter_examples": 4, "inference_samples": 32},
-            "quick": {"counter_examples": 16, "inference_samples": 256, "budget.max_steps": 2000,
+            "quick": {"counter_examples": 8, "inference_samples": 64, "budget.max_steps": 1000,
                       "budget.n_seeds": 1}}),
         GridEntry.of("diffusion_bc", ALL),
         GridEntry.of("diffusion_x", ALL),
