@@ -1,6 +1,8 @@
-"""Built-in environments. Importing this package registers them (``harness.registry.ENVS``).
+"""Built-in environments: one folder each.
 
-Each environment module imports its heavy dependencies (MuJoCo) only when an env is made.
+``envs/<name>/`` holds ``env.py`` (its envs, registered in ``harness.registry.ENVS``), its data
+(``dataset.py``, importers), ``suite.py`` (its suites, ``SUITES``), ``report.py`` (its tables and
+figures, ``REPORTS``) and ``paper/`` (the paper's numbers for those tables). The registries import
+these modules when first asked; nothing here is imported by the core, and heavy dependencies
+(MuJoCo) load only when a simulator is made.
 """
-
-from envs import claw, gridworld, kitchen  # noqa: F401  (registers claw-v0, gridworld-v0, kitchen-v0)

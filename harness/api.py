@@ -1,12 +1,17 @@
-"""The contracts between the core and its plug-ins: datasets, environments, policies."""
+"""The contracts between the core and its plug-ins: datasets, environments, policies, methods, data builders.
+
+Everything a plug-in may be asked for is declared here, with what it means when it is left
+out; the core calls these names and nothing else (no ``getattr`` probing).
+"""
 
 from __future__ import annotations
 
 import hashlib
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -45,12 +50,86 @@ def fingerprint(*arrays: np.ndarray, salt: str = "") -> str:
     return h.hexdigest()[:12]
 
 
+#: E(o, a): energies of shape (batch, n) for observations (batch, *obs_shape) and actions (batch, n, action_dim)
+EnergyFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
 class Policy(Protocol):
-    """What an environment's evaluation needs from a trained method."""
+    """What an environment's evaluation gets: a trained method with one job's sampler options fixed."""
 
     def sample(self, obs: np.ndarray, n: int = 1, seed: int | None = None) -> np.ndarray:
         """Actions of shape (batch, n, action_dim) for observations of shape (batch, *obs_shape)."""
         ...
+
+    @property
+    def options(self) -> Mapping[str, Any]:
+        """The job's resolved sampler options, defaults included (``{}`` for a method without any);
+        an env whose scores depend on them (the guidance weight ``w``) reads them here."""
+        ...
+
+    @property
+    def energy(self) -> EnergyFn | None:
+        """The method's energy E(o, a) when it is an energy model (landscape figures), else None."""
+        ...
+
+
+@runtime_checkable
+class EnergyModel(Protocol):
+    """Optional part of a method: an energy function over actions (implicit BC)."""
+
+    def energy(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Energies (batch, n) of actions (batch, n, action_dim) under observations (batch, *obs_shape)."""
+        ...
+
+
+#: what the core reads of a registered method class (checked when it registers); ``methods.base.Method``
+#: provides them all
+METHOD_ATTRIBUTES = ("Config", "Sampler", "archs", "encoders", "trains_as", "relative_cost",
+                     "fit", "sample", "sampler_options", "save", "as_variant")
+
+
+class MethodClass(Protocol):
+    """A registered method class, as the core uses it.
+
+    ``Config`` and ``Sampler`` are frozen dataclasses whose fields carry help texts; ``archs`` and
+    ``encoders`` name what it can build (a suite naming another fails at expansion); ``trains_as``
+    names the method whose trained model a sampling variant reuses ("" for its own);
+    ``relative_cost`` is a training step's rough cost against a plain network's (the executor starts
+    costly tasks first). An instance fits, samples, saves, and becomes a sampling variant of itself.
+    It may also be an :class:`EnergyModel`.
+    """
+
+    Config: ClassVar[type]
+    Sampler: ClassVar[type]
+    archs: ClassVar[tuple[str, ...]]
+    encoders: ClassVar[tuple[str, ...]]
+    trains_as: ClassVar[str]
+    relative_cost: ClassVar[float]
+
+
+@dataclass(frozen=True)
+class DataResult:
+    """What a data builder hands back: a JSON-able summary and the same as lines for a person."""
+
+    summary: dict[str, Any]
+    text: str
+
+
+class DataBuilder(ABC):
+    """Builds, verifies or imports an env's demonstration dataset: ``harness data <name>``.
+
+    ``Config`` is a frozen dataclass of ``harness.config.option`` fields: its fields are the
+    command's flags and their help texts its ``--help`` (as a method's config is for ``harness
+    run``); its ``__post_init__`` rejects bad values with a ``ValueError`` naming the flag.
+    """
+
+    #: the name on the command line (``harness data kitchen``)
+    name: ClassVar[str]
+    Config: ClassVar[type]
+
+    @abstractmethod
+    def build(self, config: Any, quiet: bool = False) -> DataResult:
+        """Build (or verify, or import) the dataset ``config`` describes; ``quiet``: no progress bars."""
 
 
 class Env(ABC):
@@ -62,6 +141,8 @@ class Env(ABC):
     #: the box actions live in (demonstrations and the scoring use it; models see normalised actions)
     action_low: np.ndarray
     action_high: np.ndarray
+    #: the builder behind ``harness data`` for this env's datasets (None: its data is made in memory)
+    data_builder: ClassVar[type[DataBuilder] | None] = None
 
     @abstractmethod
     def demonstrations(self) -> Dataset:
@@ -71,5 +152,11 @@ class Env(ABC):
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
         """Score ``policy``; write what reports need (samples, rollouts) under ``artifact_dir``."""
 
+    def prepare(self) -> None:
+        """Build what every job of this env shares (a cached dataset), once, in the ``harness run``
+        process before any worker starts, with progress shown. Default: nothing to build."""
+
     def describe(self) -> dict[str, Any]:
-        return {"obs_shape": list(self.obs_shape), "action_dim": self.action_dim}
+        """The env's fixed settings, as ``harness run --dry-run --json`` shows them."""
+        return {"obs_shape": list(self.obs_shape), "action_dim": self.action_dim,
+                "action_low": np.asarray(self.action_low).tolist(), "action_high": np.asarray(self.action_high).tolist()}

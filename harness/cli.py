@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import difflib
 import os
-import re
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -21,9 +21,9 @@ from harness.config import option
 
 @dataclass(frozen=True)
 class ListArgs:
-    """List what is registered: methods, envs or suites (all three when omitted)."""
+    """List what is registered: methods, envs, suites, reports or data builders (all when omitted)."""
 
-    what: str = option("", "methods, envs or suites")
+    what: str = option("", "methods, envs, suites, reports or data")
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,8 @@ class RunArgs:
     rerun: bool = option(False, "run every job again, even those with a FINISHED run")
     encoder_weights: str = option("", "local file of weights for the suite's pixel encoder (e.g. ResNet-18); "
                                       "nothing is downloaded")
+    dry_run: bool = option(False, "expand the grid and print each job id; train nothing, touch no store")
+    json: bool = option(False, "with --dry-run: one JSON object per job with its fully resolved config")
 
 
 @dataclass(frozen=True)
@@ -53,18 +55,13 @@ class ReportArgs:
 
 @dataclass(frozen=True)
 class DataArgs:
-    """Build, verify or import a demonstration dataset and print its summary."""
+    """Build, verify or import an env's demonstration dataset and print its summary.
 
-    what: str = option("", "which dataset: kitchen")
-    demos: int = option(566, "number of scripted demonstrations (the paper's count)")
-    seed: int = option(0, "generator seed")
-    rebuild: bool = option(False, "build again even when a cached set exists")
-    import_: str = option("", "read real demonstrations from this local path instead (D4RL/Minari .hdf5, or a "
-                              "directory with observations_seq.npy, actions_seq.npy, existence_mask.npy)")
-    layout: str = option("", "layout of --import: d4rl, minari or relay (default: detected)")
-    name: str = option("kitchen-imported", "dataset name for --import (kitchen-real-v0 reads kitchen-imported)")
-    workers: int = option(0, "worker processes for generation (default: the number of CPU cores)")
-    json: bool = option(False, "print the summary as one JSON object")
+    `harness data NAME --help` lists NAME's own options (from its data builder's config).
+    """
+
+    what: str = option("", "the data builder (see `harness list data`) or an env id that declares one")
+    json: bool = option(False, "print the summary as one JSON object (no progress bars)")
 
 
 class CLIError(Exception):
@@ -81,7 +78,7 @@ def _add_options(p: argparse.ArgumentParser, cls: type, positional: Sequence[str
         if f.type in (bool, "bool"):
             p.add_argument(flag, dest=f.name, action="store_true", default=f.default, help=help_)
         else:
-            typ = int if f.type in (int, "int") else str
+            typ = {int: int, "int": int, float: float, "float": float}.get(f.type, str)
             p.add_argument(flag, dest=f.name, type=typ, default=f.default, metavar=f.name.strip("_").upper(),
                            help=help_ + (f" (default: {f.default})" if f.default not in ("", 0) else ""))
 
@@ -96,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 "with Diffusion Models' and your own.")
     sub = p.add_subparsers(dest="command", required=True)
     for name, cls, pos in (("list", ListArgs, ("what",)), ("run", RunArgs, ()), ("report", ReportArgs, ()),
-                           ("data", DataArgs, ("what",))):
+                           ("data", DataArgs, ("what",))):  # data parses its own options (cmd_data)
         sp = sub.add_parser(name, help=cls.__doc__.splitlines()[0], description=cls.__doc__)
         _add_options(sp, cls, pos)
     return p
@@ -106,37 +103,54 @@ def _csv(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
-def cmd_list(args: ListArgs) -> int:
-    from harness.registry import ENVS, METHODS, SUITES
+def _registries() -> dict[str, Any]:
+    from harness.registry import ENVS, METHODS, REPORTS, SUITES
 
-    regs = {"methods": METHODS, "envs": ENVS, "suites": SUITES}
-    if args.what and args.what not in regs:
-        raise CLIError(f"cannot list {args.what!r}; valid choices: {', '.join(regs)}")
-    for kind, reg in regs.items():
+    return {"methods": METHODS, "envs": ENVS, "suites": SUITES, "reports": REPORTS}
+
+
+def _doc_line(obj: Any) -> str:
+    doc = getattr(obj, "description", None)
+    if isinstance(doc, str) and doc:
+        return doc
+    lines = (getattr(obj, "__doc__", None) or "").strip().splitlines()
+    return lines[0] if lines else ""
+
+
+def cmd_list(args: ListArgs) -> int:
+    regs = _registries()
+    kinds = [*regs, "data"]
+    if args.what and args.what not in kinds:
+        raise CLIError(f"cannot list {args.what!r}; valid choices: {', '.join(kinds)}")
+    for kind in kinds:
         if args.what and kind != args.what:
             continue
         if not args.what:
             print(f"{kind}:")
-        for name, obj in reg.items():
-            doc = getattr(obj, "description", None) or (obj.__doc__ or "").strip().splitlines()[0:1]
-            doc = doc if isinstance(doc, str) else (doc[0] if doc else "")
-            print(f"{'  ' if not args.what else ''}{name:<16} {doc}")
+        entries = data_builders().items() if kind == "data" else regs[kind].items()
+        for name, obj in entries:
+            print(f"{'  ' if not args.what else ''}{name:<22} {_doc_line(obj)}")
     return 0
 
 
 def cmd_run(args: RunArgs) -> int:
-    from harness.executor import run_grid
     from harness.protocol import expand
     from harness.registry import SUITES
-    from harness.tracking import Tracker
 
     if not args.suite:
         raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
     if args.workers < 0:
         raise CLIError(f"--workers must be positive, not {args.workers}")
+    if args.json and not args.dry_run:
+        raise CLIError("--json goes with --dry-run (a run logs its results to the tracking store)")
     suite = SUITES.get(args.suite)
     jobs = expand(suite, args.budget, methods=_csv(args.methods) or None, archs=_csv(args.archs) or None,
                   seeds=args.seeds or None, encoder_weights=args.encoder_weights)
+    if args.dry_run:
+        return _dry_run(jobs, as_json=args.json)
+    from harness.executor import run_grid
+    from harness.tracking import Tracker
+
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
     _prepare_envs(sorted({job.env for job in jobs}))
@@ -146,44 +160,94 @@ def cmd_run(args: RunArgs) -> int:
     return min(summary.failed, 100)
 
 
+def _dry_run(jobs: list[Any], as_json: bool) -> int:
+    """Each job id (or its resolved config as JSON), then how many trainings the grid holds."""
+    import json
+
+    from harness.job import train_key, trainer_name
+    from harness.protocol import sampler_options
+    from harness.registry import ENVS
+
+    envs = {name: ENVS.get(name)().describe() for name in sorted({j.env for j in jobs})}
+    for job in jobs:
+        if not as_json:
+            print(job.id)
+            continue
+        print(json.dumps({"job_id": job.id, **job.resolved(),
+                          "sampler_options": sampler_options(job.method, job.sampler, job.id),
+                          "trains_as": trainer_name(job), "env_config": envs[job.env]}))
+    if not as_json:
+        trainings = len({train_key(j) for j in jobs})
+        print(f"{len(jobs)} jobs, {trainings} trainings (dry run: nothing trained, nothing logged)")
+    return 0
+
+
 def _prepare_envs(names: list[str]) -> None:
     """Let each env build what its jobs share (the kitchen's demonstrations) once, in this process."""
     from harness.registry import ENVS
 
     for name in names:
-        env = ENVS.get(name)()
-        if hasattr(env, "prepare"):
-            env.prepare()
+        ENVS.get(name)().prepare()
 
 
-def cmd_data(args: DataArgs) -> int:
+def data_builders() -> dict[str, Any]:
+    """Every data builder an env declares, by its name."""
+    from harness.registry import ENVS
+
+    return {cls.data_builder.name: cls.data_builder for _, cls in ENVS.items() if cls.data_builder is not None}
+
+
+def _data_builder(what: str) -> Any:
+    """The builder named ``what``, or declared by the env ``what``."""
+    from harness.registry import ENVS
+
+    builders = data_builders()
+    if what in builders:
+        return builders[what]
+    if what and what in ENVS:
+        cls = ENVS.get(what)
+        if cls.data_builder is None:
+            raise CLIError(f"env {what} declares no data builder (its demonstrations are made in memory); "
+                           f"data builders: {', '.join(sorted(builders)) or 'none'}")
+        return cls.data_builder
+    close = difflib.get_close_matches(what, list(builders), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise CLIError(f"unknown dataset {what!r}{hint}; valid choices: {', '.join(sorted(builders))} "
+                   "(or an env id that declares one)")
+
+
+def cmd_data(argv: Sequence[str]) -> int:
+    """``harness data NAME [options]``: NAME's options come from its builder's frozen config."""
     import json
 
-    if args.what != "kitchen":
-        raise CLIError(f"unknown dataset {args.what!r}; valid choices: kitchen")
-    if args.demos <= 0:
-        raise CLIError(f"--demos must be positive, not {args.demos}")
-    if args.workers < 0:
-        raise CLIError(f"--workers must be positive, not {args.workers}")
-    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", args.name):
-        raise CLIError(f"--name {args.name!r}: use letters, digits, '.', '_' and '-' (it names a directory)")
-    from envs.kitchen import dataset as kd
-
-    if args.import_:
-        from envs.kitchen.importers import import_dataset
-
-        data, built = import_dataset(Path(args.import_), name=args.name, layout=args.layout), True
-    else:
-        data, built = kd.scripted_with_bar(args.demos, args.seed, rebuild=args.rebuild,
-                                           workers=args.workers or None, quiet=args.json)
-    card = kd.write_card(data, kd.data_dir() / data.name)
-    summary = kd.summary(data) | {"built_now": built, "path": str(kd.data_dir() / data.name), "card": str(card)}
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print(("built " if built else "verified cached ") + kd.summary_text(summary))
-        print(f"  stored in {summary['path']}; card {card}")
+    head = argparse.ArgumentParser(prog="harness data", add_help=False)
+    head.add_argument("what", nargs="?", default="")
+    ns, rest = head.parse_known_args(argv)
+    if not ns.what or ns.what.startswith("-"):
+        if {"-h", "--help"} & set(argv):
+            _data_parser(None).print_help()
+            return 0
+        raise CLIError(f"name a dataset: harness data NAME; valid choices: {', '.join(sorted(data_builders()))}")
+    builder = _data_builder(ns.what)
+    parser = _data_parser(builder)
+    opts = parser.parse_args(rest)
+    config = _parse(builder.Config, opts)  # its __post_init__ rejects bad values (ValueError: exit 2)
+    result = builder().build(config, quiet=opts.json)
+    print(json.dumps(result.summary) if opts.json else result.text)
     return 0
+
+
+def _data_parser(builder: Any) -> argparse.ArgumentParser:
+    if builder is None:
+        names = ", ".join(sorted(data_builders()))
+        p = argparse.ArgumentParser(prog="harness data", description=DataArgs.__doc__)
+        p.add_argument("what", metavar="NAME", help=f"a data builder ({names}) or an env id that declares one")
+        return p
+    p = argparse.ArgumentParser(prog=f"harness data {builder.name}",
+                                description=(builder.__doc__ or "").strip() or DataArgs.__doc__)
+    _add_options(p, builder.Config)
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object (no progress bars)")
+    return p
 
 
 def cmd_report(args: ReportArgs) -> int:
@@ -216,12 +280,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     for stream in (sys.stdout, sys.stderr):
         if hasattr(stream, "reconfigure"):
             stream.reconfigure(line_buffering=True)  # progress lines show up promptly in logs too
-    parser = build_parser()
-    ns = parser.parse_args(argv)
-    handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run), "report": (ReportArgs, cmd_report),
-                "data": (DataArgs, cmd_data)}
-    cls, handler = handlers[ns.command]
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        if argv[:1] == ["data"]:
+            return cmd_data(argv[1:])
+        ns = build_parser().parse_args(argv)
+        handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run), "report": (ReportArgs, cmd_report)}
+        cls, handler = handlers[ns.command]
         return handler(_parse(cls, ns))
     except (CLIError, RegistryError, ProtocolError, TrackingError, ValueError) as e:  # data errors are ValueErrors
         msg = e.args[0] if isinstance(e, RegistryError) and e.args else str(e)

@@ -19,14 +19,6 @@ def option(default: Any, help: str) -> Any:
     return dataclasses.field(default=default, metadata={"help": help})
 
 
-def help_of(cls: type, name: str) -> str:
-    """The help text of one field of a config dataclass."""
-    for f in dataclasses.fields(cls):
-        if f.name == name:
-            return f.metadata.get("help", "")
-    raise KeyError(name)
-
-
 def to_dict(cfg: Any) -> dict[str, Any]:
     """A plain, JSON-able dict of a (nested) config dataclass."""
     out = dataclasses.asdict(cfg)

@@ -24,7 +24,6 @@ from harness.specs import JobSpec
 from harness.tracking import JobRecord, Tracker
 
 _slot = 0
-_bar_lock = None
 
 
 @dataclass
@@ -76,23 +75,24 @@ def group_tasks(jobs: list[JobSpec]) -> list[list[JobSpec]]:
         tasks.setdefault(train_key(job), []).append(job)
 
     def cost(task: list[JobSpec]) -> tuple[int, float]:
-        return (len(task), getattr(METHODS.get(trainer_name(task[0])), "relative_cost", 1.0))
+        return (len(task), METHODS.get(trainer_name(task[0])).relative_cost)
 
     return sorted(tasks.values(), key=cost, reverse=True)
+
+
+Record = Callable[[JobRecord], None]
 
 
 def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, rerun: bool = False,
              staging_root: Path | None = None, echo: Callable[[str], None] = print) -> GridSummary:
     """Run every job not yet FINISHED in the store; returns how many finished and failed."""
-    suites = {j.suite for j in jobs}
     done: set[str] = set()
     if not rerun:
-        for s in suites:
+        for s in sorted({j.suite for j in jobs}):
             done |= tracker.finished_job_ids(s)
     todo = [j for j in jobs if rerun or j.id not in done]
-    skipped = len(jobs) - len(todo)
-    echo(f"{skipped} done, {len(todo)} to run")
-    summary = GridSummary(len(jobs), skipped, 0, 0, [])
+    echo(f"{len(jobs) - len(todo)} done, {len(todo)} to run")
+    summary = GridSummary(len(jobs), len(jobs) - len(todo), 0, 0, [])
     if not todo:
         return summary
     staging_root = staging_root or Path("results") / "staging"
@@ -108,63 +108,77 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
         finally:
             if rec.artifact_dir is not None:
                 shutil.rmtree(rec.artifact_dir, ignore_errors=True)
-        if rec.status == "FINISHED":
-            summary.finished += 1
-            done_n = summary.finished + summary.failed
-            tqdm.write(f"[{done_n}/{len(todo)}] finished {rec.job_id} in {rec.metrics.get('job/seconds', 0):.0f} s")
-        else:
-            summary.failed += 1
-            reason = rec.tags.get("failure_reason", "unknown")
-            summary.failures.append((rec.job_id, reason))
-            tqdm.write(f"FAILED {rec.job_id}: {reason}", file=sys.stderr)
+        _count(summary, rec, len(todo))
         overall.update(1)
 
     try:
         if workers == 1:
-            import torch
-
-            torch.set_num_threads(cores)
-            for task in tasks:
-                bar, progress = _job_bar(task[0], 1)
-                try:
-                    recs = run_task(task, staging_root, progress)
-                finally:
-                    bar.close()
-                for rec in recs:
-                    record(rec)
+            _run_in_process(tasks, staging_root, cores, record)
         else:
-            ctx = mp.get_context("spawn")
-            slots = ctx.Queue()
-            lock = ctx.RLock()  # bars of all processes share one lock of the spawn context
-            tqdm.set_lock(lock)
-            for i in range(workers):
-                slots.put(i)
-            threads = max(1, cores // workers)
-            with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                     initargs=(lock, slots, threads)) as pool:
-                pending: dict[Future, list[JobSpec]] = {pool.submit(_worker_run, t, staging_root): t
-                                                        for t in tasks}
-                try:
-                    while pending:
-                        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                        for fut in finished:
-                            task = pending.pop(fut)
-                            try:
-                                recs = fut.result()
-                            except Exception as e:  # noqa: BLE001  (a dead worker fails its task only)
-                                reason = f"worker died: {type(e).__name__}: {e}"
-                                recs = [JobRecord(j.id, j.suite, "FAILED", j.resolved(),
-                                                  tags={**job_tags(j), "failure_reason": reason}) for j in task]
-                            for rec in recs:
-                                record(rec)
-                except BaseException:
-                    for fut in pending:
-                        fut.cancel()
-                    raise
+            _run_in_pool(tasks, staging_root, workers, cores, record)
     finally:
         overall.close()
         _clean(staging_root)
     return summary
+
+
+def _count(summary: GridSummary, rec: JobRecord, n_todo: int) -> None:
+    """Add a logged job to the summary and print its line."""
+    if rec.status == "FINISHED":
+        summary.finished += 1
+        tqdm.write(f"[{summary.finished + summary.failed}/{n_todo}] finished {rec.job_id} in "
+                   f"{rec.metrics.get('job/seconds', 0):.0f} s")
+    else:
+        summary.failed += 1
+        reason = rec.tags.get("failure_reason", "unknown")
+        summary.failures.append((rec.job_id, reason))
+        tqdm.write(f"FAILED {rec.job_id}: {reason}", file=sys.stderr)
+
+
+def _run_in_process(tasks: list[list[JobSpec]], staging_root: Path, cores: int, record: Record) -> None:
+    import torch
+
+    torch.set_num_threads(cores)
+    for task in tasks:
+        bar, progress = _job_bar(task[0], 1)
+        try:
+            recs = run_task(task, staging_root, progress)
+        finally:
+            bar.close()
+        for rec in recs:
+            record(rec)
+
+
+def _run_in_pool(tasks: list[list[JobSpec]], staging_root: Path, workers: int, cores: int, record: Record) -> None:
+    """Tasks in a spawn pool of ``workers`` processes, ``cores // workers`` torch threads each; the
+    parent records each task's jobs as it ends. A dead worker fails its task only."""
+    ctx = mp.get_context("spawn")
+    slots = ctx.Queue()
+    lock = ctx.RLock()  # bars of all processes share one lock of the spawn context
+    tqdm.set_lock(lock)
+    for i in range(workers):
+        slots.put(i)
+    threads = max(1, cores // workers)
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(lock, slots, threads)) as pool:
+        pending: dict[Future, list[JobSpec]] = {pool.submit(_worker_run, t, staging_root): t for t in tasks}
+        try:
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    task = pending.pop(fut)
+                    try:
+                        recs = fut.result()
+                    except Exception as e:  # noqa: BLE001  (a dead worker fails its task only)
+                        reason = f"worker died: {type(e).__name__}: {e}"
+                        recs = [JobRecord(j.id, j.suite, "FAILED", j.resolved(),
+                                          tags={**job_tags(j), "failure_reason": reason}) for j in task]
+                    for rec in recs:
+                        record(rec)
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise
 
 
 def _clean(staging_root: Path) -> None:

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.api import Dataset, Env
+from harness.api import Dataset, EnergyFn, EnergyModel, Env
 from harness.config import stable_hash
 from harness.registry import ENVS, METHODS
 from harness.specs import Budget, JobSpec
@@ -40,7 +40,7 @@ def env_and_data(env_name: str) -> tuple[Env, Dataset]:
 
 
 class BoundPolicy:
-    """A trained method with the job's sampler options fixed."""
+    """A trained method with the job's sampler options fixed: the ``harness.api.Policy`` an env scores."""
 
     def __init__(self, method: Any, sampler: dict[str, Any]) -> None:
         self.method = method
@@ -48,21 +48,19 @@ class BoundPolicy:
 
     @property
     def options(self) -> dict[str, Any]:
-        """The resolved sampler options (envs whose metrics depend on them read these)."""
         return dataclasses.asdict(self.method.sampler_options(self.sampler))
 
     def sample(self, obs: np.ndarray, n: int = 1, seed: int | None = None) -> np.ndarray:
         return self.method.sample(obs, n=n, seed=seed, sampler=self.sampler)
 
     @property
-    def energy(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
-        """The method's energy function E(o, a), for energy-based methods (landscape figures)."""
-        return getattr(self.method, "energy", None)
+    def energy(self) -> EnergyFn | None:
+        return self.method.energy if isinstance(self.method, EnergyModel) else None
 
 
 def trainer_name(job: JobSpec) -> str:
     """The method whose training a job uses (diffusion_x -> diffusion_bc; most methods: their own)."""
-    return getattr(METHODS.get(job.method), "trains_as", "") or job.method
+    return METHODS.get(job.method).trains_as or job.method
 
 
 def train_key(job: JobSpec) -> tuple:

@@ -1,4 +1,9 @@
-"""Expand a suite into frozen job specs (grid x seeds under one budget)."""
+"""Expand a suite into frozen job specs (grid x seeds under one budget).
+
+Expansion checks the whole grid before any job exists: the env, every method and its
+architectures, the encoder, method-config, budget and sampler fields, and the tables the suite
+feeds. A typo fails here in one line naming the valid choices, never inside a worker.
+"""
 
 from __future__ import annotations
 
@@ -8,65 +13,96 @@ from pathlib import Path
 from typing import Any
 
 from harness.config import replace_checked, to_dict
-from harness.registry import ENVS, METHODS, SUITES
-from harness.specs import JobSpec, Suite, budget_dict, parse_job_id
+from harness.registry import ENVS, METHODS, REPORTS, SUITES, RegistryError
+from harness.specs import GridEntry, JobSpec, Suite, parse_job_id
 
 
 class ProtocolError(ValueError):
-    """A bad selection (method, architecture, seeds) for a suite."""
+    """A bad suite or selection (method, architecture, seeds) for a suite."""
+
+
+def _unknown(kind: str, name: str, valid: Sequence[str], where: str) -> ProtocolError:
+    close = difflib.get_close_matches(name, valid, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return ProtocolError(f"unknown {kind} {name!r} for {where}{hint}; valid {kind}s: {', '.join(valid)}")
 
 
 def _check_subset(kind: str, chosen: Iterable[str], valid: Sequence[str], suite: str) -> None:
     for name in chosen:
         if name not in valid:
-            close = difflib.get_close_matches(name, valid, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ProtocolError(f"unknown {kind} {name!r} for suite {suite}{hint}; "
-                                f"valid {kind}s: {', '.join(valid)}")
+            raise _unknown(kind, name, valid, f"suite {suite}")
 
 
 def resolve_method_config(method: str, overrides: tuple[tuple[str, Any], ...], where: str) -> dict[str, Any]:
-    cls = METHODS.get(method)
-    cfg = replace_checked(cls.Config(), dict(overrides), where)
+    cfg = replace_checked(METHODS.get(method).Config(), dict(overrides), where)
     return to_dict(cfg)
+
+
+def sampler_options(method: str, sampler: tuple[tuple[str, Any], ...], where: str) -> dict[str, Any]:
+    """A job's sampler options with the method's defaults filled in (checks the field names)."""
+    return to_dict(replace_checked(METHODS.get(method).Sampler(), dict(sampler), where + ", sampler options"))
+
+
+def check_suite(suite: Suite) -> None:
+    """Everything a suite names exists: env, methods, architectures, encoder, reports."""
+    try:
+        ENVS.get(suite.env)
+        for feed in suite.feeds:
+            REPORTS.get(feed)
+        for entry in suite.grid:
+            METHODS.get(entry.method)
+    except RegistryError as e:
+        raise ProtocolError(f"suite {suite.name}: {e.args[0]}") from None
+    for entry in suite.grid:
+        cls = METHODS.get(entry.method)
+        where = f"suite {suite.name}, method {entry.method}"
+        for arch in entry.archs:
+            if arch not in cls.archs:
+                raise _unknown("architecture", arch, cls.archs, where)
+        if suite.encoder not in cls.encoders:
+            raise _unknown("encoder", suite.encoder, cls.encoders, where)
+
+
+def _entry_jobs(suite: Suite, entry: GridEntry, budget: str, archs: Sequence[str] | None, seeds: int | None,
+                encoder_weights: str) -> list[JobSpec]:
+    """The jobs of one grid entry under ``budget`` (every field checked)."""
+    b = suite.budget(budget)
+    where = f"suite {suite.name}, method {entry.method}"
+    overrides, changes = entry.overrides_for(b.name)
+    cfg = resolve_method_config(entry.method, overrides, where)
+    entry_budget = to_dict(replace_checked(b, changes, where + ", budget " + b.name))
+    samplers = entry.samplers_for(b.name)
+    for sampler in samplers:
+        sampler_options(entry.method, sampler, where)
+    # a "budget.n_seeds" override sets an entry's own seed count unless --seeds is given
+    n_seeds = entry_budget["n_seeds"] if seeds is None else seeds
+    return [JobSpec(suite.name, suite.env, entry.method, arch, sampler, seed, b.name, method_config=cfg,
+                    budget_config=entry_budget, encoder=suite.encoder, encoder_weights=encoder_weights)
+            for arch in entry.archs if not archs or arch in archs
+            for sampler in samplers
+            for seed in range(n_seeds)]
 
 
 def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
            archs: Sequence[str] | None = None, seeds: int | None = None,
            encoder_weights: str = "") -> list[JobSpec]:
     """Every job of ``suite`` under ``budget``, optionally restricted to some methods/archs."""
-    b = suite.budget(budget)
-    ENVS.get(suite.env)  # fail early on an unknown env
+    suite.budget(budget)  # an unknown budget names the valid ones
+    check_suite(suite)
     if methods:
         _check_subset("method", methods, suite.methods(), suite.name)
     if archs:
         _check_subset("architecture", archs, suite.archs(), suite.name)
-    n_seeds = b.n_seeds if seeds is None else seeds
+    if seeds is not None and seeds < 1:
+        raise ProtocolError(f"--seeds must be at least 1, not {seeds}")
     if encoder_weights and suite.encoder != "resnet18":
         raise ProtocolError(f"--encoder-weights loads a ResNet-18 encoder; suite {suite.name} uses the "
                             f"{suite.encoder} encoder")
     if encoder_weights and not Path(encoder_weights).is_file():
         raise ProtocolError(f"--encoder-weights: no such file {encoder_weights}")
-    if n_seeds < 1:
-        raise ProtocolError(f"--seeds must be at least 1, not {n_seeds}")
-    jobs: list[JobSpec] = []
-    for entry in suite.grid:
-        if methods and entry.method not in methods:
-            continue
-        where = f"suite {suite.name}, method {entry.method}"
-        overrides, changes = entry.overrides_for(b.name)
-        cfg = resolve_method_config(entry.method, overrides, where)
-        entry_budget = budget_dict(replace_checked(b, changes, where + ", budget " + b.name))
-        for arch in entry.archs:
-            if archs and arch not in archs:
-                continue
-            for sampler in entry.samplers_for(b.name):
-                replace_checked(METHODS.get(entry.method).Sampler(), dict(sampler), where + ", sampler options")
-                # a "budget.n_seeds" override sets an entry's own seed count unless --seeds is given
-                for seed in range(entry_budget["n_seeds"] if seeds is None else seeds):
-                    jobs.append(JobSpec(suite.name, suite.env, entry.method, arch, sampler, seed, b.name,
-                                        method_config=cfg, budget_config=entry_budget,
-                                        encoder=suite.encoder, encoder_weights=encoder_weights))
+    jobs = [job for entry in suite.grid
+            for job in _entry_jobs(suite, entry, budget, archs, seeds, encoder_weights)
+            if not methods or entry.method in methods]
     ids = [j.id for j in jobs]
     if len(set(ids)) != len(ids):
         raise ProtocolError(f"suite {suite.name}: the grid repeats a job")

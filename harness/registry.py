@@ -1,31 +1,54 @@
-"""Name -> class registries for methods, environments and suites.
+"""Name -> object registries: methods, environments, suites, report tables.
 
-Built-in entries register themselves with a decorator when their package is
-imported. Out-of-tree packages add entries through the entry-point groups
-``harness.methods``, ``harness.envs`` and ``harness.suites``; those are read lazily,
-only when a name is not found among the built-ins, or when everything is listed.
+Built-in entries register themselves with a decorator when their module is imported; the
+core never imports them by name. A registry knows only which built-in packages to scan:
+``methods`` (every module of it) and ``envs`` (one folder per environment, whose ``env.py``,
+``suite.py`` and ``report.py`` register its envs, suites and tables). Out-of-tree packages
+add entries through the entry-point groups ``harness.methods``, ``harness.envs``,
+``harness.suites`` and ``harness.reports``; those are read lazily, only when a name is not
+found among the built-ins, or when everything is listed.
+
+What registers is checked when it registers (a suite's tables must exist, an env must be an
+``harness.api.Env``, a method must have what the core calls), so a typo fails in one line at
+start-up, never inside a worker after training.
 """
 
 from __future__ import annotations
 
 import difflib
 import importlib
+import importlib.util
+import pkgutil
 from collections.abc import Callable, Iterator
 from importlib.metadata import entry_points
 from typing import Any, Generic, TypeVar
 
 T = TypeVar("T")
 
+#: the packages shipped with the harness that plug into the registries (plug-in loading, not a dependency)
+BUILTIN_METHODS = "methods"
+BUILTIN_ENVS = "envs"
+
 
 class RegistryError(LookupError):
-    """An unknown or duplicate name."""
+    """An unknown, duplicate or malformed entry."""
 
 
 class Registry(Generic[T]):
-    def __init__(self, kind: str, group: str, builtin: str) -> None:
+    """Entries of one kind.
+
+    ``builtin`` is a package to import on first use; with ``module``, its sub-packages are
+    scanned instead and ``<package>.<sub>.<module>`` imported where it exists (``envs.kitchen.suite``).
+    ``check(name, obj)`` runs at registration and raises ``RegistryError`` for what cannot work.
+    """
+
+    def __init__(self, kind: str, group: str, builtin: str, module: str = "",
+                 check: Callable[[str, T], None] | None = None) -> None:
         self.kind = kind
         self.group = group
         self.builtin = builtin
+        self.module = module
+        self.check = check
         self._entries: dict[str, T] = {}
         self._builtins_loaded = False
         self._plugins_loaded = False
@@ -41,6 +64,8 @@ class Registry(Generic[T]):
                     f"duplicate {self.kind} name {name!r}: already registered by "
                     f"{_where(self._entries[name])}, again by {_where(obj)}"
                 )
+            if self.check is not None:
+                self.check(name, obj)
             self._entries[name] = obj
             try:
                 obj.registry_name = name  # type: ignore[attr-defined]
@@ -54,9 +79,16 @@ class Registry(Generic[T]):
         return self.register(name)(obj)
 
     def _load_builtins(self) -> None:
-        if not self._builtins_loaded:
-            self._builtins_loaded = True
-            importlib.import_module(self.builtin)
+        if self._builtins_loaded:
+            return
+        self._builtins_loaded = True
+        package = importlib.import_module(self.builtin)
+        if not self.module:
+            return
+        for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda i: i.name):
+            name = f"{self.builtin}.{info.name}.{self.module}"
+            if info.ispkg and importlib.util.find_spec(name) is not None:
+                importlib.import_module(name)
 
     def _load_plugins(self) -> None:
         if self._plugins_loaded:
@@ -105,6 +137,41 @@ def _where(obj: Any) -> str:
     return f"{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', repr(obj))}"
 
 
-METHODS: Registry[Any] = Registry("method", "harness.methods", "methods")
-ENVS: Registry[Any] = Registry("env", "harness.envs", "envs")
-SUITES: Registry[Any] = Registry("suite", "harness.suites", "harness.suites")
+def _check_method(name: str, obj: Any) -> None:
+    from harness.api import METHOD_ATTRIBUTES
+
+    missing = [a for a in METHOD_ATTRIBUTES if not hasattr(obj, a)]
+    if missing:
+        raise RegistryError(f"method {name!r} ({_where(obj)}) lacks {', '.join(missing)} "
+                            "(see harness.api.MethodClass)")
+
+
+def _check_env(name: str, obj: Any) -> None:
+    from harness.api import Env
+
+    if not (isinstance(obj, type) and issubclass(obj, Env)):
+        raise RegistryError(f"env {name!r} ({_where(obj)}) is not a subclass of harness.api.Env")
+
+
+def _check_suite(name: str, obj: Any) -> None:
+    from harness.specs import Suite
+
+    if not isinstance(obj, Suite):
+        raise RegistryError(f"suite {name!r} ({_where(obj)}) is not a harness.specs.Suite")
+    if obj.name != name:
+        raise RegistryError(f"suite registered as {name!r} is named {obj.name!r}")
+    for feed in obj.feeds:
+        if feed not in REPORTS:
+            raise RegistryError(f"suite {name!r} feeds {REPORTS.unknown_message(feed)}")
+
+
+def _check_report(name: str, obj: Any) -> None:
+    if not callable(obj):
+        raise RegistryError(f"report {name!r} ({_where(obj)}) is not callable: a report is "
+                            "fn(harness.report.Context) -> list[harness.report.Item]")
+
+
+METHODS: Registry[Any] = Registry("method", "harness.methods", BUILTIN_METHODS, check=_check_method)
+ENVS: Registry[Any] = Registry("env", "harness.envs", BUILTIN_ENVS, module="env", check=_check_env)
+SUITES: Registry[Any] = Registry("suite", "harness.suites", BUILTIN_ENVS, module="suite", check=_check_suite)
+REPORTS: Registry[Any] = Registry("report", "harness.reports", BUILTIN_ENVS, module="report", check=_check_report)

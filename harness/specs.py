@@ -12,7 +12,7 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
-from harness.config import option, stable_hash, to_dict
+from harness.config import option, stable_hash
 
 BUDGET_NAMES = ("smoke", "quick", "paper")
 SEP = "__"
@@ -92,7 +92,7 @@ class Suite:
     grid: tuple[GridEntry, ...]
     budgets: tuple[Budget, ...]
     feeds: tuple[str, ...] = ()
-    #: observation encoder of every method (methods.nets.ENCODERS; auto: CNN for images, MLP for vectors)
+    #: observation encoder of every method (one of its ``encoders``; auto: CNN for images, MLP for vectors)
     encoder: str = "auto"
 
     def budget(self, name: str) -> Budget:
@@ -124,8 +124,8 @@ def parse_sampler(text: str) -> tuple[tuple[str, Any], ...]:
 
 
 @dataclass(frozen=True)
-class JobSpec:
-    """One training seed of one grid cell under one budget: a single MLflow run."""
+class JobKey:
+    """The fields a job id is made of, in its order (then the config hash)."""
 
     suite: str
     env: str
@@ -134,9 +134,18 @@ class JobSpec:
     sampler: tuple[tuple[str, Any], ...]
     seed: int
     budget: str
+
+
+ID_FORMAT = SEP.join([*("s<seed>" if f.name == "seed" else f.name for f in dataclasses.fields(JobKey)), "hash"])
+
+
+@dataclass(frozen=True)
+class JobSpec(JobKey):
+    """One training seed of one grid cell under one budget: a single MLflow run."""
+
     method_config: dict[str, Any] = dataclasses.field(compare=False, hash=False, default_factory=dict)
     budget_config: dict[str, Any] = dataclasses.field(compare=False, hash=False, default_factory=dict)
-    #: observation encoder (methods.nets.ENCODERS) and an optional local weights file for it
+    #: observation encoder (one of the method's ``encoders``) and an optional local weights file for it
     encoder: str = dataclasses.field(compare=False, default="auto")
     encoder_weights: str = dataclasses.field(compare=False, default="")
 
@@ -155,38 +164,32 @@ class JobSpec:
 
     @property
     def id(self) -> str:
-        parts = [self.suite, self.env, self.method, self.arch, sampler_str(self.sampler),
-                 f"s{self.seed}", self.budget, self.config_hash]
-        return SEP.join(parts)
+        return SEP.join([*(_id_part(f.name, getattr(self, f.name)) for f in dataclasses.fields(JobKey)),
+                         self.config_hash])
 
-    @property
-    def cell(self) -> tuple[str, str, str]:
-        """The grid cell this job belongs to (what a report row aggregates over seeds)."""
-        return (self.method, self.arch, sampler_str(self.sampler))
+
+def _id_part(name: str, value: Any) -> str:
+    if name == "sampler":
+        return sampler_str(value)
+    return f"s{value}" if name == "seed" else str(value)
 
 
 @dataclass(frozen=True)
-class ParsedJobId:
-    suite: str
-    env: str
-    method: str
-    arch: str
-    sampler: tuple[tuple[str, Any], ...]
-    seed: int
-    budget: str
-    config_hash: str
+class ParsedJobId(JobKey):
+    """A job id read back: its key fields and the hash of the config it was made with."""
+
+    config_hash: str = ""
 
 
 def parse_job_id(job_id: str) -> ParsedJobId:
+    names = [f.name for f in dataclasses.fields(JobKey)]
     parts = job_id.split(SEP)
-    if len(parts) != 8 or not parts[5].startswith("s") or not parts[5][1:].isdigit():
-        raise ValueError(
-            f"not a job id: {job_id!r}; expected "
-            "suite__env__method__arch__sampler__s<seed>__budget__hash"
-        )
-    suite, env, method, arch, sampler, seed, budget, h = parts
-    return ParsedJobId(suite, env, method, arch, parse_sampler(sampler), int(seed[1:]), budget, h)
+    seed_at = names.index("seed")
+    if len(parts) != len(names) + 1 or not parts[seed_at].startswith("s") or not parts[seed_at][1:].isdigit():
+        raise ValueError(f"not a job id: {job_id!r}; expected {ID_FORMAT}")
+    values: dict[str, Any] = dict(zip(names, parts, strict=False))
+    values["sampler"] = parse_sampler(values["sampler"])
+    values["seed"] = int(values["seed"][1:])
+    return ParsedJobId(**values, config_hash=parts[-1])
 
 
-def budget_dict(b: Budget) -> dict[str, Any]:
-    return to_dict(b)

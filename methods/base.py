@@ -23,7 +23,7 @@ from torch import nn
 from harness.api import Dataset
 from harness.config import replace_checked, to_dict
 from harness.specs import Budget
-from methods.nets import split_history
+from methods.nets import ARCHS, ENCODERS, split_history
 
 #: progress(step, total_steps, loss) is called during training
 Progress = Callable[[int, int, float], None]
@@ -48,6 +48,9 @@ class Method(ABC):
     trains_as: ClassVar[str] = ""
     #: rough cost of a training step relative to a plain network's (schedules long tasks first)
     relative_cost: ClassVar[float] = 1.0
+    #: the architectures and observation encoders it can build (methods.nets)
+    archs: ClassVar[tuple[str, ...]] = ARCHS
+    encoders: ClassVar[tuple[str, ...]] = ENCODERS
 
     def __init__(self, config: Any, obs_shape: tuple[int, ...], action_dim: int, arch: str, seed: int = 0,
                  encoder: str = "auto", encoder_weights: str = "") -> None:
@@ -180,7 +183,8 @@ class Method(ABC):
 
     @classmethod
     def load(cls, path: Path) -> Method:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        # tensors and plain values only: a checkpoint read from any tracking store runs no pickled code
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
         if cls.registry_name and ckpt["method"] != cls.registry_name:
             raise ValueError(f"{path}: a {ckpt['method']} checkpoint, not {cls.registry_name}")
         cfg = replace_checked(cls.Config(), {k: _untuple(v) for k, v in ckpt["config"].items()}, str(path))
@@ -203,5 +207,5 @@ def load_checkpoint(path: Path) -> Method:
     """Load any registered method's checkpoint."""
     from harness.registry import METHODS
 
-    name = torch.load(path, map_location="cpu", weights_only=False)["method"]
+    name = torch.load(path, map_location="cpu", weights_only=True)["method"]
     return METHODS.get(name).load(path)

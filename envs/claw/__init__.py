@@ -1,3 +1,1 @@
-"""The single-step claw game of the paper's section 2 (``claw-v0``)."""
-
-from envs.claw.env import SCENES, ClawEnv  # noqa: F401
+"""The single-step claw game of the paper's section 2: env ``claw-v0``, suite ``claw``, its tables and figures."""

@@ -122,7 +122,7 @@ class ClawEnv(Env):
             metrics[name] = float(np.mean([metrics[f"img{i}/{name}"] for i in range(len(self.scenes))]))
         artifact_dir.mkdir(parents=True, exist_ok=True)
         extra = {}
-        energy = getattr(policy, "energy", None)
+        energy = policy.energy
         if energy is not None:  # the learnt energy over the action square, for landscape figures
             ticks = (np.arange(self.energy_grid) + 0.5) / self.energy_grid
             gx, gy = np.meshgrid(ticks, ticks)

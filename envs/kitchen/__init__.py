@@ -1,6 +1,5 @@
-"""The Franka kitchen: env ``kitchen-v0`` (and ``kitchen-real-v0``), scripted demonstrator, datasets, importers.
+"""The Franka kitchen: envs ``kitchen-v0`` / ``kitchen-real-v0``, the scripted demonstrator, datasets
+and importers (``harness data kitchen``), suites ``kitchen`` / ``kitchen-cfg``, their tables and figures.
 
-Importing this package registers the envs; MuJoCo is imported only when a simulator is made.
+MuJoCo is imported only when a simulator is made.
 """
-
-from envs.kitchen import env  # noqa: F401  (registers kitchen-v0, kitchen-real-v0)

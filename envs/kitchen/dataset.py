@@ -23,6 +23,7 @@ import hashlib
 import json
 import multiprocessing as mp
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -35,6 +36,8 @@ from typing import Any
 import numpy as np
 
 from envs.kitchen.tasks import EPISODE_STEPS, TASKS
+from harness.api import DataBuilder, DataResult
+from harness.config import option
 
 DEFAULT_DEMOS = 566  # the paper's human demonstration count
 DEFAULT_SEED = 0
@@ -184,43 +187,10 @@ def generate(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, workers: in
     from envs.kitchen.demonstrator import GENERATOR_VERSION
 
     workers = workers or os.cpu_count() or 1
-    results: dict[int, dict[str, Any]] = {}
-    next_index, t0 = 0, time.perf_counter()
-
-    def kept() -> list[dict[str, Any]]:
-        ok, out = 0, []
-        for i in range(next_index):
-            if i not in results:
-                break
-            if results[i]["ok"]:
-                out.append(results[i])
-                ok += 1
-                if ok == n_demos:
-                    break
-        return out
-
-    def run_batch(pool: Any, indices: list[int]) -> None:
-        it = pool.imap(_attempt_star, [(seed, i) for i in indices], chunksize=1) if pool else (
-            attempt(seed, i) for i in indices)
-        for r in it:
-            results[r["index"]] = r
-            if progress:
-                progress(sum(x["ok"] for x in results.values()), len(results))
-
-    ctx = mp.get_context("spawn")
-    pool = ctx.Pool(workers, initializer=_init_worker) if workers > 1 else None
-    try:
-        while len(kept()) < n_demos:
-            have = len(kept())
-            batch = max(workers, int((n_demos - have) * 1.1) + workers)
-            run_batch(pool, list(range(next_index, next_index + batch)))
-            next_index += batch
-    finally:
-        if pool:
-            pool.terminate()
-    demos = kept()
-    last = max(d["index"] for d in demos)
-    attempts = last + 1
+    t0 = time.perf_counter()
+    results = _attempts(n_demos, seed, workers, progress)
+    demos = _kept(results, n_demos)
+    attempts = max(d["index"] for d in demos) + 1
     failed = [results[i] for i in range(attempts) if not results[i]["ok"]]
     arrays = {
         "states": np.concatenate([d["states"] for d in demos]),
@@ -235,6 +205,41 @@ def generate(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, workers: in
                 "failed_at": dict(Counter(_failure_point(f) for f in failed)),
                 "seconds": round(time.perf_counter() - t0, 1), "workers": workers}
     return arrays, manifest
+
+
+def _kept(results: dict[int, dict[str, Any]], n_demos: int) -> list[dict[str, Any]]:
+    """The first ``n_demos`` successful attempts, in index order, among the contiguous indices done."""
+    out = []
+    for i in range(len(results)):
+        if i not in results:
+            break
+        if results[i]["ok"]:
+            out.append(results[i])
+            if len(out) == n_demos:
+                break
+    return out
+
+
+def _attempts(n_demos: int, seed: int, workers: int,
+              progress: Callable[[int, int], None] | None) -> dict[int, dict[str, Any]]:
+    """Run attempts in batches (a spawn pool when ``workers`` > 1) until ``n_demos`` have succeeded."""
+    results: dict[int, dict[str, Any]] = {}
+    ctx = mp.get_context("spawn")
+    pool = ctx.Pool(workers, initializer=_init_worker) if workers > 1 else None
+    try:
+        while len(kept := _kept(results, n_demos)) < n_demos:
+            batch = max(workers, int((n_demos - len(kept)) * 1.1) + workers)
+            indices = range(len(results), len(results) + batch)
+            it = pool.imap(_attempt_star, [(seed, i) for i in indices], chunksize=1) if pool else (
+                attempt(seed, i) for i in indices)
+            for r in it:
+                results[r["index"]] = r
+                if progress:
+                    progress(sum(x["ok"] for x in results.values()), len(results))
+    finally:
+        if pool:
+            pool.terminate()
+    return results
 
 
 def _failure_point(r: dict[str, Any]) -> str:
@@ -386,3 +391,50 @@ def write_card(data: KitchenData, out_dir: Path) -> Path:
     path = stem.with_suffix(".md")
     path.write_text(md)
     return path
+
+
+# ---------------------------------------------------------------------------- harness data kitchen
+
+
+@dataclass(frozen=True)
+class KitchenDataOptions:
+    """Options of ``harness data kitchen``."""
+
+    demos: int = option(DEFAULT_DEMOS, "number of scripted demonstrations (the paper's count)")
+    seed: int = option(DEFAULT_SEED, "generator seed")
+    rebuild: bool = option(False, "build again even when a cached set exists")
+    import_: str = option("", "read real demonstrations from this local path instead (D4RL/Minari .hdf5, or a "
+                              "directory with observations_seq.npy, actions_seq.npy, existence_mask.npy)")
+    layout: str = option("", "layout of --import: d4rl, minari or relay (default: detected)")
+    name: str = option("kitchen-imported", "dataset name for --import (kitchen-real-v0 reads kitchen-imported)")
+    workers: int = option(0, "worker processes for generation (default: the number of CPU cores)")
+
+    def __post_init__(self) -> None:
+        if self.demos <= 0:
+            raise ValueError(f"--demos must be positive, not {self.demos}")
+        if self.workers < 0:
+            raise ValueError(f"--workers must be positive, not {self.workers}")
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", self.name):
+            raise ValueError(f"--name {self.name!r}: use letters, digits, '.', '_' and '-' (it names a directory)")
+
+
+class KitchenDataBuilder(DataBuilder):
+    """Build or verify the scripted kitchen demonstrations, or import real ones (D4RL, Minari, the
+    566-trajectory release), and print the dataset's summary; a dataset card is written beside it."""
+
+    name = "kitchen"
+    Config = KitchenDataOptions
+
+    def build(self, config: KitchenDataOptions, quiet: bool = False) -> DataResult:
+        if config.import_:
+            from envs.kitchen.importers import import_dataset
+
+            data, built = import_dataset(Path(config.import_), name=config.name, layout=config.layout), True
+        else:
+            data, built = scripted_with_bar(config.demos, config.seed, rebuild=config.rebuild,
+                                            workers=config.workers or None, quiet=quiet)
+        card = write_card(data, data_dir() / data.name)
+        s = summary(data) | {"built_now": built, "path": str(data_dir() / data.name), "card": str(card)}
+        text = (("built " if built else "verified cached ") + summary_text(s)
+                + f"\n  stored in {s['path']}; card {card}")
+        return DataResult(s, text)

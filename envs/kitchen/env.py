@@ -69,6 +69,7 @@ class KitchenEnv(Env):
     action_dim = ACTION_DIM
     action_low = -np.ones(ACTION_DIM)
     action_high = np.ones(ACTION_DIM)
+    data_builder = kd.KitchenDataBuilder
 
     def __init__(self) -> None:
         self._data: kd.KitchenData | None = None

@@ -19,7 +19,6 @@ import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -148,10 +147,3 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
         tmp.replace(path)
     return scores
 
-
-def describe() -> dict[str, Any]:
-    """The protocol's fixed numbers, for report notes."""
-    from harness.metrics import transport
-
-    return {"k": K, "sample_size": transport.SAMPLE_SIZE, "repeats": transport.REPEATS,
-            "subsample_demos": SUBSAMPLE_DEMOS, "subsample_draws": SUBSAMPLE_DRAWS}

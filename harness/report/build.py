@@ -1,76 +1,24 @@
 """``harness report``: export tracked runs to ``results/runs.csv``, render every suite's tables
-and figures per budget, and write ``reports/index.md``."""
+and figures per budget, and write ``reports/index.md``.
+
+A suite's tables are the reports it ``feeds`` (``harness.registry.REPORTS``); the core knows
+none of them by name. Runs of a suite that is no longer registered are skipped with a warning.
+"""
 
 from __future__ import annotations
 
 import csv
 import shutil
+import sys
 import tempfile
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from harness.registry import SUITES
-from harness.report.table import Table
-from harness.report.writers import latex, markdown
-from harness.specs import Suite
+from harness.registry import REPORTS, SUITES, RegistryError
+from harness.report.context import Context, Item
 from harness.tracking import RunRecord, Tracker
-
-
-@dataclass
-class Context:
-    """What a report builder gets: one suite's finished runs under one budget."""
-
-    suite: Suite
-    budget: str
-    runs: list[RunRecord]
-    tracker: Tracker
-    out_dir: Path
-    scratch: Path
-
-    def artifact(self, run: RunRecord, path: str) -> Path:
-        return self.tracker.download(run.run_id, path, self.scratch / run.run_id)
-
-
-@dataclass
-class Item:
-    """One table or figure on the index page, with what stands behind it."""
-
-    title: str
-    files: list[Path]
-    suite: str
-    budget: str
-    datasets: list[str]
-    run_ids: list[str] = field(default_factory=list)
-
-
-Builder = Callable[[Context], list[Item]]
-BUILDERS: dict[str, Builder] = {}
-
-
-def builder(name: str) -> Callable[[Builder], Builder]:
-    def deco(fn: Builder) -> Builder:
-        if name in BUILDERS:
-            raise ValueError(f"duplicate report builder {name!r}")
-        BUILDERS[name] = fn
-        return fn
-
-    return deco
-
-
-def datasets_of(runs: list[RunRecord]) -> list[str]:
-    return sorted({f"{r.tags.get('dataset', '?')} ({r.tags.get('dataset_fingerprint', '?')})" for r in runs})
-
-
-def write_table(ctx: Context, table: Table, runs: list[RunRecord]) -> Item:
-    ctx.out_dir.mkdir(parents=True, exist_ok=True)
-    table.notes = [*table.notes, f"Budget: {ctx.budget}.", f"Dataset: {'; '.join(datasets_of(runs))}.",
-                   f"Runs: {len(runs)} (mean ± standard error over training seeds)."]
-    md, tex = ctx.out_dir / f"{table.name}.md", ctx.out_dir / f"{table.name}.tex"
-    md.write_text(markdown(table))
-    tex.write_text(latex(table))
-    return Item(table.title, [md, tex], ctx.suite.name, ctx.budget, datasets_of(runs), [r.run_id for r in runs])
 
 
 def export_runs(runs: list[RunRecord], path: Path) -> Path:
@@ -93,22 +41,30 @@ def export_runs(runs: list[RunRecord], path: Path) -> Path:
     return path
 
 
-def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results: Path = Path("results")) -> Path:
-    from harness.report import claw, gridworld, kitchen  # noqa: F401  (registers their builders)
+def _warn(msg: str) -> None:
+    print(f"harness: warning: {msg}", file=sys.stderr)
 
+
+def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results: Path = Path("results"),
+                  warn: Callable[[str], None] = _warn) -> Path:
     runs = tracker.runs(suite)
     export_runs(runs, results / "runs.csv")
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in runs:
         groups[(r.tags.get("suite", r.experiment), r.tags.get("budget", "?"))].append(r)
     items: list[Item] = []
+    memo: dict[Any, Any] = {}
     scratch = Path(tempfile.mkdtemp(prefix="harness-report-"))
     try:
         for (suite_name, budget), group in sorted(groups.items()):
-            s = SUITES.get(suite_name)
-            ctx = Context(s, budget, group, tracker, out / suite_name / budget, scratch)
+            try:
+                s = SUITES.get(suite_name)
+            except RegistryError as e:
+                warn(f"{len(group)} runs of suite {suite_name!r} (budget {budget}) skipped: {e.args[0]}")
+                continue
+            ctx = Context(s, budget, group, tracker, out / suite_name / budget, scratch, memo)
             for feed in s.feeds:
-                items.extend(BUILDERS[feed](ctx))
+                items.extend(REPORTS.get(feed)(ctx))
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     return write_index(out, items, tracker.uri, len(runs))
@@ -127,5 +83,6 @@ def write_index(out: Path, items: list[Item], uri: str, n_runs: int) -> Path:
             lines += ["", f"![{it.title}]({it.files[0].relative_to(out).as_posix()})"]
         lines += ["", "<details><summary>MLflow run ids</summary>", "", " ".join(it.run_ids), "", "</details>", ""]
     index = out / "index.md"
+    out.mkdir(parents=True, exist_ok=True)
     index.write_text("\n".join(lines) + "\n")
     return index

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 from harness.report.table import Table
 
 ARROW = {"higher": " ↑", "lower": " ↓", None: ""}
@@ -23,11 +25,16 @@ def markdown(t: Table) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: LaTeX for the characters and signs that table text may hold; everything else passes through
+_TEX = {"\\": r"\textbackslash{}", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
+        "$": r"\$", "&": r"\&", "%": r"\%", "#": r"\#", "_": r"\_", "±": r"$\pm$", "≥": r"$\geq$",
+        ">=": r"$\geq$", "≤": r"$\leq$", "<=": r"$\leq$"}
+_TEX_RE = re.compile("|".join(re.escape(k) for k in sorted(_TEX, key=len, reverse=True)))
+
+
 def _tex(s: str) -> str:
-    for a, b in (("\\", r"\textbackslash{}"), ("_", r"\_"), ("%", r"\%"), ("&", r"\&"), ("#", r"\#"),
-                 ("±", r"$\pm$"), ("≥", r"$\geq$")):
-        s = s.replace(a, b)
-    return s
+    """``s`` as LaTeX text: one pass, so an escape is never escaped again."""
+    return _TEX_RE.sub(lambda m: _TEX[m.group(0)], s)
 
 
 def latex(t: Table) -> str:

@@ -1,4 +1,5 @@
-"""A third-party package adds a method (and a suite using it) through entry points, with no change here."""
+"""A third-party package adds a method, a suite using it and a table fed by that suite through entry
+points, with no change here."""
 
 import importlib.util
 import subprocess
@@ -17,7 +18,9 @@ from dataclasses import dataclass
 from torch import nn
 
 from harness.config import option
-from harness.registry import METHODS
+from harness.report import Context, Item, write_table
+from harness.report.grid import cells, method_label, metric_cell
+from harness.report.table import Column, Row, Table
 from harness.specs import Budget, GridEntry, Suite
 from methods.base import Method
 
@@ -44,10 +47,19 @@ class Constant(Method):
         return (self.net.bias * self.config.scale).expand(len(obs), n, -1).clone()
 
 
+def constant_table(ctx: Context) -> list[Item]:
+    """The plug-in's own table: valid grabs per cell."""
+    table = Table("plug_table", "Plug-in: valid grabs of the constant method", ("Method",),
+                  (Column("valid_share", "Valid grabs", "higher"),))
+    for key, rs in cells(ctx.runs).items():
+        table.rows.append(Row((method_label(key),), {"valid_share": metric_cell(rs, "valid_share")}))
+    return [write_table(ctx, table, ctx.runs)]
+
+
 SUITE = Suite("plugsuite", "claw-v0", "the constant method on the claw game",
               (GridEntry.of("constant", ["mlp_sieve"]),),
               (Budget(name="smoke", epochs=1, batch_size=32, max_steps=3, max_train_examples=64, n_eval=8,
-                      n_seeds=1),))
+                      n_seeds=1),), feeds=("plug_table", "claw_metrics"))
 '''
 
 PYPROJECT = '''
@@ -64,6 +76,9 @@ constant = "harness_plugin_constant:Constant"
 
 [project.entry-points."harness.suites"]
 plugsuite = "harness_plugin_constant:SUITE"
+
+[project.entry-points."harness.reports"]
+plug_table = "harness_plugin_constant:constant_table"
 
 [tool.setuptools]
 py-modules = ["harness_plugin_constant"]
@@ -97,6 +112,14 @@ def test_an_installed_plugin_method_is_listed_and_runs_by_name(plugin_site, work
                   site=plugin_site)
     assert run.returncode == 0, run.stderr[-2000:]
     assert "1 finished, 0 failed" in run.stdout
+    listed = harness("list", "reports", cwd=workdir, site=plugin_site)
+    assert any(line.startswith("plug_table ") for line in listed.stdout.splitlines())
+    rep = harness("report", cwd=workdir, site=plugin_site)
+    assert rep.returncode == 0, rep.stderr[-2000:]
+    md = (workdir / "reports" / "plugsuite" / "smoke" / "plug_table.md").read_text()
+    assert "| constant |" in md and "Valid grabs" in md
+    assert (workdir / "reports" / "plugsuite" / "smoke" / "claw_metrics.md").is_file()  # a built-in table too
+    assert "Plug-in: valid grabs of the constant method" in (workdir / "reports" / "index.md").read_text()
 
 
 def test_without_the_plugin_the_name_is_unknown(workdir):

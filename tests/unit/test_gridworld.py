@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from envs.gridworld import GridWorld, closed_form, one_hot
+from envs.gridworld.env import GridWorld, closed_form, one_hot
 from harness.job import BoundPolicy
 from harness.registry import METHODS, SUITES
 from harness.specs import Budget

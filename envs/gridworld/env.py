@@ -72,7 +72,7 @@ class GridWorld(Env):
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
         a = np.asarray(policy.sample(one_hot(1)[None], n=n_eval, seed=seed))[0, :, 0]
         nearest = np.array([LEFT, STRAIGHT, RIGHT])[np.abs(a[:, None] - [[LEFT, STRAIGHT, RIGHT]]).argmin(1)]
-        w = float(getattr(policy, "options", {}).get("w", 0.0))
+        w = float(policy.options.get("w", 0.0))
         exact = closed_form(w)
         metrics = {"learnt_p_right_o1": float((nearest == RIGHT).mean()),
                    "learnt_p_left_o1": float((nearest == LEFT).mean()), "w": w, **exact}

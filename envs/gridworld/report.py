@@ -6,15 +6,16 @@ from collections import defaultdict
 
 import numpy as np
 
-from harness.report.build import Context, Item, builder, datasets_of, write_table
-from harness.report.figures import save_figure
+from harness.registry import REPORTS
+from harness.report.context import Context, Item, figure_item, write_table
+from harness.report.figures import pyplot, save_figure
 from harness.report.table import Cell, Column, Row, Table
 
 
-@builder("gridworld_cfg")
+@REPORTS.register("gridworld_cfg")
 def gridworld_cfg(ctx: Context) -> list[Item]:
-    import matplotlib.pyplot as plt
-
+    """Table and figure: p(turn right | o1) under guidance weight w, closed form beside learnt."""
+    plt = pyplot()
     by_w: dict[float, list] = defaultdict(list)
     for r in ctx.runs:
         by_w[r.metrics["w"]].append(r)
@@ -53,7 +54,5 @@ def gridworld_cfg(ctx: Context) -> list[Item]:
     ax.set_title(f"Grid world CFG (budget {ctx.budget})", fontsize=9)
     fig.tight_layout()
     files = save_figure(fig, ctx.out_dir / "gridworld_cfg")
-    plt.close(fig)
-    items.append(Item("Grid world: guided policy at state 1 against w", files, ctx.suite.name, ctx.budget,
-                      datasets_of(ctx.runs), [r.run_id for r in ctx.runs]))
+    items.append(figure_item(ctx, "Grid world: guided policy at state 1 against w", files, ctx.runs))
     return items

@@ -14,6 +14,7 @@ replacement, 5 draws, scored like a method: envs/kitchen/scoring.py).
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 from collections.abc import Sequence
@@ -21,9 +22,19 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.report.build import Context, Item, builder, datasets_of, write_table
-from harness.report.claw import Key, _order, _overrides_note, cells, sampler_label
-from harness.report.figures import save_figure
+from envs.kitchen import dataset as kd
+from envs.kitchen.scoring import (
+    SUBSAMPLE_DEMOS,
+    SUBSAMPLE_DRAWS,
+    demo_completions,
+    reference,
+    subsample_scores,
+    task_metrics,
+)
+from harness.registry import REPORTS
+from harness.report.context import Context, Item, figure_item, write_table
+from harness.report.figures import pyplot, save_figure
+from harness.report.grid import Key, cell_order, cells, method_label, metric_cell, overrides_note
 from harness.report.table import Cell, Column, Row, Table
 from harness.tracking import RunRecord
 from methods.nets import ARCHS
@@ -67,38 +78,43 @@ CFG_NOTE = ("diffusion_cfg on the MLP sieve, trained with observation dropout 0.
 
 
 # --- data -------------------------------------------------------------------------------------
-def _dataset(runs: Sequence[RunRecord]):
-    """The demonstration set the runs trained on, from the local cache (None when it is not here)."""
-    from envs.kitchen import dataset as kd
+def _dataset(ctx: Context) -> kd.KitchenData | None:
+    """The demonstration set the runs trained on, from the local cache (None when it is not here);
+    loaded and verified once per report."""
+    names = tuple(sorted({r.tags.get("dataset", "") for r in ctx.runs} - {""}))
+    # a run on a fixed-seed subset (smoke) records "<fingerprint>:<size>"
+    prints = {name: frozenset(r.tags.get("dataset_fingerprint", "").split(":")[0] for r in ctx.runs
+                              if r.tags.get("dataset") == name) for name in names}
+    return ctx.once(("kitchen-dataset", names, tuple(sorted(prints.items()))), lambda: _load_dataset(prints))
 
-    for name in sorted({r.tags.get("dataset", "") for r in runs} - {""}):
+
+def _load_dataset(prints: dict[str, frozenset[str]]) -> kd.KitchenData | None:
+    for name, fps in prints.items():
         try:
             data = kd.load(kd.data_dir() / name)
         except kd.DatasetError:
             continue
-        # a run on a fixed-seed subset (smoke) records "<fingerprint>:<size>"
-        prints = {r.tags.get("dataset_fingerprint", "").split(":")[0] for r in runs if r.tags.get("dataset") == name}
-        if prints <= {data.fingerprint}:  # a set rebuilt since the runs is not their reference
+        if fps <= {data.fingerprint}:  # a set rebuilt since the runs is not their reference
             return data
     return None
 
 
-def _cell(rs: Sequence[RunRecord], key: str) -> Cell:
-    return Cell.of([r.metrics.get(key, math.nan) for r in rs])
+def _demo_metrics(ctx: Context, data: kd.KitchenData) -> dict[str, float]:
+    """Task metrics of every demonstration (once per dataset and report)."""
+    return ctx.once(("kitchen-demo-metrics", data.fingerprint),
+                    lambda: task_metrics(demo_completions(data, np.arange(len(data.lengths)))))
 
 
 def _label(key: Key) -> tuple[str, str]:
-    m, a, s = key
-    extra = sampler_label(s)
-    return (a, f"{m} ({extra})" if extra else m)
+    return (key[1], method_label(key))
 
 
 def _ordered(ctx: Context) -> list[tuple[Key, list[RunRecord]]]:
-    """Grid cells grouped by architecture (the suite's order), then method."""
+    """Grid cells grouped by architecture (the paper's order), then method."""
     groups = cells(ctx.runs)
 
     def order(k: Key) -> tuple:
-        m, _, s = _order(ctx, k)
+        m, _, s = cell_order(ctx, k)
         return (ARCHS.index(k[1]) if k[1] in ARCHS else len(ARCHS), m, s)
 
     return [(k, groups[k]) for k in sorted(groups, key=order)]
@@ -106,27 +122,19 @@ def _ordered(ctx: Context) -> list[tuple[Key, list[RunRecord]]]:
 
 def _reference_rows(ctx: Context, columns: Sequence[Column]) -> tuple[list[Row], list[str]]:
     """The demonstrations' rows (all; sub-sampled) for ``columns``, and a note on where they come from."""
-    from envs.kitchen.scoring import (
-        SUBSAMPLE_DEMOS,
-        SUBSAMPLE_DRAWS,
-        demo_completions,
-        subsample_scores,
-        task_metrics,
-    )
-
-    data = _dataset(ctx.runs)
+    data = _dataset(ctx)
     if data is None:
         return [], ["Reference rows left out: the runs' demonstration set is not in the local data cache."]
-    full = task_metrics(demo_completions(data, np.arange(len(data.lengths))))
+    full = _demo_metrics(ctx, data)
     rows = [Row(("dataset", "demonstrations"), {c.key: Cell.of([full[c.key]]) for c in columns if c.key in full}
                 | {"runs": Cell(text="")}, ranked=False)]
-    subs = subsample_scores(data)
+    subs = ctx.once(("kitchen-subsample-scores", data.fingerprint), lambda: subsample_scores(data))
     rows.append(Row(("dataset", "demonstrations sub-sampled"),
                     {c.key: Cell.of([s.get(c.key, math.nan) for s in subs]) for c in columns}
                     | {"runs": Cell(text=f"{len(subs)} draws")}, ranked=False))
     note = (f"Reference rows: all {len(data.lengths)} demonstrations of {data.name} ({data.fingerprint}), and "
-            f"{min(SUBSAMPLE_DEMOS, len(data.lengths))} of them drawn without replacement ({SUBSAMPLE_DRAWS} fixed-seed draws, mean ± SE over "
-            "draws) scored like a method's rollouts against all of them.")
+            f"{min(SUBSAMPLE_DEMOS, len(data.lengths))} of them drawn without replacement ({SUBSAMPLE_DRAWS} "
+            "fixed-seed draws, mean ± SE over draws) scored like a method's rollouts against all of them.")
     return rows, [note]
 
 
@@ -134,9 +142,9 @@ def _metric_table(ctx: Context, name: str, title: str, columns: Sequence[Column]
                   reference: bool = True) -> tuple[Table, list[tuple[Key, list[RunRecord]]]]:
     ordered = _ordered(ctx)
     table = Table(name=name, title=title, label_columns=("Architecture", "Method"), columns=(*columns, RUNS),
-                  notes=[*notes, *_overrides_note(ctx, ctx.runs)])
+                  notes=[*notes, *overrides_note(ctx, ctx.runs)])
     for key, rs in ordered:
-        table.rows.append(Row(_label(key), {c.key: _cell(rs, c.key) for c in columns}
+        table.rows.append(Row(_label(key), {c.key: metric_cell(rs, c.key) for c in columns}
                               | {"runs": Cell(text=str(len(rs)))}))
     if reference:
         rows, ref_notes = _reference_rows(ctx, columns)
@@ -146,8 +154,9 @@ def _metric_table(ctx: Context, name: str, title: str, columns: Sequence[Column]
 
 
 # --- tables -----------------------------------------------------------------------------------
-@builder("kitchen_main")
+@REPORTS.register("kitchen_main")
 def kitchen_main(ctx: Context) -> list[Item]:
+    """The kitchen main table (Tasks>=4, Tasks / Time / State W, density, coverage) and the dataset card."""
     if not ctx.runs:
         return []
     table, _ = _metric_table(ctx, "kitchen_main", "Kitchen: tasks, and Wasserstein, density and coverage against "
@@ -159,8 +168,9 @@ def kitchen_main(ctx: Context) -> list[Item]:
     return items
 
 
-@builder("kitchen_tasks")
+@REPORTS.register("kitchen_tasks")
 def kitchen_tasks(ctx: Context) -> list[Item]:
+    """Table: tasks completed per rollout, Tasks>=1..5."""
     if not ctx.runs:
         return []
     table, _ = _metric_table(ctx, "kitchen_tasks", "Kitchen: tasks completed per rollout", TASKS_COLS,
@@ -168,8 +178,9 @@ def kitchen_tasks(ctx: Context) -> list[Item]:
     return [write_table(ctx, table, ctx.runs)]
 
 
-@builder("kitchen_time")
+@REPORTS.register("kitchen_time")
 def kitchen_time(ctx: Context) -> list[Item]:
+    """Table: time Wasserstein per number of tasks."""
     if not ctx.runs:
         return []
     table, _ = _metric_table(ctx, "kitchen_time_wasserstein", "Kitchen: time Wasserstein per number of tasks",
@@ -177,8 +188,9 @@ def kitchen_time(ctx: Context) -> list[Item]:
     return [write_table(ctx, table, ctx.runs)]
 
 
-@builder("kitchen_cfg")
+@REPORTS.register("kitchen_cfg")
 def kitchen_cfg(ctx: Context) -> list[Item]:
+    """Table: kitchen guidance sweep (Tasks>=4, first task completed) and its paper comparison."""
     if not ctx.runs:
         return []
     cols = (Column("tasks_ge_4", "Tasks>=4", "higher", 2),
@@ -186,7 +198,7 @@ def kitchen_cfg(ctx: Context) -> list[Item]:
             Column("first/other", "other or none first (%)", None, 1), RUNS)
     table = Table(name="kitchen_cfg", title="Kitchen: classifier-free guidance, Tasks>=4 and the first task completed",
                   label_columns=("Guidance w",), columns=cols,
-                  notes=[CFG_NOTE, *_overrides_note(ctx, ctx.runs)])
+                  notes=[CFG_NOTE, *overrides_note(ctx, ctx.runs)])
     by_w: dict[float, list[RunRecord]] = {}
     for r in ctx.runs:
         by_w.setdefault(float(json.loads(r.tags.get("sampler", "{}")).get("w", 0.0)), []).append(r)
@@ -198,14 +210,12 @@ def kitchen_cfg(ctx: Context) -> list[Item]:
 
     for w, rs in sorted(by_w.items()):
         per = [shares(r.metrics) for r in rs]
-        table.rows.append(Row((f"{w:g}",), {"tasks_ge_4": _cell(rs, "tasks_ge_4"),
+        table.rows.append(Row((f"{w:g}",), {"tasks_ge_4": metric_cell(rs, "tasks_ge_4"),
                                             **{k: Cell.of([p[k] for p in per]) for k in per[0]},
                                             "runs": Cell(text=str(len(rs)))}))
-    data = _dataset(ctx.runs)
+    data = _dataset(ctx)
     if data is not None:
-        from envs.kitchen.scoring import demo_completions, task_metrics
-
-        full = task_metrics(demo_completions(data, np.arange(len(data.lengths))))
+        full = _demo_metrics(ctx, data)
         table.rows.append(Row(("demonstrations",), {"tasks_ge_4": Cell.of([full["tasks_ge_4"]]),
                                                     **{k: Cell.of([v]) for k, v in shares(full).items()},
                                                     "runs": Cell(text="")}, ranked=False))
@@ -216,12 +226,11 @@ def kitchen_cfg(ctx: Context) -> list[Item]:
     for row in table.rows:
         w = row.label[0]
         ref = next((p for p in paper if _same_w(p["guidance_w"], w)), None)
-        for col, pkey, scale in (("tasks_ge_4", "tasks_ge4", 1.0), ("first/microwave", "first_microwave_pct", 1.0),
-                                 ("first/kettle", "first_kettle_pct", 1.0),
-                                 ("first/bottom burner", "first_bottom_burner_pct", 1.0),
-                                 ("first/other", "first_other_or_failure_pct", 1.0)):
+        for col, pkey in (("tasks_ge_4", "tasks_ge4"), ("first/microwave", "first_microwave_pct"),
+                          ("first/kettle", "first_kettle_pct"), ("first/bottom burner", "first_bottom_burner_pct"),
+                          ("first/other", "first_other_or_failure_pct")):
             title = next(c.title for c in cols if c.key == col)
-            cmp.rows.append(_paper_row((w, title), row.cells.get(col, Cell()), _num(ref, pkey, scale)))
+            cmp.rows.append(_paper_row((w, title), row.cells.get(col, Cell()), _num(ref, pkey)))
     items.append(write_table(ctx, cmp, ctx.runs))
     return items
 
@@ -238,7 +247,7 @@ def _same_w(paper_w: str, w: str) -> bool:
 # --- paper vs this run ------------------------------------------------------------------------
 PAPER_COLS = (Column("paper", "Paper", None, 3), Column("run", "This run", None, 3),
               Column("diff", "This run - paper", None, 3))
-PAPER_NOTE = ("Paper: the published value (Pearce et al., ICLR 2023; harness/report/paper/, transcribed as reference "
+PAPER_NOTE = ("Paper: the published value (Pearce et al., ICLR 2023; envs/kitchen/paper/, transcribed as reference "
               "data), obtained on 566 human demonstrations at the paper's budget. This run: this harness's runs, on "
               "the dataset and budget named below; the difference is not a test of the method at another budget.")
 PAPER_MAIN = {"tasks_ge_4": "tasks_ge4", "tasks_wasserstein": "tasks_wasserstein",
@@ -248,15 +257,16 @@ PAPER_TASKS = {"tasks_mean": "tasks_completed", **{f"tasks_ge_{k}": f"tasks_ge{k
 PAPER_TIME = {f"time_wasserstein/{k}": f"task{k}" for k in range(1, 5)}
 
 
+@functools.cache
 def _paper_rows(name: str) -> list[dict[str, str]]:
     with (PAPER_DIR / name).open() as f:
         return list(csv.DictReader(f))
 
 
-def _num(row: dict[str, str] | None, key: str, scale: float = 1.0) -> float:
+def _num(row: dict[str, str] | None, key: str) -> float:
     if row is None or not row.get(key, ""):
         return math.nan
-    return float(row[key]) * scale
+    return float(row[key])
 
 
 def _paper_row(label: tuple[str, ...], run: Cell, paper: float) -> Row:
@@ -265,8 +275,9 @@ def _paper_row(label: tuple[str, ...], run: Cell, paper: float) -> Row:
                        "diff": diff})
 
 
-@builder("kitchen_paper")
+@REPORTS.register("kitchen_paper")
 def kitchen_paper(ctx: Context) -> list[Item]:
+    """Table: the paper's kitchen values beside this run's, cell by cell."""
     if not ctx.runs:
         return []
     tables = {"kitchen_main.csv": (PAPER_MAIN, MAIN), "kitchen_tasks.csv": (PAPER_TASKS, TASKS_COLS),
@@ -281,7 +292,7 @@ def kitchen_paper(ctx: Context) -> list[Item]:
             for col in columns:
                 if col.key not in mapping or (fname != "kitchen_main.csv" and col.key in PAPER_MAIN):
                     continue  # each metric once: from the main table where it is there
-                cmp.rows.append(_paper_row((*_label(key), col.title), _cell(rs, col.key), _num(ref, mapping[col.key])))
+                cmp.rows.append(_paper_row((*_label(key), col.title), metric_cell(rs, col.key), _num(ref, mapping[col.key])))
     return [write_table(ctx, cmp, ctx.runs)]
 
 
@@ -295,16 +306,16 @@ def _completions(ctx: Context, rs: Sequence[RunRecord]) -> list[list[int]]:
     return out
 
 
-@builder("kitchen_time_figure")
+@REPORTS.register("kitchen_time_figure")
 def kitchen_time_figure(ctx: Context) -> list[Item]:
-    import matplotlib.pyplot as plt
-
-    data = _dataset(ctx.runs)
+    """Figure: time to complete 1-4 tasks, mse and diffusion_x (transformer) against the demonstrations."""
+    plt = pyplot()
+    data = _dataset(ctx)
     groups = cells(ctx.runs)
     wanted = [(k, groups[k]) for k in sorted(groups) if k[1] == "transformer" and k[0] in ("mse", "diffusion_x")]
     if data is None or not wanted:
         return []
-    demo = [[int(s) for s in row if s >= 0] for row in data.steps]
+    demo = reference(data).steps
     series = [(_label(k)[1], _completions(ctx, rs), rs) for k, rs in wanted]
     bins = np.arange(0, 281, 10)
     fig, axes = plt.subplots(1, 4, figsize=(12, 2.8), sharey=True)
@@ -323,22 +334,19 @@ def kitchen_time_figure(ctx: Context) -> list[Item]:
     fig.suptitle(f"Kitchen: time to complete 1-4 tasks (transformer, all seeds, budget {ctx.budget})", fontsize=9)
     fig.tight_layout()
     files = save_figure(fig, ctx.out_dir / "kitchen_time_to_complete")
-    plt.close(fig)
-    runs = [r for _, _, rs in series for r in rs]
-    return [Item("Kitchen: time to complete 1-4 tasks", files, ctx.suite.name, ctx.budget, datasets_of(runs),
-                 [r.run_id for r in runs])]
+    return [figure_item(ctx, "Kitchen: time to complete 1-4 tasks", files, [r for _, _, rs in series for r in rs])]
 
 
 ACTION_STEPS = (0, 50, 100, 150, 200, 250)
 N_ACTION_SAMPLES = 200
 
 
-@builder("kitchen_actions_figure")
+@REPORTS.register("kitchen_actions_figure")
 def kitchen_actions_figure(ctx: Context) -> list[Item]:
     """9 x 9 scatter matrix of diffusion_bc's action samples at six timesteps of its first rollout."""
-    import matplotlib.pyplot as plt
-
     from methods.base import load_checkpoint
+
+    plt = pyplot()
 
     groups = cells(ctx.runs)
     keys = [k for k in groups if k[0] == "diffusion_bc"]
@@ -379,23 +387,15 @@ def kitchen_actions_figure(ctx: Context) -> list[Item]:
                  f"six timesteps of rollout 0 (budget {ctx.budget})", fontsize=9)
     fig.tight_layout(rect=(0, 0, 0.93, 0.97))
     files = save_figure(fig, ctx.out_dir / "kitchen_action_samples", dpi=100)
-    plt.close(fig)
-    return [Item("Kitchen: diffusion_bc action samples along a rollout", files, ctx.suite.name, ctx.budget,
-                 datasets_of([run]), [run.run_id])]
+    return [figure_item(ctx, "Kitchen: diffusion_bc action samples along a rollout", files, [run])]
 
 
 def _dataset_card(ctx: Context) -> Item | None:
     """Render the card of the dataset the runs trained on (from the local cache), if it is here."""
-    from envs.kitchen import dataset as kd
-
-    names = sorted({r.tags.get("dataset", "") for r in ctx.runs} - {""})
-    for name in names:
-        try:
-            data = kd.load(kd.data_dir() / name)
-        except kd.DatasetError:
-            continue
-        md = kd.write_card(data, ctx.out_dir)
-        files = [md.with_suffix(".png"), md, md.with_suffix(".pdf")]
-        return Item(f"Kitchen dataset card: {name}", files, ctx.suite.name, ctx.budget,
-                    [f"{name} ({data.fingerprint})"], [])
-    return None
+    data = _dataset(ctx)
+    if data is None:
+        return None
+    md = kd.write_card(data, ctx.out_dir)
+    files = [md.with_suffix(".png"), md, md.with_suffix(".pdf")]
+    return Item(f"Kitchen dataset card: {data.name}", files, ctx.suite.name, ctx.budget,
+                [f"{data.name} ({data.fingerprint})"], [])

@@ -22,13 +22,13 @@ SIEVE = ("mlp_sieve",)
 CFG_WEIGHTS = (0.0, 1.0, 4.0, 8.0)
 
 
-def _budgets(quick_steps: int) -> tuple[Budget, ...]:
+def _budgets() -> tuple[Budget, ...]:
     return (
         Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=8, max_train_examples=2048,
                n_eval=4, n_seeds=1),
         # 2 cores, one thread per model: 4000 steps take about 1 minute for an MLP, 3 for the
         # transformer; 100 rollouts take 1-2 minutes (more for the samplers that draw many samples).
-        Budget(name="quick", epochs=100, batch_size=256, lr=1e-3, max_steps=quick_steps, n_eval=100, n_seeds=3),
+        Budget(name="quick", epochs=100, batch_size=256, lr=1e-3, max_steps=4000, n_eval=100, n_seeds=3),
         # The paper's appendix: 100 epochs, batch 32, Adam, decaying lr from 1e-4.
         Budget(name="paper", epochs=100, batch_size=32, lr=1e-4, n_eval=100, n_seeds=3),
     )
@@ -56,7 +56,7 @@ KITCHEN = SUITES.add("kitchen", Suite(
         GridEntry.of("diffusion_kde", ALL, budget_overrides={"smoke": {"sampler.kde_samples": 2},
                                                               "quick": {"sampler.kde_samples": 4}}),
     ),
-    budgets=_budgets(4000),
+    budgets=_budgets(),
     feeds=("kitchen_main", "kitchen_tasks", "kitchen_time", "kitchen_time_figure", "kitchen_actions_figure",
            "kitchen_paper"),
 ))
@@ -67,6 +67,6 @@ KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
     description="Franka kitchen: diffusion (MLP sieve) trained with observation dropout 0.1, guidance w = 0, 1, 4, 8",
     grid=(GridEntry.of("diffusion_cfg", SIEVE, overrides={"obs_dropout": 0.1},
                        samplers=[{"w": w} for w in CFG_WEIGHTS]),),
-    budgets=_budgets(4000),
+    budgets=_budgets(),
     feeds=("kitchen_cfg",),
 ))

@@ -5,84 +5,41 @@ Every figure shows, per image, the samples of one run per grid cell (its first s
 
 from __future__ import annotations
 
-import json
-from collections import defaultdict
-
 import numpy as np
 
-from harness.report.build import Context, Item, builder, datasets_of, write_table
-from harness.report.figures import save_figure
+from harness.registry import REPORTS
+from harness.report.context import Context, Item, figure_item, write_table
+from harness.report.figures import pyplot, save_figure
+from harness.report.grid import Key, cell_order, cells, find_cell, method_label, metric_cell, overrides_note
 from harness.report.table import Cell, Column, Row, Table
-from harness.tracking import RunRecord
 
 COLUMNS = (
     Column("valid_share", "Valid grabs", "higher"),
     Column("mode_coverage", "Toys covered", "higher"),
     Column("wasserstein", "Wasserstein to p(a|o)", "lower"),
 )
-Key = tuple[str, str, str]  # method, arch, sampler options as JSON
-
-
-def cells(runs: list[RunRecord]) -> dict[Key, list[RunRecord]]:
-    """Runs grouped by grid cell (method, architecture, sampler), seeds in order."""
-    out: dict[Key, list[RunRecord]] = defaultdict(list)
-    for r in sorted(runs, key=lambda r: int(r.tags.get("seed", 0))):
-        out[(r.tags["method"], r.tags["arch"], r.tags.get("sampler", "{}"))].append(r)
-    return out
-
-
-def _order(ctx: Context, key: Key) -> tuple[int, int, str]:
-    methods, archs = ctx.suite.methods(), ctx.suite.archs()
-    m, a, s = key
-    return (methods.index(m) if m in methods else 99, archs.index(a) if a in archs else 99, s)
-
-
-def sampler_label(sampler: str) -> str:
-    opts = json.loads(sampler or "{}")
-    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in opts.items())
 
 
 def _label(key: Key) -> tuple[str, str]:
-    m, a, s = key
-    extra = sampler_label(s)
-    return (f"{m} ({extra})" if extra else m, a)
+    return (method_label(key), key[1])
 
 
-def _overrides_note(ctx: Context, runs: list[RunRecord]) -> list[str]:
-    """What some cells ran with beyond the suite's budget and the method's defaults."""
-    import dataclasses
-
-    from harness.registry import METHODS
-
-    base = {f"budget.{k}": str(v) for k, v in vars(ctx.suite.budget(ctx.budget)).items()}
-    notes = []
-    seen = set()
-    for key, rs in sorted(cells(runs).items(), key=lambda kv: _order(ctx, kv[0])):
-        defaults = {f"method_config.{f.name}": str(f.default) for f in dataclasses.fields(METHODS.get(key[0]).Config)}
-        diff = {k: v for k, v in rs[0].params.items() if (k in base and base[k] != v)
-                or (k in defaults and defaults[k] != v)}
-        text = ", ".join(f"{k.split('.', 1)[1]}={v}" for k, v in sorted(diff.items()))
-        if diff and (key[0], text) not in seen:
-            seen.add((key[0], text))
-            notes.append(f"{key[0]} ran with {text}.")
-    return notes
-
-
-@builder("claw_metrics")
+@REPORTS.register("claw_metrics")
 def claw_metrics(ctx: Context) -> list[Item]:
+    """The claw metrics table (valid grabs, toys covered, Wasserstein) and the per-image table."""
     groups = cells(ctx.runs)
-    keys = sorted(groups, key=lambda k: _order(ctx, k))
+    keys = sorted(groups, key=lambda k: cell_order(ctx, k))
     table = Table(
         name="claw_metrics", title="Claw: valid grabs, toy coverage and Wasserstein distance to the true p(a|o)",
         label_columns=("Method", "Architecture"), columns=(*COLUMNS, Column("runs", "Runs", None, 0)),
         notes=[("Valid grabs: share of sampled actions inside a toy. Toys covered: share of an image's toys that "
                 "receive at least 5% of its samples. Wasserstein: exact EMD (POT, Euclidean cost) between the "
                 "model's samples and as many samples of the true p(a|o). Each metric is averaged over the 7 "
-                "images, then over seeds."), *_overrides_note(ctx, ctx.runs)],
+                "images, then over seeds."), *overrides_note(ctx, ctx.runs)],
     )
     for key in keys:
         rs = groups[key]
-        row = {c.key: Cell.of([r.metrics.get(c.key, np.nan) for r in rs]) for c in COLUMNS}
+        row = {c.key: metric_cell(rs, c.key) for c in COLUMNS}
         row["runs"] = Cell(text=str(len(rs)))
         table.rows.append(Row(_label(key), row))
     per_image = Table(
@@ -93,28 +50,18 @@ def claw_metrics(ctx: Context) -> list[Item]:
     )
     for key in keys:
         rs = groups[key]
-        per_image.rows.append(Row(_label(key), {c.key: Cell.of([r.metrics.get(c.key, np.nan) for r in rs])
-                                                 for c in per_image.columns}))
+        per_image.rows.append(Row(_label(key), {c.key: metric_cell(rs, c.key) for c in per_image.columns}))
     return [write_table(ctx, table, ctx.runs), write_table(ctx, per_image, ctx.runs)]
-
-
-def _find(groups: dict[Key, list[RunRecord]], method: str, arch: str, **sampler: float) -> Key | None:
-    for key in groups:
-        m, a, s = key
-        if m == method and a == arch and json.loads(s or "{}") == sampler:
-            return key
-    return None
 
 
 def sample_figure(ctx: Context, name: str, title: str, wanted: list[tuple[str, str, dict]],
                   images: list[int] | None = None) -> list[Item]:
     """Rows: images; columns: the true p(a|o), then each wanted (label, method, sampler) on mlp_sieve."""
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     groups = cells(ctx.runs)
     cols = []
     for label, method, sampler in wanted:
-        key = _find(groups, method, "mlp_sieve", **sampler)
+        key = find_cell(groups, method, "mlp_sieve", **sampler)
         if key is not None:
             cols.append((label, groups[key][0]))
     if not cols:
@@ -139,21 +86,21 @@ def sample_figure(ctx: Context, name: str, title: str, wanted: list[tuple[str, s
     fig.suptitle(f"{title} (mlp_sieve, seed 0, budget {ctx.budget})", fontsize=9)
     fig.tight_layout()
     files = save_figure(fig, ctx.out_dir / name)
-    plt.close(fig)
-    runs = [r for _, r in cols]
-    return [Item(title, files, ctx.suite.name, ctx.budget, datasets_of(runs), [r.run_id for r in runs])]
+    return [figure_item(ctx, title, files, [r for _, r in cols])]
 
 
-@builder("claw_methods")
+@REPORTS.register("claw_methods")
 def claw_methods(ctx: Context) -> list[Item]:
+    """Figure: samples of the paper's modelling choices for BC on four claw images."""
     wanted = [("MSE", "mse", {}), ("mean-variance", "mean_var", {}), ("discretised", "discretised", {}),
               ("K-Means", "kmeans", {}), ("K-Means+residual", "kmeans_residual", {}),
               ("Diffusion BC", "diffusion_bc", {})]
     return sample_figure(ctx, "claw_methods", "Claw: modelling choices for BC", wanted, images=[1, 2, 4, 6])
 
 
-@builder("claw_full")
+@REPORTS.register("claw_full")
 def claw_full(ctx: Context) -> list[Item]:
+    """Figure: samples of every method on every claw image."""
     wanted = [("MSE", "mse", {}), ("mean-var", "mean_var", {}), ("discretised", "discretised", {}),
               ("K-Means", "kmeans", {}), ("K-Means+res.", "kmeans_residual", {}),
               ("EBM DFO", "ebm_dfo", {}), ("EBM Langevin", "ebm_langevin", {}),
@@ -162,29 +109,32 @@ def claw_full(ctx: Context) -> list[Item]:
     return sample_figure(ctx, "claw_full", "Claw: full comparison of every method", wanted)
 
 
-@builder("claw_sampling")
+@REPORTS.register("claw_sampling")
 def claw_sampling(ctx: Context) -> list[Item]:
+    """Figure: the sampling schemes of one diffusion model (M = 0, 8, 32, KDE)."""
     wanted = [("M=0 (Diffusion BC)", "diffusion_bc", {}), ("M=8", "diffusion_x", {"M": 8}),
               ("M=32", "diffusion_x", {"M": 32}), ("KDE", "diffusion_kde", {})]
     return sample_figure(ctx, "claw_sampling", "Claw: sampling schemes of one diffusion model", wanted)
 
 
-@builder("claw_cfg")
+@REPORTS.register("claw_cfg")
 def claw_cfg(ctx: Context) -> list[Item]:
-    from harness.suites.claw import CFG_WEIGHTS
+    """Figure: classifier-free guidance weight sweep on the claw."""
+    from envs.claw.suite import (
+        CFG_WEIGHTS,  # here, not at the top: registering the suite looks up these reports
+    )
 
     wanted = [(f"w={w:g}", "diffusion_cfg", {"w": w}) for w in CFG_WEIGHTS]
     return sample_figure(ctx, "claw_cfg", "Claw: classifier-free guidance weight sweep", wanted)
 
 
-@builder("claw_energy")
+@REPORTS.register("claw_energy")
 def claw_energy(ctx: Context) -> list[Item]:
     """The learnt energy over the action square, per image, for each energy-based method."""
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     groups = cells(ctx.runs)
     rows = [(label, groups[k][0]) for label, m in (("EBM DFO", "ebm_dfo"), ("EBM Langevin", "ebm_langevin"))
-            if (k := _find(groups, m, "mlp_sieve")) is not None]
+            if (k := find_cell(groups, m, "mlp_sieve")) is not None]
     rows = [(label, r, np.load(ctx.artifact(r, "claw_samples.npz"))) for label, r in rows]
     rows = [(label, r, d) for label, r, d in rows if "energy" in d]
     if not rows:
@@ -205,6 +155,4 @@ def claw_energy(ctx: Context) -> list[Item]:
                  fontsize=9)
     fig.tight_layout()
     files = save_figure(fig, ctx.out_dir / "claw_energy")
-    plt.close(fig)
-    return [Item("Claw: EBM energy landscapes", files, ctx.suite.name, ctx.budget,
-                 datasets_of([r for _, r, _ in rows]), [r.run_id for _, r, _ in rows])]
+    return [figure_item(ctx, "Claw: EBM energy landscapes", files, [r for _, r, _ in rows])]

@@ -1,0 +1,80 @@
+"""What a report table or figure gets and gives back: the context of one suite's runs under one
+budget, and the items it writes (files, with the runs behind them)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from harness.report.table import Table
+from harness.report.writers import latex, markdown
+from harness.specs import Suite
+from harness.tracking import RunRecord, Tracker
+
+V = TypeVar("V")
+
+
+@dataclass
+class Context:
+    """One suite's finished runs under one budget, and where its tables and figures go."""
+
+    suite: Suite
+    budget: str
+    runs: list[RunRecord]
+    tracker: Tracker
+    out_dir: Path
+    scratch: Path
+    #: work done once per ``harness report`` and shared by every table of it (a loaded dataset,
+    #: reference scores): keyed by what the value depends on
+    memo: dict[Any, Any] = field(default_factory=dict)
+
+    def artifact(self, run: RunRecord, path: str) -> Path:
+        """A run's artifact, downloaded once into the report's scratch directory."""
+        local = self.scratch / run.run_id / path
+        if local.exists():
+            return local
+        return self.tracker.download(run.run_id, path, self.scratch / run.run_id)
+
+    def once(self, key: Any, compute: Callable[[], V]) -> V:
+        """``compute()`` the first time ``key`` is asked for in this report, the memo after."""
+        if key not in self.memo:
+            self.memo[key] = compute()
+        return self.memo[key]
+
+
+@dataclass
+class Item:
+    """One table or figure on the index page, with what stands behind it."""
+
+    title: str
+    files: list[Path]
+    suite: str
+    budget: str
+    datasets: list[str]
+    run_ids: list[str] = field(default_factory=list)
+
+
+#: a report: the tables and figures it writes for a context (registered in ``harness.registry.REPORTS``)
+Report = Callable[[Context], list[Item]]
+
+
+def datasets_of(runs: list[RunRecord]) -> list[str]:
+    return sorted({f"{r.tags.get('dataset', '?')} ({r.tags.get('dataset_fingerprint', '?')})" for r in runs})
+
+
+def write_table(ctx: Context, table: Table, runs: list[RunRecord]) -> Item:
+    """Write ``table`` as Markdown and LaTeX, with the budget, datasets and run count under it."""
+    ctx.out_dir.mkdir(parents=True, exist_ok=True)
+    table.notes = [*table.notes, f"Budget: {ctx.budget}.", f"Dataset: {'; '.join(datasets_of(runs))}.",
+                   f"Runs: {len(runs)} (mean ± standard error over training seeds)."]
+    md, tex = ctx.out_dir / f"{table.name}.md", ctx.out_dir / f"{table.name}.tex"
+    md.write_text(markdown(table))
+    tex.write_text(latex(table))
+    return Item(table.title, [md, tex], ctx.suite.name, ctx.budget, datasets_of(runs), [r.run_id for r in runs])
+
+
+def figure_item(ctx: Context, title: str, files: list[Path], runs: list[RunRecord]) -> Item:
+    """The index entry of a figure drawn from ``runs``."""
+    return Item(title, files, ctx.suite.name, ctx.budget, datasets_of(runs), [r.run_id for r in runs])

@@ -1,0 +1,75 @@
+"""Shared helpers over a suite's grid: runs grouped by cell, cells in the suite's order, labels,
+and the note listing what some cells ran with beyond the budget and the method's defaults."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections import defaultdict
+from collections.abc import Sequence
+
+from harness.registry import METHODS
+from harness.report.context import Context
+from harness.report.table import Cell
+from harness.tracking import RunRecord
+
+#: a grid cell: method, architecture, sampler options as JSON (the run's tags)
+Key = tuple[str, str, str]
+
+
+def cells(runs: Sequence[RunRecord]) -> dict[Key, list[RunRecord]]:
+    """Runs grouped by grid cell (method, architecture, sampler), seeds in order."""
+    out: dict[Key, list[RunRecord]] = defaultdict(list)
+    for r in sorted(runs, key=lambda r: int(r.tags.get("seed", 0))):
+        out[(r.tags["method"], r.tags["arch"], r.tags.get("sampler", "{}"))].append(r)
+    return out
+
+
+def cell_order(ctx: Context, key: Key) -> tuple[int, int, str]:
+    """Sort key of a cell: the suite's method order, then its architecture order, then sampler."""
+    methods, archs = ctx.suite.methods(), ctx.suite.archs()
+    m, a, s = key
+    return (methods.index(m) if m in methods else 99, archs.index(a) if a in archs else 99, s)
+
+
+def sampler_label(sampler: str) -> str:
+    """``{"w": 4.0}`` -> ``w=4``."""
+    opts = json.loads(sampler or "{}")
+    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in opts.items())
+
+
+def method_label(key: Key) -> str:
+    """The method's name with its sampler options: ``diffusion_x (M=8)``."""
+    m, _, s = key
+    extra = sampler_label(s)
+    return f"{m} ({extra})" if extra else m
+
+
+def find_cell(groups: dict[Key, list[RunRecord]], method: str, arch: str, **sampler: float) -> Key | None:
+    """The cell of ``method`` on ``arch`` with exactly these sampler options, if it ran."""
+    for key in groups:
+        m, a, s = key
+        if m == method and a == arch and json.loads(s or "{}") == sampler:
+            return key
+    return None
+
+
+def metric_cell(runs: Sequence[RunRecord], key: str) -> Cell:
+    """Mean ± SE of one metric over runs (a run without it counts as missing)."""
+    return Cell.of([r.metrics.get(key, float("nan")) for r in runs])
+
+
+def overrides_note(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:
+    """What some cells ran with beyond the suite's budget and the method's defaults."""
+    base = {f"budget.{k}": str(v) for k, v in vars(ctx.suite.budget(ctx.budget)).items()}
+    notes = []
+    seen = set()
+    for key, rs in sorted(cells(runs).items(), key=lambda kv: cell_order(ctx, kv[0])):
+        defaults = {f"method_config.{f.name}": str(f.default) for f in dataclasses.fields(METHODS.get(key[0]).Config)}
+        diff = {k: v for k, v in rs[0].params.items() if (k in base and base[k] != v)
+                or (k in defaults and defaults[k] != v)}
+        text = ", ".join(f"{k.split('.', 1)[1]}={v}" for k, v in sorted(diff.items()))
+        if diff and (key[0], text) not in seen:
+            seen.add((key[0], text))
+            notes.append(f"{key[0]} ran with {text}.")
+    return notes

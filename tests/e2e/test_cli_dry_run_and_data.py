@@ -1,0 +1,76 @@
+"""`harness run --dry-run [--json]`, `harness data NAME` for any env with a data builder, and a report
+over a store holding runs of a suite that is no longer registered."""
+
+import json
+
+import pytest
+
+from harness.cli import main
+from harness.protocol import expand
+from harness.registry import SUITES
+
+
+def test_dry_run_prints_every_job_id_and_touches_nothing(workdir, capsys):
+    assert main(["run", "--suite", "kitchen", "--budget", "paper", "--dry-run"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    jobs = expand(SUITES.get("kitchen"), "paper")
+    assert out[:-1] == [j.id for j in jobs]
+    assert out[-1].startswith(f"{len(jobs)} jobs, ") and "trainings" in out[-1]
+    assert not (workdir / "results").exists()
+
+
+def test_dry_run_json_gives_each_jobs_resolved_config(workdir, capsys):
+    assert main(["run", "--suite", "kitchen", "--budget", "quick", "--methods", "diffusion_kde,ebm_dfo",
+                 "--dry-run", "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    jobs = {j.id: j for j in expand(SUITES.get("kitchen"), "quick", methods=["diffusion_kde", "ebm_dfo"])}
+    assert [r["job_id"] for r in rows] == list(jobs)
+    kde = next(r for r in rows if r["method"] == "diffusion_kde")
+    assert kde["sampler_options"]["kde_samples"] == 4 and kde["sampler_options"]["kde_bandwidth"] == 0.4
+    assert kde["trains_as"] == "diffusion_bc" and kde["budget"]["max_steps"] == 4000
+    assert kde["method_config"]["n_timesteps"] == 50
+    assert kde["env_config"]["obs_shape"] == [2, 30] and kde["env_config"]["action_dim"] == 9
+    ebm = next(r for r in rows if r["method"] == "ebm_dfo")
+    assert ebm["method_config"]["counter_examples"] == 8 and ebm["budget"]["n_seeds"] == 1
+    assert not (workdir / "results").exists()
+
+
+def test_json_without_dry_run_is_refused(workdir, capsys):
+    assert main(["run", "--suite", "claw", "--json"]) == 2
+    assert "--json goes with --dry-run" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("argv", "expect"), [
+    (["data", "claw-v0"], "env claw-v0 declares no data builder"),
+    (["data", "kitchn"], "did you mean 'kitchen'"),
+    (["data"], "valid choices: kitchen"),
+    (["data", "kitchen", "--demos", "0"], "--demos must be positive"),
+    (["data", "kitchen-v0", "--name", "../x", "--import", "x"], "--name '../x'"),
+])
+def test_data_errors_are_one_line(workdir, capsys, argv, expect):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0]
+
+
+def test_data_help_lists_the_builders_options(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["data", "kitchen", "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    for flag in ("--demos", "--seed", "--rebuild", "--import", "--layout", "--name", "--workers", "--json"):
+        assert flag in out, flag
+
+
+def test_report_skips_runs_of_an_unregistered_suite_with_a_warning(workdir):
+    from harness.report.build import build_reports
+    from harness.tracking import JobRecord, Tracker
+
+    tracker = Tracker("sqlite:///" + str(workdir / "mlflow.db"))
+    tracker.log_job(JobRecord("gone__claw-v0__mse__mlp_sieve__default__s0__smoke__00000000", "gone", "FINISHED",
+                              {"suite": "gone"}, {"valid_share": 1.0}, {"budget": "smoke", "method": "mse",
+                                                                        "arch": "mlp_sieve", "seed": "0"}))
+    warnings = []
+    index = build_reports(tracker, workdir / "reports", results=workdir / "results", warn=warnings.append)
+    assert index.is_file()
+    assert len(warnings) == 1 and "1 runs of suite 'gone'" in warnings[0] and "unknown suite" in warnings[0]
