@@ -54,23 +54,25 @@ def fingerprint(*arrays: np.ndarray, salt: str = "") -> str:
 EnergyFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
-class Policy(Protocol):
-    """What an environment's evaluation gets: a trained method with one job's sampler options fixed."""
+class Policy(ABC):
+    """What an environment's evaluation gets: a trained method with one job's sampler options fixed
+    (``harness.job.BoundPolicy``). ``options`` and ``energy`` are optional: their defaults say
+    "no sampler options" and "not an energy model"."""
 
+    @abstractmethod
     def sample(self, obs: np.ndarray, n: int = 1, seed: int | None = None) -> np.ndarray:
         """Actions of shape (batch, n, action_dim) for observations of shape (batch, *obs_shape)."""
-        ...
 
     @property
     def options(self) -> Mapping[str, Any]:
-        """The job's resolved sampler options, defaults included (``{}`` for a method without any);
-        an env whose scores depend on them (the guidance weight ``w``) reads them here."""
-        ...
+        """The job's resolved sampler options, defaults included; an env whose scores depend on them
+        (the guidance weight ``w``) reads them here."""
+        return {}
 
     @property
     def energy(self) -> EnergyFn | None:
         """The method's energy E(o, a) when it is an energy model (landscape figures), else None."""
-        ...
+        return None
 
 
 @runtime_checkable
@@ -84,7 +86,7 @@ class EnergyModel(Protocol):
 
 #: what the core reads of a registered method class (checked when it registers); ``methods.base.Method``
 #: provides them all
-METHOD_ATTRIBUTES = ("Config", "Sampler", "archs", "encoders", "trains_as", "relative_cost",
+METHOD_ATTRIBUTES = ("Config", "Sampler", "archs", "encoders", "pretrained_encoders", "trains_as", "relative_cost",
                      "fit", "sample", "sampler_options", "save", "as_variant")
 
 
@@ -92,7 +94,8 @@ class MethodClass(Protocol):
     """A registered method class, as the core uses it.
 
     ``Config`` and ``Sampler`` are frozen dataclasses whose fields carry help texts; ``archs`` and
-    ``encoders`` name what it can build (a suite naming another fails at expansion); ``trains_as``
+    ``encoders`` name what it can build (a suite naming another fails at expansion), and
+    ``pretrained_encoders`` those of its encoders that load a local weights file; ``trains_as``
     names the method whose trained model a sampling variant reuses ("" for its own);
     ``relative_cost`` is a training step's rough cost against a plain network's (the executor starts
     costly tasks first). An instance fits, samples, saves, and becomes a sampling variant of itself.
@@ -103,6 +106,7 @@ class MethodClass(Protocol):
     Sampler: ClassVar[type]
     archs: ClassVar[tuple[str, ...]]
     encoders: ClassVar[tuple[str, ...]]
+    pretrained_encoders: ClassVar[tuple[str, ...]]
     trains_as: ClassVar[str]
     relative_cost: ClassVar[float]
 

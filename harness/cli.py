@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import difflib
 import os
 import sys
 from collections.abc import Sequence
@@ -60,8 +59,10 @@ class DataArgs:
     `harness data NAME --help` lists NAME's own options (from its data builder's config).
     """
 
-    what: str = option("", "the data builder (see `harness list data`) or an env id that declares one")
     json: bool = option(False, "print the summary as one JSON object (no progress bars)")
+
+
+DATA_NAME_HELP = "a data builder (`harness list data`) or an env id that declares one"
 
 
 class CLIError(Exception):
@@ -93,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 "with Diffusion Models' and your own.")
     sub = p.add_subparsers(dest="command", required=True)
     for name, cls, pos in (("list", ListArgs, ("what",)), ("run", RunArgs, ()), ("report", ReportArgs, ()),
-                           ("data", DataArgs, ("what",))):  # data parses its own options (cmd_data)
+                           ("data", DataArgs, ())):
         sp = sub.add_parser(name, help=cls.__doc__.splitlines()[0], description=cls.__doc__)
         _add_options(sp, cls, pos)
     return p
@@ -113,8 +114,8 @@ def _doc_line(obj: Any) -> str:
     doc = getattr(obj, "description", None)
     if isinstance(doc, str) and doc:
         return doc
-    lines = (getattr(obj, "__doc__", None) or "").strip().splitlines()
-    return lines[0] if lines else ""
+    first = (getattr(obj, "__doc__", None) or "").strip().split("\n\n")[0]
+    return " ".join(line.strip() for line in first.splitlines())
 
 
 def cmd_list(args: ListArgs) -> int:
@@ -194,43 +195,51 @@ def data_builders() -> dict[str, Any]:
     """Every data builder an env declares, by its name."""
     from harness.registry import ENVS
 
-    return {cls.data_builder.name: cls.data_builder for _, cls in ENVS.items() if cls.data_builder is not None}
+    out: dict[str, Any] = {}
+    for env, cls in ENVS.items():
+        builder = cls.data_builder
+        if builder is not None and out.setdefault(builder.name, builder) is not builder:
+            raise CLIError(f"two data builders are named {builder.name!r} (one declared by env {env})")
+    return out
 
 
 def _data_builder(what: str) -> Any:
     """The builder named ``what``, or declared by the env ``what``."""
-    from harness.registry import ENVS
+    from harness.registry import ENVS, did_you_mean
 
     builders = data_builders()
     if what in builders:
         return builders[what]
-    if what and what in ENVS:
+    if what in ENVS:
         cls = ENVS.get(what)
         if cls.data_builder is None:
             raise CLIError(f"env {what} declares no data builder (its demonstrations are made in memory); "
                            f"data builders: {', '.join(sorted(builders)) or 'none'}")
         return cls.data_builder
-    close = difflib.get_close_matches(what, list(builders), n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    raise CLIError(f"unknown dataset {what!r}{hint}; valid choices: {', '.join(sorted(builders))} "
-                   "(or an env id that declares one)")
+    raise CLIError(did_you_mean("dataset", what, sorted(builders)) + " (or an env id that declares one)")
 
 
 def cmd_data(argv: Sequence[str]) -> int:
     """``harness data NAME [options]``: NAME's options come from its builder's frozen config."""
     import json
 
-    head = argparse.ArgumentParser(prog="harness data", add_help=False)
-    head.add_argument("what", nargs="?", default="")
-    ns, rest = head.parse_known_args(argv)
-    if not ns.what or ns.what.startswith("-"):
+    from harness.registry import ENVS
+
+    names = set(data_builders()) | set(ENVS.names())
+    # the name may stand anywhere among the options; else it is the first word that is no option
+    # (preferring one that does not follow a flag, which would be that flag's value)
+    words = [a for a in argv if not a.startswith("-")]
+    free = [a for i, a in enumerate(argv) if not a.startswith("-") and (i == 0 or not argv[i - 1].startswith("-"))]
+    what = next((a for a in argv if a in names), None) or next(iter(free + words), None)
+    if what is None:
         if {"-h", "--help"} & set(argv):
             _data_parser(None).print_help()
             return 0
         raise CLIError(f"name a dataset: harness data NAME; valid choices: {', '.join(sorted(data_builders()))}")
-    builder = _data_builder(ns.what)
-    parser = _data_parser(builder)
-    opts = parser.parse_args(rest)
+    builder = _data_builder(what)
+    rest = list(argv)
+    rest.remove(what)
+    opts = _data_parser(builder).parse_args(rest)
     config = _parse(builder.Config, opts)  # its __post_init__ rejects bad values (ValueError: exit 2)
     result = builder().build(config, quiet=opts.json)
     print(json.dumps(result.summary) if opts.json else result.text)
@@ -239,14 +248,13 @@ def cmd_data(argv: Sequence[str]) -> int:
 
 def _data_parser(builder: Any) -> argparse.ArgumentParser:
     if builder is None:
-        names = ", ".join(sorted(data_builders()))
         p = argparse.ArgumentParser(prog="harness data", description=DataArgs.__doc__)
-        p.add_argument("what", metavar="NAME", help=f"a data builder ({names}) or an env id that declares one")
-        return p
-    p = argparse.ArgumentParser(prog=f"harness data {builder.name}",
-                                description=(builder.__doc__ or "").strip() or DataArgs.__doc__)
-    _add_options(p, builder.Config)
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON object (no progress bars)")
+        p.add_argument("what", metavar="NAME", help=f"{DATA_NAME_HELP}: {', '.join(sorted(data_builders()))}")
+    else:
+        p = argparse.ArgumentParser(prog=f"harness data {builder.name}",
+                                    description=(builder.__doc__ or "").strip() or DataArgs.__doc__)
+        _add_options(p, builder.Config)
+    _add_options(p, DataArgs)
     return p
 
 

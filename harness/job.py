@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.api import Dataset, EnergyFn, EnergyModel, Env
+from harness.api import Dataset, EnergyFn, EnergyModel, Env, Policy
 from harness.config import stable_hash
 from harness.registry import ENVS, METHODS
 from harness.specs import Budget, JobSpec
@@ -39,7 +39,7 @@ def env_and_data(env_name: str) -> tuple[Env, Dataset]:
     return _DATASETS[env_name]
 
 
-class BoundPolicy:
+class BoundPolicy(Policy):
     """A trained method with the job's sampler options fixed: the ``harness.api.Policy`` an env scores."""
 
     def __init__(self, method: Any, sampler: dict[str, Any]) -> None:

@@ -7,14 +7,13 @@ feeds. A typo fails here in one line naming the valid choices, never inside a wo
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 from harness.config import replace_checked, to_dict
-from harness.registry import ENVS, METHODS, REPORTS, SUITES, RegistryError
-from harness.specs import GridEntry, JobSpec, Suite, parse_job_id
+from harness.registry import ENVS, METHODS, REPORTS, SUITES, RegistryError, did_you_mean
+from harness.specs import Budget, GridEntry, JobSpec, Suite, parse_job_id
 
 
 class ProtocolError(ValueError):
@@ -22,9 +21,7 @@ class ProtocolError(ValueError):
 
 
 def _unknown(kind: str, name: str, valid: Sequence[str], where: str) -> ProtocolError:
-    close = difflib.get_close_matches(name, valid, n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return ProtocolError(f"unknown {kind} {name!r} for {where}{hint}; valid {kind}s: {', '.join(valid)}")
+    return ProtocolError(did_you_mean(kind, name, valid, where))
 
 
 def _check_subset(kind: str, chosen: Iterable[str], valid: Sequence[str], suite: str) -> None:
@@ -63,10 +60,9 @@ def check_suite(suite: Suite) -> None:
             raise _unknown("encoder", suite.encoder, cls.encoders, where)
 
 
-def _entry_jobs(suite: Suite, entry: GridEntry, budget: str, archs: Sequence[str] | None, seeds: int | None,
+def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] | None, seeds: int | None,
                 encoder_weights: str) -> list[JobSpec]:
-    """The jobs of one grid entry under ``budget`` (every field checked)."""
-    b = suite.budget(budget)
+    """The jobs of one grid entry under budget ``b`` (every field checked)."""
     where = f"suite {suite.name}, method {entry.method}"
     overrides, changes = entry.overrides_for(b.name)
     cfg = resolve_method_config(entry.method, overrides, where)
@@ -87,7 +83,7 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
            archs: Sequence[str] | None = None, seeds: int | None = None,
            encoder_weights: str = "") -> list[JobSpec]:
     """Every job of ``suite`` under ``budget``, optionally restricted to some methods/archs."""
-    suite.budget(budget)  # an unknown budget names the valid ones
+    b = suite.budget(budget)  # an unknown budget names the valid ones
     check_suite(suite)
     if methods:
         _check_subset("method", methods, suite.methods(), suite.name)
@@ -95,18 +91,26 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
         _check_subset("architecture", archs, suite.archs(), suite.name)
     if seeds is not None and seeds < 1:
         raise ProtocolError(f"--seeds must be at least 1, not {seeds}")
-    if encoder_weights and suite.encoder != "resnet18":
-        raise ProtocolError(f"--encoder-weights loads a ResNet-18 encoder; suite {suite.name} uses the "
-                            f"{suite.encoder} encoder")
-    if encoder_weights and not Path(encoder_weights).is_file():
-        raise ProtocolError(f"--encoder-weights: no such file {encoder_weights}")
+    if encoder_weights:
+        _check_encoder_weights(suite, encoder_weights)
+    # every entry is resolved (so checked), then the selection applies
     jobs = [job for entry in suite.grid
-            for job in _entry_jobs(suite, entry, budget, archs, seeds, encoder_weights)
+            for job in _entry_jobs(suite, entry, b, archs, seeds, encoder_weights)
             if not methods or entry.method in methods]
     ids = [j.id for j in jobs]
     if len(set(ids)) != len(ids):
         raise ProtocolError(f"suite {suite.name}: the grid repeats a job")
     return jobs
+
+
+def _check_encoder_weights(suite: Suite, path: str) -> None:
+    for entry in suite.grid:
+        cls = METHODS.get(entry.method)
+        if suite.encoder not in cls.pretrained_encoders:
+            raise ProtocolError(f"--encoder-weights: suite {suite.name} uses the {suite.encoder} encoder, which "
+                                f"loads no weights; encoders that do: {', '.join(cls.pretrained_encoders) or 'none'}")
+    if not Path(path).is_file():
+        raise ProtocolError(f"--encoder-weights: no such file {path}")
 
 
 def job_from_id(job_id: str) -> JobSpec:

@@ -19,7 +19,7 @@ import difflib
 import importlib
 import importlib.util
 import pkgutil
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from importlib.metadata import entry_points
 from typing import Any, Generic, TypeVar
 
@@ -32,6 +32,13 @@ BUILTIN_ENVS = "envs"
 
 class RegistryError(LookupError):
     """An unknown, duplicate or malformed entry."""
+
+
+def did_you_mean(kind: str, name: str, valid: Sequence[str], where: str = "") -> str:
+    """One line for an unknown name: the closest valid one, then all of them."""
+    close = difflib.get_close_matches(name, list(valid), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return f"unknown {kind} {name!r}{f' for {where}' if where else ''}{hint}; valid {kind}s: {', '.join(valid)}"
 
 
 class Registry(Generic[T]):
@@ -51,7 +58,11 @@ class Registry(Generic[T]):
         self.check = check
         self._entries: dict[str, T] = {}
         self._builtins_loaded = False
+        self._loaded = False
+        self._load_error: Exception | None = None
         self._plugins_loaded = False
+        #: checks of other registries' entries that wait until this one has loaded its built-ins
+        self._after_load: list[Callable[[], None]] = []
 
     def register(self, name: str) -> Callable[[T], T]:
         """Decorator: register ``obj`` under ``name`` and return it unchanged."""
@@ -78,17 +89,39 @@ class Registry(Generic[T]):
     def add(self, name: str, obj: T) -> T:
         return self.register(name)(obj)
 
+    @property
+    def loading(self) -> bool:
+        """True while the built-ins are being imported (an entry may not be registered yet)."""
+        return self._builtins_loaded and not self._loaded
+
+    def after_load(self, check: Callable[[], None]) -> None:
+        """Run ``check`` once the built-ins have loaded (now, if they have)."""
+        if self.loading:
+            self._after_load.append(check)
+        else:
+            check()
+
     def _load_builtins(self) -> None:
+        if self._load_error is not None:
+            raise self._load_error  # a built-in failed to import: every later lookup says why, not "unknown"
         if self._builtins_loaded:
             return
-        self._builtins_loaded = True
-        package = importlib.import_module(self.builtin)
-        if not self.module:
-            return
-        for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda i: i.name):
-            name = f"{self.builtin}.{info.name}.{self.module}"
-            if info.ispkg and importlib.util.find_spec(name) is not None:
-                importlib.import_module(name)
+        self._builtins_loaded = True  # set first: a module being imported may look names up again
+        try:
+            package = importlib.import_module(self.builtin)
+            if self.module:
+                for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda i: i.name):
+                    name = f"{self.builtin}.{info.name}.{self.module}"
+                    if info.ispkg and importlib.util.find_spec(name) is not None:
+                        importlib.import_module(name)
+        except Exception as e:
+            self._load_error, self._loaded = e, True
+            self._after_load.clear()
+            raise
+        self._loaded = True
+        pending, self._after_load = self._after_load, []
+        for check in pending:
+            check()
 
     def _load_plugins(self) -> None:
         if self._plugins_loaded:
@@ -111,10 +144,7 @@ class Registry(Generic[T]):
         return self._entries[name]
 
     def unknown_message(self, name: str) -> str:
-        names = self.names()
-        close = difflib.get_close_matches(name, names, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        return f"unknown {self.kind} {name!r}{hint}; valid {self.kind}s: {', '.join(names)}"
+        return did_you_mean(self.kind, name, self.names())
 
     def names(self) -> list[str]:
         self._load_builtins()
@@ -147,10 +177,20 @@ def _check_method(name: str, obj: Any) -> None:
 
 
 def _check_env(name: str, obj: Any) -> None:
-    from harness.api import Env
+    import dataclasses
+
+    from harness.api import DataBuilder, Env
 
     if not (isinstance(obj, type) and issubclass(obj, Env)):
         raise RegistryError(f"env {name!r} ({_where(obj)}) is not a subclass of harness.api.Env")
+    builder = obj.data_builder
+    if builder is None:
+        return
+    if not (isinstance(builder, type) and issubclass(builder, DataBuilder)):
+        raise RegistryError(f"env {name!r}: data_builder {_where(builder)} is not a harness.api.DataBuilder")
+    if "json" in {f.name for f in dataclasses.fields(builder.Config)}:
+        raise RegistryError(f"env {name!r}: data builder {builder.name!r} has a field 'json', which "
+                            "`harness data` adds itself")
 
 
 def _check_suite(name: str, obj: Any) -> None:
@@ -160,9 +200,14 @@ def _check_suite(name: str, obj: Any) -> None:
         raise RegistryError(f"suite {name!r} ({_where(obj)}) is not a harness.specs.Suite")
     if obj.name != name:
         raise RegistryError(f"suite registered as {name!r} is named {obj.name!r}")
-    for feed in obj.feeds:
-        if feed not in REPORTS:
-            raise RegistryError(f"suite {name!r} feeds {REPORTS.unknown_message(feed)}")
+
+    def check_feeds() -> None:
+        for feed in obj.feeds:
+            if feed not in REPORTS:
+                raise RegistryError(f"suite {name!r} feeds {REPORTS.unknown_message(feed)}")
+
+    # a report module may import its env's suite module: its tables are checked once all have registered
+    REPORTS.after_load(check_feeds)
 
 
 def _check_report(name: str, obj: Any) -> None:

@@ -23,7 +23,7 @@ from torch import nn
 from harness.api import Dataset
 from harness.config import replace_checked, to_dict
 from harness.specs import Budget
-from methods.nets import ARCHS, ENCODERS, split_history
+from methods.nets import ARCHS, ENCODERS, PRETRAINED_ENCODERS, split_history
 
 #: progress(step, total_steps, loss) is called during training
 Progress = Callable[[int, int, float], None]
@@ -51,6 +51,7 @@ class Method(ABC):
     #: the architectures and observation encoders it can build (methods.nets)
     archs: ClassVar[tuple[str, ...]] = ARCHS
     encoders: ClassVar[tuple[str, ...]] = ENCODERS
+    pretrained_encoders: ClassVar[tuple[str, ...]] = PRETRAINED_ENCODERS
 
     def __init__(self, config: Any, obs_shape: tuple[int, ...], action_dim: int, arch: str, seed: int = 0,
                  encoder: str = "auto", encoder_weights: str = "") -> None:

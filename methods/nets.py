@@ -22,6 +22,8 @@ from torch import nn
 
 ARCHS = ("basic_mlp", "mlp_sieve", "transformer")
 ENCODERS = ("auto", "mlp", "cnn", "resnet18")
+#: the encoders that load a local weights file (`--encoder-weights`)
+PRETRAINED_ENCODERS = ("resnet18",)
 HIDDEN = 512
 EMBED = 128
 TF_DIM, TF_HEADS, TF_BLOCKS = 64, 16, 4

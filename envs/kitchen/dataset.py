@@ -208,11 +208,9 @@ def generate(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, workers: in
 
 
 def _kept(results: dict[int, dict[str, Any]], n_demos: int) -> list[dict[str, Any]]:
-    """The first ``n_demos`` successful attempts, in index order, among the contiguous indices done."""
+    """The first ``n_demos`` successful attempts in index order (``results`` holds indices 0..n-1)."""
     out = []
     for i in range(len(results)):
-        if i not in results:
-            break
         if results[i]["ok"]:
             out.append(results[i])
             if len(out) == n_demos:

@@ -37,7 +37,6 @@ from harness.report.figures import pyplot, save_figure
 from harness.report.grid import Key, cell_order, cells, method_label, metric_cell, overrides_note
 from harness.report.table import Cell, Column, Row, Table
 from harness.tracking import RunRecord
-from methods.nets import ARCHS
 
 PAPER_DIR = Path(__file__).parent / "paper"
 
@@ -111,6 +110,8 @@ def _label(key: Key) -> tuple[str, str]:
 
 def _ordered(ctx: Context) -> list[tuple[Key, list[RunRecord]]]:
     """Grid cells grouped by architecture (the paper's order), then method."""
+    from methods.nets import ARCHS  # here: registering the suites loads this module, which needs no torch
+
     groups = cells(ctx.runs)
 
     def order(k: Key) -> tuple:

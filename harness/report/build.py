@@ -74,7 +74,7 @@ def write_index(out: Path, items: list[Item], uri: str, n_runs: int) -> Path:
     lines = ["# Reports", "", (f"Built from {n_runs} finished runs in `{uri}` "
              "(exported to `results/runs.csv`). Every number below comes from the runs listed with it."), ""]
     if not items:
-        lines.append("No finished runs yet: run `harness run --suite claw` first.")
+        lines.append("No finished runs yet: run a suite first (`harness list suites`, `harness run --suite NAME`).")
     for it in items:
         files = ", ".join(f"[{p.suffix[1:]}]({p.relative_to(out).as_posix()})" for p in it.files)
         lines += [f"## {it.title}", "", f"- suite `{it.suite}`, budget `{it.budget}`, {len(it.run_ids)} runs",

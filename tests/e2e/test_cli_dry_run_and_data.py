@@ -43,6 +43,8 @@ def test_json_without_dry_run_is_refused(workdir, capsys):
 @pytest.mark.parametrize(("argv", "expect"), [
     (["data", "claw-v0"], "env claw-v0 declares no data builder"),
     (["data", "kitchn"], "did you mean 'kitchen'"),
+    (["data", "--demos", "5", "kitchn"], "did you mean 'kitchen'"),
+    (["data", "--demos", "0", "kitchen"], "--demos must be positive"),
     (["data"], "valid choices: kitchen"),
     (["data", "kitchen", "--demos", "0"], "--demos must be positive"),
     (["data", "kitchen-v0", "--name", "../x", "--import", "x"], "--name '../x'"),

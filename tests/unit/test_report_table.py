@@ -38,12 +38,12 @@ def test_empty_cells_stay_blank():
 
 
 def test_latex_escapes_every_special_character_once():
-    t = Table("t", "Tasks>=4 {ours} & 50% #1 ~ x^2 $5", ("Method",), (Column("acc", "Tasks>=4", "higher"),))
+    t = Table("t", "Tasks>=4 {ours} & 50% #1 ~ x^2 $5 p(a|o) <1", ("Method",), (Column("acc", "Tasks>=4", "higher"),))
     t.rows.append(Row(("diffusion_x (M=8)",), {"acc": Cell.of([0.5, 0.7])}))
     t.notes.append(r"a\b")
     tex = latex(t)
-    assert (r"Tasks$\geq$4 \{ours\} \& 50\% \#1 \textasciitilde{} x\textasciicircum{}2 \$5. "
-            r"a\textbackslash{}b") in tex
+    assert (r"Tasks$\geq$4 \{ours\} \& 50\% \#1 \textasciitilde{} x\textasciicircum{}2 \$5 "
+            r"p(a\textbar{}o) \textless{}1. a\textbackslash{}b") in tex
     assert r"Tasks$\geq$4 $\uparrow$" in tex and r"diffusion\_x (M=8)" in tex
     body = tex.split(r"\midrule")[1].split(r"\bottomrule")[0]
     assert body.count("$") % 2 == 0  # every math span is closed
