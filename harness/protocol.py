@@ -58,6 +58,12 @@ def check_suite(suite: Suite) -> None:
                 raise _unknown("architecture", arch, cls.archs, where)
         if suite.encoder not in cls.encoders:
             raise _unknown("encoder", suite.encoder, cls.encoders, where)
+    known = sorted({a for entry in suite.grid for a in METHODS.get(entry.method).archs})
+    for budget, per in suite.arch_budgets:
+        suite.budget(budget)
+        for arch, _ in per:
+            if arch not in known:
+                raise _unknown("architecture", arch, known, f"suite {suite.name}, arch_budgets[{budget}]")
 
 
 def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] | None, seeds: int | None,
@@ -66,17 +72,21 @@ def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] 
     where = f"suite {suite.name}, method {entry.method}"
     overrides, changes = entry.overrides_for(b.name)
     cfg = resolve_method_config(entry.method, overrides, where)
-    entry_budget = to_dict(replace_checked(b, changes, where + ", budget " + b.name))
     samplers = entry.samplers_for(b.name)
     for sampler in samplers:
         sampler_options(entry.method, sampler, where)
-    # a "budget.n_seeds" override sets an entry's own seed count unless --seeds is given
-    n_seeds = entry_budget["n_seeds"] if seeds is None else seeds
-    return [JobSpec(suite.name, suite.env, entry.method, arch, sampler, seed, b.name, method_config=cfg,
-                    budget_config=entry_budget, encoder=suite.encoder, encoder_weights=encoder_weights)
-            for arch in entry.archs if not archs or arch in archs
-            for sampler in samplers
-            for seed in range(n_seeds)]
+    jobs = []
+    for arch in entry.archs:
+        # the entry's own budget overrides win over its architecture's
+        budget = to_dict(replace_checked(b, {**suite.arch_changes(b.name, arch), **changes},
+                                         f"{where}, architecture {arch}, budget {b.name}"))
+        if archs and arch not in archs:
+            continue
+        # a "budget.n_seeds" override sets an entry's own seed count unless --seeds is given
+        jobs += [JobSpec(suite.name, suite.env, entry.method, arch, sampler, seed, b.name, method_config=cfg,
+                         budget_config=budget, encoder=suite.encoder, encoder_weights=encoder_weights)
+                 for sampler in samplers for seed in range(budget["n_seeds"] if seeds is None else seeds)]
+    return jobs
 
 
 def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,

@@ -82,6 +82,12 @@ class GridEntry:
         return tuple(_freeze({**dict(s), **extra}) for s in self.samplers) if extra else self.samplers
 
 
+def per_arch(changes: dict[str, dict[str, dict[str, Any]]]) -> tuple:
+    """``{budget: {arch: {field: value}}}`` frozen for :attr:`Suite.arch_budgets`."""
+    return tuple(sorted((b, tuple(sorted((a, _freeze(c)) for a, c in archs.items())))
+                        for b, archs in changes.items()))
+
+
 @dataclass(frozen=True)
 class Suite:
     """A declarative benchmark: env, dataset, grid, budgets and the reports it feeds."""
@@ -94,6 +100,10 @@ class Suite:
     feeds: tuple[str, ...] = ()
     #: observation encoder of every method (one of its ``encoders``; auto: CNN for images, MLP for vectors)
     encoder: str = "auto"
+    #: per budget name, budget-field changes for one architecture (the paper trains the kitchen's
+    #: transformer at another learning rate and batch size); see :func:`per_arch`. A grid entry's own
+    #: "budget." overrides win over these. Recorded with every run like any budget field.
+    arch_budgets: tuple[tuple[str, tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]], ...] = ()
 
     def budget(self, name: str) -> Budget:
         for b in self.budgets:
@@ -104,6 +114,10 @@ class Suite:
 
     def methods(self) -> list[str]:
         return list(dict.fromkeys(g.method for g in self.grid))
+
+    def arch_changes(self, budget: str, arch: str) -> dict[str, Any]:
+        """The budget-field changes of ``arch`` under ``budget`` (none for most)."""
+        return dict(dict(dict(self.arch_budgets).get(budget, ())).get(arch, ()))
 
     def archs(self) -> list[str]:
         return list(dict.fromkeys(a for g in self.grid for a in g.archs))

@@ -14,7 +14,7 @@ model and Diffusion-KDE, whose costs grow with their sample counts (listed under
 """
 
 from harness.registry import SUITES
-from harness.specs import Budget, GridEntry, Suite
+from harness.specs import Budget, GridEntry, Suite, per_arch
 
 ALL = ("basic_mlp", "mlp_sieve", "transformer")
 SIEVE_TF = ("mlp_sieve", "transformer")
@@ -29,9 +29,15 @@ def _budgets() -> tuple[Budget, ...]:
         # 2 cores, one thread per model: 4000 steps take about 1 minute for an MLP, 3 for the
         # transformer; 100 rollouts take 1-2 minutes (more for the samplers that draw many samples).
         Budget(name="quick", epochs=100, batch_size=256, lr=1e-3, max_steps=4000, n_eval=100, n_seeds=3),
-        # The paper's appendix: 100 epochs, batch 32, Adam, decaying lr from 1e-4.
-        Budget(name="paper", epochs=100, batch_size=32, lr=1e-4, n_eval=100, n_seeds=3),
+        # The paper's kitchen appendix: 500 epochs, cosine decay; MLPs lr 1e-3 at batch 512 (the
+        # transformer's lr 5e-4 at batch 1024: TRANSFORMER_PAPER; K-Means+residual: a fixed lr 1e-4).
+        Budget(name="paper", epochs=500, batch_size=512, lr=1e-3, lr_schedule="cosine", n_eval=100, n_seeds=3),
     )
+
+
+#: the paper's transformer budget in the kitchen (appendix: "transformer models used a learning rate
+#: of 5e-4 and batchsize of 1024")
+TRANSFORMER_PAPER = per_arch({"paper": {"transformer": {"lr": 5e-4, "batch_size": 1024}}})
 
 
 KITCHEN = SUITES.add("kitchen", Suite(
@@ -42,7 +48,9 @@ KITCHEN = SUITES.add("kitchen", Suite(
         GridEntry.of("mse", SIEVE_TF),
         GridEntry.of("discretised", SIEVE_TF),
         GridEntry.of("kmeans", SIEVE_TF),
-        GridEntry.of("kmeans_residual", SIEVE_TF),
+        # the paper's best K-Means+residual setting: "a fixed learning rate of 1e-4, with K=64"
+        GridEntry.of("kmeans_residual", SIEVE_TF, budget_overrides={
+            "paper": {"budget.lr": 1e-4, "budget.lr_schedule": "constant"}}),
         # every counter-example and inference candidate is a forward pass: 256 / 16000 would take
         # hours per model here (measured: 16 counter-examples, 2000 steps trained in 23 minutes);
         # the paper ran it once, for 0 tasks>=4
@@ -57,6 +65,7 @@ KITCHEN = SUITES.add("kitchen", Suite(
                                                               "quick": {"sampler.kde_samples": 4}}),
     ),
     budgets=_budgets(),
+    arch_budgets=TRANSFORMER_PAPER,
     feeds=("kitchen_main", "kitchen_tasks", "kitchen_time", "kitchen_time_figure", "kitchen_actions_figure",
            "kitchen_paper"),
 ))
@@ -68,5 +77,6 @@ KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
     grid=(GridEntry.of("diffusion_cfg", SIEVE, overrides={"obs_dropout": 0.1},
                        samplers=[{"w": w} for w in CFG_WEIGHTS]),),
     budgets=_budgets(),
+    arch_budgets=TRANSFORMER_PAPER,
     feeds=("kitchen_cfg",),
 ))

@@ -103,3 +103,33 @@ def test_an_unknown_sampler_override_names_the_valid_options():
                                                           budget_overrides={"quick": {"sampler.kde_sample": 4}}),))
     with pytest.raises(ValueError, match=r"diffusion_kde, sampler options: unknown field\(s\) kde_sample.*kde_samples"):
         expand(bad, "quick")
+
+
+def test_kitchen_paper_budget_is_the_papers_kitchen_appendix():
+    jobs = expand(SUITES.get("kitchen"), "paper")
+    by = {(j.method, j.arch): j.budget_config for j in jobs}
+    for (method, arch), b in by.items():
+        assert b["epochs"] == 500 and b["n_eval"] == 100 and b["n_seeds"] == 3, (method, arch)
+        if method == "kmeans_residual":  # a fixed lr of 1e-4 on every architecture
+            assert (b["lr"], b["lr_schedule"]) == (1e-4, "constant"), arch
+        elif arch == "transformer":
+            assert (b["lr"], b["batch_size"], b["lr_schedule"]) == (5e-4, 1024, "cosine"), method
+        else:
+            assert (b["lr"], b["batch_size"], b["lr_schedule"]) == (1e-3, 512, "cosine"), (method, arch)
+    assert by[("kmeans_residual", "transformer")]["batch_size"] == 1024
+    cfg = {j.method: j.method_config for j in jobs}
+    assert cfg["kmeans"]["n_clusters"] == 64 and cfg["kmeans_residual"]["n_clusters"] == 64
+    assert cfg["discretised"]["n_bins"] == 20
+
+
+def test_architecture_budgets_are_checked():
+    import dataclasses
+
+    from harness.specs import per_arch
+
+    suite = SUITES.get("kitchen")
+    with pytest.raises(ProtocolError, match="unknown architecture 'transfomer'.*did you mean 'transformer'"):
+        expand(dataclasses.replace(suite, arch_budgets=per_arch({"paper": {"transfomer": {"lr": 1.0}}})), "paper")
+    with pytest.raises(ValueError, match="unknown field.*learning_rate.*valid fields"):
+        expand(dataclasses.replace(suite, arch_budgets=per_arch({"paper": {"transformer": {"learning_rate": 1}}})),
+               "paper")
