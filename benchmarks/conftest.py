@@ -15,9 +15,11 @@ def pytest_terminal_summary(terminalreporter, config):
     metrics = [b for b in session.benchmarks if b.fullname.startswith("benchmarks/test_kitchen_metrics")]
     if metrics:
         _metrics_summary(terminalreporter, metrics)
+    training = [b for b in session.benchmarks if b.name.startswith("test_training_samples_per_second")]
+    if training:
+        _training_summary(terminalreporter, training)
     means = {b.name: b.stats.mean for b in session.benchmarks
-             if b.stats is not None and not b.name.startswith("test_kitchen_rollouts")
-             and not b.fullname.startswith("benchmarks/test_kitchen_metrics")}
+             if b.stats is not None and b.name.startswith("test_sampling_time_per_action")}
     if not means:
         return
     base = next((v for k, v in means.items() if "[mse]" in k), None)
@@ -25,6 +27,22 @@ def pytest_terminal_summary(terminalreporter, config):
     for name, mean in sorted(means.items(), key=lambda kv: kv[1]):
         ratio = f"{mean / base:8.1f}x" if base else ""
         terminalreporter.write_line(f"{name:55s} {mean * 1e3:10.2f} ms {1 / mean:10.1f} Hz {ratio}")
+
+
+def _training_summary(terminalreporter, benches):
+    """Per method and architecture: ms per step and samples/s in float32 and bfloat16, and their ratio."""
+    by = {b.name: b.extra_info for b in benches}
+    terminalreporter.write_sep("-", "training step at the paper's batch, one thread (bfloat16 speed-up in this run)")
+    for name, info in sorted(by.items()):
+        if "-float32]" not in name:
+            continue
+        bf = by.get(name.replace("-float32]", "-bfloat16]"))
+        case = name.split("[", 1)[1].replace("-float32]", "")
+        line = f"{case:28s} batch {info['batch']:5d}  float32 {info['ms_per_step']:7.1f} ms ({info['samples_per_second']:8.0f}/s)"
+        if bf:
+            line += (f"  bfloat16 {bf['ms_per_step']:7.1f} ms ({bf['samples_per_second']:8.0f}/s)  "
+                     f"x{info['ms_per_step'] / bf['ms_per_step']:.2f}")
+        terminalreporter.write_line(line)
 
 
 def _rollout_summary(terminalreporter, benches):

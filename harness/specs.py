@@ -15,6 +15,7 @@ from typing import Any
 from harness.config import option, stable_hash
 
 BUDGET_NAMES = ("smoke", "quick", "paper")
+PRECISIONS = ("float32", "bfloat16")
 SEP = "__"
 
 
@@ -31,12 +32,17 @@ class Budget:
     max_train_examples: int = option(0, "train on a fixed-seed subset of this size (0: all demonstrations)")
     n_eval: int = option(100, "evaluation size: samples per observation (single-step envs) or rollouts")
     n_seeds: int = option(3, "training seeds of the protocol")
+    precision: str = option("float32", "float32, or bfloat16: autocast around the forward pass and loss only "
+                                       "(the optimiser step stays float32)")
 
     def __post_init__(self) -> None:
         if self.name not in BUDGET_NAMES:
             raise ValueError(f"unknown budget {self.name!r}; valid budgets: {', '.join(BUDGET_NAMES)}")
         if self.lr_schedule not in ("cosine", "constant"):
             raise ValueError(f"budget {self.name}: lr_schedule must be cosine or constant, not {self.lr_schedule!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"budget {self.name}: precision must be one of {', '.join(PRECISIONS)}, "
+                             f"not {self.precision!r}")
 
 
 def _freeze(d: dict[str, Any] | tuple | None) -> tuple[tuple[str, Any], ...]:

@@ -8,6 +8,7 @@ cosine decay, the budget's epochs and batch size), the NaN check, action
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from abc import ABC, abstractmethod
@@ -114,7 +115,10 @@ class Method(ABC):
             perm = torch.randperm(n, generator=gen)
             for i in range(0, n, bs):
                 idx = perm[i : i + bs]
-                loss = self.loss(obs_t[idx], act_t[idx], gen)
+                # bfloat16 around the forward pass and loss only: with the optimiser step inside, an MLP
+                # stopped learning (loss stuck at 1.0, measured)
+                with autocast(budget.precision):
+                    loss = self.loss(obs_t[idx], act_t[idx], gen)
                 if not torch.isfinite(loss):
                     raise NonFiniteLoss(f"non-finite training loss {loss.item()} at step {step + 1} of {total}")
                 opt.zero_grad(set_to_none=True)
@@ -198,6 +202,13 @@ class Method(ABC):
         m.extra_state = ckpt["extra_state"]
         m.net.eval()
         return m
+
+
+def autocast(precision: str) -> contextlib.AbstractContextManager:
+    """The forward-pass context of a training precision (``Budget.precision``)."""
+    if precision == "bfloat16":
+        return torch.autocast(device_type="cpu", dtype=torch.bfloat16)
+    return contextlib.nullcontext()
 
 
 def _untuple(v: Any) -> Any:

@@ -192,7 +192,11 @@ class Network(nn.Module):
 
     def head(self, ctx: torch.Tensor, action: torch.Tensor | None = None,
              t: torch.Tensor | None = None) -> torch.Tensor:
-        """Output from the context (and the action, and the integer timestep, where they are inputs)."""
+        """Output from the context (and the action, and the integer timestep, where they are inputs),
+        in float32 also under bfloat16 autocast, so that every loss is reduced in float32."""
+        return self._head(ctx, action, t).float()
+
+    def _head(self, ctx: torch.Tensor, action: torch.Tensor | None, t: torch.Tensor | None) -> torch.Tensor:
         raws = []
         if self.action_dim:
             assert action is not None, "this network takes an action"

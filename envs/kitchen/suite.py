@@ -31,13 +31,16 @@ def _budgets() -> tuple[Budget, ...]:
         Budget(name="quick", epochs=100, batch_size=256, lr=1e-3, max_steps=4000, n_eval=100, n_seeds=3),
         # The paper's kitchen appendix: 500 epochs, cosine decay; MLPs lr 1e-3 at batch 512 (the
         # transformer's lr 5e-4 at batch 1024: TRANSFORMER_PAPER; K-Means+residual: a fixed lr 1e-4).
-        Budget(name="paper", epochs=500, batch_size=512, lr=1e-3, lr_schedule="cosine", n_eval=100, n_seeds=3),
+        # bfloat16 autocast: 1.9-2.35x faster MLP steps here, same loss (benchmarks/test_training_speed.py,
+        # tests/unit/test_precision.py)
+        Budget(name="paper", epochs=500, batch_size=512, lr=1e-3, lr_schedule="cosine", n_eval=100, n_seeds=3,
+               precision="bfloat16"),
     )
 
 
 #: the paper's transformer budget in the kitchen (appendix: "transformer models used a learning rate
-#: of 5e-4 and batchsize of 1024")
-TRANSFORMER_PAPER = per_arch({"paper": {"transformer": {"lr": 5e-4, "batch_size": 1024}}})
+#: of 5e-4 and batchsize of 1024"), in float32: its bfloat16 step is slower on this CPU (0.71x, measured)
+TRANSFORMER_PAPER = per_arch({"paper": {"transformer": {"lr": 5e-4, "batch_size": 1024, "precision": "float32"}}})
 
 
 KITCHEN = SUITES.add("kitchen", Suite(

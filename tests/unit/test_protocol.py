@@ -116,6 +116,7 @@ def test_kitchen_paper_budget_is_the_papers_kitchen_appendix():
             assert (b["lr"], b["batch_size"], b["lr_schedule"]) == (5e-4, 1024, "cosine"), method
         else:
             assert (b["lr"], b["batch_size"], b["lr_schedule"]) == (1e-3, 512, "cosine"), (method, arch)
+        assert b["precision"] == ("float32" if arch == "transformer" else "bfloat16"), (method, arch)
     assert by[("kmeans_residual", "transformer")]["batch_size"] == 1024
     cfg = {j.method: j.method_config for j in jobs}
     assert cfg["kmeans"]["n_clusters"] == 64 and cfg["kmeans_residual"]["n_clusters"] == 64

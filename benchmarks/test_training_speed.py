@@ -1,0 +1,58 @@
+"""Training speed on the CPU: samples per second per architecture at the paper's kitchen batch size,
+float32 against bfloat16 autocast (``Budget.precision``), mse and diffusion_bc.
+
+Kitchen shapes (observation (2, 30), action 9), random data (speed does not depend on it), one torch
+thread (a job's share of the cores in a grid). Each case: a short warm-up fit, then ``STEPS`` timed
+optimiser steps (``train/seconds`` times the loop only: batches, forward, loss, backward, Adam).
+float32 is the training loop as it was before the precision option (the same code path).
+
+    .venv/bin/python -m pytest benchmarks/test_training_speed.py --benchmark-only -m ''
+"""
+
+import numpy as np
+import pytest
+import torch
+
+from harness.api import Dataset
+from harness.registry import METHODS
+from harness.specs import Budget
+
+OBS_SHAPE, ACTION_DIM = (2, 30), 9
+PAPER_BATCH = {"basic_mlp": 512, "mlp_sieve": 512, "transformer": 1024}
+STEPS = 40
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def data():
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(20000, *OBS_SHAPE)).astype(np.float32)
+    acts = np.tanh(rng.normal(size=(20000, ACTION_DIM))).astype(np.float32)
+    return Dataset("random", obs, acts, "random")
+
+
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+@pytest.mark.parametrize("arch", list(PAPER_BATCH))
+@pytest.mark.parametrize("method", ["mse", "diffusion_bc"])
+def test_training_samples_per_second(benchmark, data, method, arch, precision):
+    cls = METHODS.get(method)
+    bs = PAPER_BATCH[arch]
+
+    def fit(steps: int) -> dict:
+        model = cls(cls.Config(), OBS_SHAPE, ACTION_DIM, arch, seed=0)
+        return model.fit(data, Budget(name="paper", epochs=1000, batch_size=bs, lr=1e-3, max_steps=steps,
+                                      precision=precision))
+
+    fit(5)  # warm-up: allocator, kernels
+    out = benchmark.pedantic(fit, args=(STEPS,), rounds=1, iterations=1)
+    per_step = out["train/seconds"] / out["train/steps"]
+    benchmark.extra_info.update({"ms_per_step": per_step * 1e3, "samples_per_second": bs / per_step,
+                                 "batch": bs})
+    assert np.isfinite(out["train/final_loss"])
