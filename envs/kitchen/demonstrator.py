@@ -28,7 +28,7 @@ import numpy as np
 
 from envs.kitchen.sim import EPISODE_STEPS, TASKS, KitchenSim
 
-GENERATOR_VERSION = "kitchen-demo-1"
+GENERATOR_VERSION = "kitchen-demo-2"  # 2: a fixed set of 25 task orders
 
 #: the gripper pointing forward (+y), fingers closing along world x (the initial posture's orientation)
 R_FORWARD = np.column_stack([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -77,15 +77,43 @@ def rot_about(axis: np.ndarray, angle: float) -> np.ndarray:
     return m.reshape(3, 3)
 
 
-def sample_sequence(rng: np.random.Generator, n_tasks: int = 4) -> tuple[str, ...]:
-    """A task order: the first task by the human shares, later ones by preference without repeats."""
-    first = rng.choice(list(FIRST_TASK), p=np.array(list(FIRST_TASK.values())))
-    seq = [str(first)]
+def _preferred_order(rng: np.random.Generator, first: str, n_tasks: int = 4) -> tuple[str, ...]:
+    """A task order starting with ``first``, later tasks by preference without repeats."""
+    seq = [first]
     while len(seq) < n_tasks:
         left = [t for t in TASKS if t not in seq and (t != "hinge cabinet" or len(seq) == n_tasks - 1)]
         w = np.array([LATER_TASK[t] for t in left])
         seq.append(str(rng.choice(left, p=w / w.sum())))
     return tuple(seq)
+
+
+#: the paper's human data: "25 different task sequences present in the dataset, of roughly equal
+#: proportion", first tasks 58/32/10 % microwave/kettle/bottom burner: 14, 8 and 3 orders start with each
+ORDERS_PER_FIRST = {"microwave": 14, "kettle": 8, "bottom burner": 3}
+
+
+def _task_orders(seed: int = 0) -> tuple[tuple[str, ...], ...]:
+    """The fixed set of 25 four-task orders (distinct, drawn once by the later-task preferences)."""
+    rng = np.random.default_rng(seed)
+    out: list[tuple[str, ...]] = []
+    for first, count in ORDERS_PER_FIRST.items():
+        group: list[tuple[str, ...]] = []
+        while len(group) < count:
+            order = _preferred_order(rng, first)
+            if order not in group:
+                group.append(order)
+        out += group
+    return tuple(out)
+
+
+TASK_ORDERS = _task_orders()
+#: each order's probability: its first task's share over that task's orders (4.1, 4.0 and 3.3 %)
+ORDER_WEIGHTS = np.array([FIRST_TASK[o[0]] / ORDERS_PER_FIRST[o[0]] for o in TASK_ORDERS])
+
+
+def sample_sequence(rng: np.random.Generator) -> tuple[str, ...]:
+    """A demonstration's task order: one of the 25 ``TASK_ORDERS`` by ``ORDER_WEIGHTS``."""
+    return TASK_ORDERS[int(rng.choice(len(TASK_ORDERS), p=ORDER_WEIGHTS))]
 
 
 class EpisodeOver(Exception):

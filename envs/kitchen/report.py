@@ -43,6 +43,7 @@ PAPER_DIR = Path(__file__).parent / "paper"
 MAIN = (
     Column("tasks_ge_4", "Tasks>=4", "higher", 2),
     Column("tasks_wasserstein", "Tasks W", "lower", 2),
+    Column("tasks_wasserstein_counts", "Tasks W (counts)", "lower", 2),
     Column("time_wasserstein", "Time W", "lower", 2),
     Column("state_wasserstein", "State W", "lower", 3),
     Column("density", "Density", "higher", 2),
@@ -59,7 +60,10 @@ DEFINITIONS = (
     "Each run: 100 rollouts of 280 steps from fixed reset seeds (rollout i: seed 1000000 + i); a task counts once, "
     "when its object is within 0.3 (L2) of its goal. Tasks W: exact EMD between the distributions of completed task "
     "sequences of rollouts and demonstrations, ground metric the Levenshtein edit distance between sequences (ours; "
-    "the paper does not state one). Time W: per N = 1..4, 1-D Wasserstein between the step at which the N-th task "
+    "the paper does not state one). Tasks W (counts): our reconstruction of the paper's, scipy's 1-D Wasserstein "
+    "between the vectors of per-sequence counts (4-task sequences; demonstrations scaled to 100 rollouts) taken as "
+    "samples (harness/metrics/tasks.py; it matches 14 of the paper's 16 published values from their Tasks>=4, not "
+    "K-Means's 5.25); the paper-vs-run table compares the paper's Tasks W with both. Time W: per N = 1..4, 1-D Wasserstein between the step at which the N-th task "
     "completed (rollouts and demonstrations that completed N), then their mean; blank where a method never completed "
     "N tasks. State W: EMD (Euclidean) between rollout states (28,000) and demonstration states, as the mean of "
     "5 exact EMDs between fixed-seed subsamples of 2000 states per side (README: its error against the exact EMD). "
@@ -252,6 +256,7 @@ PAPER_NOTE = ("Paper: the published value (Pearce et al., ICLR 2023; envs/kitche
               "data), obtained on 566 human demonstrations at the paper's budget. This run: this harness's runs, on "
               "the dataset and budget named below; the difference is not a test of the method at another budget.")
 PAPER_MAIN = {"tasks_ge_4": "tasks_ge4", "tasks_wasserstein": "tasks_wasserstein",
+              "tasks_wasserstein_counts": "tasks_wasserstein",
               "time_wasserstein": "time_wasserstein", "state_wasserstein": "state_wasserstein",
               "density": "density", "coverage": "coverage"}
 PAPER_TASKS = {"tasks_mean": "tasks_completed", **{f"tasks_ge_{k}": f"tasks_ge{k}" for k in range(1, 6)}}

@@ -32,11 +32,12 @@ from harness.metrics import (
     state_wasserstein,
     tasks_at_least,
     tasks_wasserstein,
+    tasks_wasserstein_counts,
     time_wasserstein,
 )
 
 #: bump when a score's definition changes (invalidates cached reference scores)
-SCORES_VERSION = "kitchen-scores-1"
+SCORES_VERSION = "kitchen-scores-2"  # 2: tasks_wasserstein_counts
 K = 10
 SUBSAMPLE_DEMOS = 100
 SUBSAMPLE_DRAWS = 5
@@ -97,6 +98,7 @@ def score(states: np.ndarray, completions: Completions, ref: Reference) -> dict[
     seqs = [tuple(t for t, _ in c) for c in completions]
     out = task_metrics(completions)
     out["tasks_wasserstein"] = tasks_wasserstein(seqs, ref.sequences)
+    out["tasks_wasserstein_counts"] = tasks_wasserstein_counts(seqs, ref.sequences)
     times = time_wasserstein([[s for _, s in c] for c in completions], ref.steps)
     out.update({("time_wasserstein" if k == "mean" else f"time_wasserstein/{k}"): v for k, v in times.items()})
     t1 = time.perf_counter()

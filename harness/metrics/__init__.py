@@ -15,6 +15,7 @@ from harness.metrics.tasks import (
     mean_tasks,
     tasks_at_least,
     tasks_wasserstein,
+    tasks_wasserstein_counts,
     time_wasserstein,
 )
 from harness.metrics.transport import (
@@ -28,5 +29,5 @@ from harness.metrics.transport import (
 __all__ = [
     "Estimate", "action_window_wasserstein", "density_coverage", "emd_exact", "first_task_shares", "knn_radii",
     "levenshtein", "mean_se", "mean_tasks", "state_wasserstein", "tasks_at_least", "tasks_wasserstein",
-    "time_wasserstein", "wasserstein_points",
+    "tasks_wasserstein_counts", "time_wasserstein", "wasserstein_points",
 ]

@@ -13,6 +13,17 @@ step at which each completed (counted from the episode's first action, 0-based).
   same order are at 0; a rollout that stopped after 2 of a demonstration's 4 tasks is at 2; one
   that swapped the order of two tasks is at 2. The paper does not state its ground metric;
   this one is ours.
+- ``tasks_wasserstein_counts``: a reconstruction of the paper's "Tasks Wasserstein" ("how many
+  times each different task sequence was completed during rollouts ... the Wasserstein distance is
+  then computed between the resulting histogram, compared to the human distribution"; it gives no
+  ground metric and no code). Bins: every sequence of ``n_tasks`` or more tasks seen on either side;
+  the rollouts' histogram counts rollouts per bin, the demonstrations' is scaled to the rollouts'
+  number; the value is scipy's 1-D ``wasserstein_distance`` between the two vectors of **counts**
+  taken as samples (so it compares the shapes of the histograms, not which sequence is which).
+  Rollouts with fewer tasks count in no bin; with none, the value is the demonstrations' mean count
+  per bin (4.0 for 25 equally common sequences and 100 rollouts). It matches 14 of the paper's 16
+  published values from their Tasks>=4 within about 0.25 (not K-Means's constant 5.25); ours above
+  stays the metric the tables rank.
 - ``time_wasserstein``: for N = 1..4, the 1-D Wasserstein distance between the step at which
   the N-th task completed, over the episodes that completed N tasks, in rollouts and in
   demonstrations. Undefined (left out, a blank cell) when either side has no such episode;
@@ -70,6 +81,22 @@ def tasks_wasserstein(rollout_sequences: Sequence[TaskSequence], demo_sequences:
     b = np.array([q[s] for s in qs], dtype=np.float64) / len(demo_sequences)
     cost = np.array([[levenshtein(s, t) for t in qs] for s in ps], dtype=np.float64)
     return emd_exact(a, b, cost)
+
+
+def tasks_wasserstein_counts(rollout_sequences: Sequence[TaskSequence], demo_sequences: Sequence[TaskSequence],
+                             n_tasks: int = 4) -> float:
+    """The paper-style tasks Wasserstein over sequence counts (module docstring)."""
+    from scipy.stats import wasserstein_distance
+
+    if not rollout_sequences or not demo_sequences:
+        raise ValueError("tasks_wasserstein_counts needs at least one episode on each side")
+    rollouts = Counter(tuple(s) for s in rollout_sequences if len(s) >= n_tasks)
+    demos = Counter(tuple(s) for s in demo_sequences if len(s) >= n_tasks)
+    bins = sorted(set(rollouts) | set(demos), key=repr)
+    scale = len(rollout_sequences) / len(demo_sequences)
+    a = np.array([rollouts[b] for b in bins], dtype=np.float64)
+    h = np.array([demos[b] * scale for b in bins], dtype=np.float64)
+    return float(wasserstein_distance(a, h))
 
 
 def time_wasserstein(rollout_steps: Sequence[Sequence[int]], demo_steps: Sequence[Sequence[int]],

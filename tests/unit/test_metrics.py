@@ -158,3 +158,20 @@ def test_task_counts_and_first_task_shares():
     assert mean_tasks(seqs) == 1.0 and tasks_at_least(seqs, 1) == 0.75 and tasks_at_least(seqs, 2) == 0.25
     shares = first_task_shares(seqs, ["microwave", "kettle", "bottom burner"])
     assert shares == {"microwave": 0.25, "kettle": 0.25, "bottom burner": 0.0, "other": 0.25, "none": 0.25}
+
+
+def test_tasks_wasserstein_counts_compares_sequence_count_histograms():
+    from scipy.stats import wasserstein_distance
+
+    from harness.metrics import tasks_wasserstein_counts
+
+    orders = [tuple(f"{i}{k}" for k in "abcd") for i in range(25)]
+    demos = [o for o in orders for _ in range(4)] * 2  # 25 sequences, 8 each: scaled to 100 rollouts, 4 each
+    assert tasks_wasserstein_counts([()] * 100, demos) == 4.0  # nothing completed: the mean count per bin
+    assert tasks_wasserstein_counts([o for o in orders for _ in range(4)], demos) == 0.0  # the same histogram
+    # everything on one demonstrated sequence: counts (100, 0 x 24) against (4 x 25)
+    assert tasks_wasserstein_counts([orders[0]] * 100, demos) == wasserstein_distance([100] + [0] * 24, [4] * 25)
+    # a sequence the demonstrations never show is a bin of its own; fewer than 4 tasks count nowhere
+    half = [("x", "y", "z", "w")] * 50 + [("a",)] * 50
+    expected = wasserstein_distance([50] + [0] * 25, [0] + [4] * 25)
+    assert abs(tasks_wasserstein_counts(half, demos) - expected) < 1e-12
