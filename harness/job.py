@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import tempfile
 import time
 import traceback
 from collections.abc import Callable
@@ -22,7 +23,7 @@ import numpy as np
 from harness.api import Dataset, EnergyFn, EnergyModel, Env, Policy
 from harness.config import stable_hash
 from harness.registry import ENVS, METHODS
-from harness.specs import Budget, JobSpec
+from harness.specs import JobSpec, budget_of
 from harness.tracking import JobRecord
 
 #: fixed evaluation seed: every method and training seed meets the same evaluation conditions
@@ -86,8 +87,9 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         stage[job.id].mkdir(parents=True)
     tags = {"arch": first.arch, "seed": str(first.seed), "budget": first.budget, "env": first.env,
             "trained_with": first.id}
+    series: dict[str, dict[str, list[tuple[int, float]]]] = {job.id: {} for job in jobs}
     try:
-        budget = Budget(**first.budget_config)
+        budget = budget_of(first.budget_config)
         env, data = env_and_data(first.env)
         train = data.subset(budget.max_train_examples, seed=0)
         tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
@@ -95,7 +97,9 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
         model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
                         encoder_weights=first.encoder_weights)
-        fit_metrics = {**model.fit(train, budget, progress), "train/task_seconds": time.perf_counter() - t0}
+        curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
+        fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate),
+                       "train/task_seconds": time.perf_counter() - t0}
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
         return [_failed(job, e, stage[job.id], tags, t0) for job in jobs]
     for job in jobs:
@@ -113,10 +117,36 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
                 raise FloatingPointError(f"non-finite metric(s): {', '.join(bad)}")
             (stage[job.id] / "summary.json").write_text(json.dumps({"job_id": job.id, "metrics": metrics}, indent=1))
             records.append(JobRecord(job.id, job.suite, "FINISHED", job.resolved(), metrics,
-                                     {**tags, **job_tags(job)}, stage[job.id]))
+                                     {**tags, **job_tags(job)}, stage[job.id], series[job.id]))
         except Exception as e:  # noqa: BLE001
             records.append(_failed(job, e, stage[job.id], tags, t_job))
     return records
+
+
+class _Curves:
+    """Learning curves of a task: the smoothed training loss about 200 times, and every job's metrics at
+    the budget's ``eval_fractions`` (each sampling variant of the model evaluated as at the end), keyed
+    by training samples seen."""
+
+    def __init__(self, jobs: list[JobSpec], model: Any, env: Env, series: dict[str, dict[str, list]],
+                 batch: int, progress: Callable[[int, int, float], None] | None) -> None:
+        self.jobs, self.model, self.env, self.series, self.batch, self.bar = jobs, model, env, series, batch, progress
+
+    def progress(self, step: int, total: int, loss: float) -> None:
+        if step % max(1, total // 200) == 0 or step == total:
+            for job in self.jobs:
+                self.series[job.id].setdefault("train/loss", []).append((step * self.batch, float(loss)))
+        if self.bar is not None:
+            self.bar(step, total, loss)
+
+    def evaluate(self, fraction: float, samples: int) -> None:
+        for job in self.jobs:
+            method = self.model.as_variant(METHODS.get(job.method))
+            with tempfile.TemporaryDirectory(prefix="harness-curve-") as tmp:
+                metrics = self.env.evaluate(BoundPolicy(method, dict(job.sampler)), job.budget_config["n_eval"],
+                                            EVAL_SEED, Path(tmp))
+            for key, value in metrics.items():
+                self.series[job.id].setdefault(key, []).append((samples, float(value)))
 
 
 def job_tags(job: JobSpec) -> dict[str, str]:

@@ -34,15 +34,24 @@ class Budget:
     n_seeds: int = option(3, "training seeds of the protocol")
     precision: str = option("float32", "float32, or bfloat16: autocast around the forward pass and loss only "
                                        "(the optimiser step stays float32)")
+    eval_fractions: tuple[float, ...] = option((), "learning curves: also evaluate the model after these fractions "
+                                                   "of its training steps (e.g. 0.0625, 0.125, 0.25, 0.5)")
 
     def __post_init__(self) -> None:
         if self.name not in BUDGET_NAMES:
             raise ValueError(f"unknown budget {self.name!r}; valid budgets: {', '.join(BUDGET_NAMES)}")
         if self.lr_schedule not in ("cosine", "constant"):
             raise ValueError(f"budget {self.name}: lr_schedule must be cosine or constant, not {self.lr_schedule!r}")
+        if not all(0 < f < 1 for f in self.eval_fractions) or list(self.eval_fractions) != sorted(self.eval_fractions):
+            raise ValueError(f"budget {self.name}: eval_fractions must increase within (0, 1), not {self.eval_fractions}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"budget {self.name}: precision must be one of {', '.join(PRECISIONS)}, "
                              f"not {self.precision!r}")
+
+
+def budget_of(config: dict[str, Any]) -> Budget:
+    """A budget from its recorded dict (lists back to tuples)."""
+    return Budget(**{k: tuple(v) if isinstance(v, list) else v for k, v in config.items()})
 
 
 def _freeze(d: dict[str, Any] | tuple | None) -> tuple[tuple[str, Any], ...]:

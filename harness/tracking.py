@@ -19,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_RESULTS = Path("results")
+#: prefix of the stepped metrics of learning curves (their x: training samples seen)
+CURVE = "curve/"
 
 
 class TrackingError(RuntimeError):
@@ -62,6 +64,8 @@ class JobRecord:
     metrics: dict[str, float] = field(default_factory=dict)
     tags: dict[str, str] = field(default_factory=dict)
     artifact_dir: Path | None = None
+    #: stepped metrics (learning curves): name -> [(training samples seen, value)], logged as ``curve/<name>``
+    series: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
 
 
 def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, str]:
@@ -180,6 +184,8 @@ class Tracker:
             now = get_current_time_millis()
             params = [Param(k, v[:6000]) for k, v in flatten(rec.params).items()]
             metrics = [Metric(k, float(v), now, 0) for k, v in rec.metrics.items()]
+            metrics += [Metric(f"{CURVE}{k}", float(v), now, int(step)) for k, pts in rec.series.items()
+                        for step, v in pts]
             for i in range(0, max(len(params), len(metrics)), 100):
                 self.client.log_batch(rid, metrics=metrics[i : i + 100], params=params[i : i + 100])
             if rec.artifact_dir is not None and rec.artifact_dir.exists():
@@ -204,6 +210,10 @@ class Tracker:
                 out.append(RunRecord(r.info.run_id, exp.name, r.info.status, dict(r.data.params),
                                      dict(r.data.metrics), dict(r.data.tags), r.info.artifact_uri))
         return out
+
+    def curve(self, run_id: str, name: str) -> list[tuple[int, float]]:
+        """A run's stepped metric ``curve/<name>``: (training samples seen, value), in step order."""
+        return sorted((m.step, m.value) for m in self.client.get_metric_history(run_id, f"{CURVE}{name}"))
 
     def download(self, run_id: str, path: str, dst: Path) -> Path:
         dst.mkdir(parents=True, exist_ok=True)

@@ -89,8 +89,13 @@ class Method(ABC):
         """Hook before training, given all normalised training actions (e.g. fit K-Means)."""
 
     # --- shared behaviour --------------------------------------------------------------------
-    def fit(self, dataset: Dataset, budget: Budget, progress: Progress | None = None) -> dict[str, float]:
-        """Train under ``budget``; returns training summaries (final loss, seconds, steps)."""
+    def fit(self, dataset: Dataset, budget: Budget, progress: Progress | None = None,
+            at_fraction: Callable[[float, int], None] | None = None) -> dict[str, float]:
+        """Train under ``budget``; returns training summaries (final loss, seconds, steps).
+
+        ``at_fraction(fraction, samples_seen)`` is called with the network in eval mode after each of
+        the budget's ``eval_fractions`` of the steps (learning curves); its time is not training time.
+        """
         acts = np.asarray(dataset.actions, dtype=np.float32)
         self.act_mean = torch.from_numpy(acts.mean(0))
         self.act_std = torch.from_numpy(acts.std(0) + 1e-6)
@@ -108,8 +113,10 @@ class Method(ABC):
         opt = torch.optim.Adam(self.net.parameters(), lr=budget.lr)
         sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1))
                  if budget.lr_schedule == "cosine" else None)
+        curve_steps = {max(1, round(f * total)): f for f in budget.eval_fractions} if at_fraction else {}
         self.net.train()
         t0 = time.perf_counter()
+        paused = 0.0
         step, last, smooth = 0, float("nan"), None
         while step < total:
             perm = torch.randperm(n, generator=gen)
@@ -131,12 +138,18 @@ class Method(ABC):
                 smooth = last if smooth is None else 0.98 * smooth + 0.02 * last
                 if progress is not None:
                     progress(step, total, smooth)
+                if step in curve_steps and step < total:
+                    t_eval = time.perf_counter()
+                    self.net.eval()
+                    at_fraction(curve_steps[step], step * bs)
+                    self.net.train()
+                    paused += time.perf_counter() - t_eval
                 if step >= total:
                     break
         self.net.eval()
-        seconds = time.perf_counter() - t0
+        seconds = time.perf_counter() - t0 - paused
         return {"train/final_loss": last, "train/smoothed_loss": float(smooth if smooth is not None else last),
-                "train/seconds": seconds, "train/steps": float(step),
+                "train/seconds": seconds, "train/steps": float(step), "train/samples": float(step * bs),
                 "train/seconds_per_epoch": seconds / max(step / steps_per_epoch, 1e-9)}
 
     def as_variant(self, cls: type[Method]) -> Method:

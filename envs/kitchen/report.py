@@ -396,6 +396,44 @@ def kitchen_actions_figure(ctx: Context) -> list[Item]:
     return [figure_item(ctx, "Kitchen: diffusion_bc action samples along a rollout", files, [run])]
 
 
+CURVE_METRICS = (("tasks_mean", "tasks per rollout"), ("tasks_ge_4", "Tasks>=4"), ("train/loss", "training loss"))
+
+
+@REPORTS.register("kitchen_learning_curves")
+def kitchen_learning_curves(ctx: Context) -> list[Item]:
+    """Figure: tasks per rollout, Tasks>=4 and the training loss against training samples, one line per
+    cell (mean over seeds), the seeds' range as a band; from the runs' stepped metrics."""
+    groups = {k: rs for k, rs in _ordered(ctx) if any(ctx.tracker.curve(r.run_id, "tasks_mean") for r in rs)}
+    if not groups:
+        return []
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(CURVE_METRICS), figsize=(5 * len(CURVE_METRICS), 3.6))
+    for (key, rs), color in zip(groups.items(), plt.cm.tab20(np.linspace(0, 1, max(len(groups), 2))), strict=False):
+        for ax, (metric, _) in zip(axes, CURVE_METRICS, strict=True):
+            curves = []
+            for r in rs:
+                pts = dict(ctx.tracker.curve(r.run_id, metric))
+                if metric in r.metrics and metric != "train/loss":  # the final evaluation closes the curve
+                    pts[int(r.metrics.get("train/samples", 0))] = r.metrics[metric]
+                curves.append(pts)
+            xs = sorted(set.intersection(*(set(c) for c in curves)))
+            if not xs:
+                continue
+            ys = np.array([[c[x] for x in xs] for c in curves])
+            ax.plot(xs, ys.mean(0), color=color, lw=1.4, marker="o" if metric != "train/loss" else None, ms=3,
+                    label=" ".join(_label(key)))
+            ax.fill_between(xs, ys.min(0), ys.max(0), color=color, alpha=0.2, lw=0)
+    for ax, (metric, title) in zip(axes, CURVE_METRICS, strict=True):
+        ax.set(xscale="log", xlabel="training samples", title=title)
+        if metric == "train/loss":
+            ax.set_yscale("log")
+    axes[0].legend(fontsize=6)
+    fig.suptitle(f"Kitchen: learning curves (mean over seeds, band: their range; budget {ctx.budget})", fontsize=9)
+    fig.tight_layout()
+    files = save_figure(fig, ctx.out_dir / "kitchen_learning_curves")
+    return [figure_item(ctx, "Kitchen: learning curves", files, [r for rs in groups.values() for r in rs])]
+
+
 def _dataset_card(ctx: Context) -> Item | None:
     """Render the card of the dataset the runs trained on (from the local cache), if it is here."""
     data = _dataset(ctx)

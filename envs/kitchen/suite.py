@@ -33,8 +33,9 @@ def _budgets() -> tuple[Budget, ...]:
         # transformer's lr 5e-4 at batch 1024: TRANSFORMER_PAPER; K-Means+residual: a fixed lr 1e-4).
         # bfloat16 autocast: 1.9-2.35x faster MLP steps here, same loss (benchmarks/test_training_speed.py,
         # tests/unit/test_precision.py)
+        # learning curves: also evaluated after 1/16, 1/8, 1/4 and 1/2 of the steps
         Budget(name="paper", epochs=500, batch_size=512, lr=1e-3, lr_schedule="cosine", n_eval=100, n_seeds=3,
-               precision="bfloat16"),
+               precision="bfloat16", eval_fractions=(0.0625, 0.125, 0.25, 0.5)),
     )
 
 
@@ -48,7 +49,8 @@ KITCHEN = SUITES.add("kitchen", Suite(
     env="kitchen-v0",
     description="Franka kitchen (MuJoCo, gymnasium-robotics): 7 tasks, 566 scripted demonstrations, 100 rollouts",
     grid=(
-        GridEntry.of("mse", SIEVE_TF),
+        # at smoke, mse (the cheapest to sample) also evaluates half-way, so that CI draws the learning curves
+        GridEntry.of("mse", SIEVE_TF, budget_overrides={"smoke": {"budget.eval_fractions": (0.5,)}}),
         GridEntry.of("discretised", SIEVE_TF),
         GridEntry.of("kmeans", SIEVE_TF),
         # the paper's best K-Means+residual setting: "a fixed learning rate of 1e-4, with K=64"
@@ -70,7 +72,7 @@ KITCHEN = SUITES.add("kitchen", Suite(
     budgets=_budgets(),
     arch_budgets=TRANSFORMER_PAPER,
     feeds=("kitchen_main", "kitchen_tasks", "kitchen_time", "kitchen_time_figure", "kitchen_actions_figure",
-           "kitchen_paper"),
+           "kitchen_paper", "kitchen_learning_curves"),
 ))
 
 KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
@@ -81,5 +83,5 @@ KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
                        samplers=[{"w": w} for w in CFG_WEIGHTS]),),
     budgets=_budgets(),
     arch_budgets=TRANSFORMER_PAPER,
-    feeds=("kitchen_cfg",),
+    feeds=("kitchen_cfg", "kitchen_learning_curves"),
 ))

@@ -8,6 +8,7 @@ import json
 from collections import defaultdict
 from collections.abc import Sequence
 
+from harness.config import to_dict
 from harness.registry import METHODS
 from harness.report.context import Context
 from harness.report.table import Cell
@@ -61,7 +62,7 @@ def metric_cell(runs: Sequence[RunRecord], key: str) -> Cell:
 
 def overrides_note(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:
     """What some cells ran with beyond the suite's budget and the method's defaults."""
-    base = {f"budget.{k}": str(v) for k, v in vars(ctx.suite.budget(ctx.budget)).items()}
+    base = {f"budget.{k}": str(v) for k, v in to_dict(ctx.suite.budget(ctx.budget)).items()}
     notes = []
     seen = set()
     for key, rs in sorted(cells(runs).items(), key=lambda kv: cell_order(ctx, kv[0])):

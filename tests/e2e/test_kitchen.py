@@ -161,8 +161,17 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path):
     cfg_table = (tmp_path / "reports" / "kitchen-cfg" / "smoke" / "kitchen_cfg.md").read_text()
     assert all(f"| {w} |" in cfg_table for w in ("0", "1", "4", "8")) and "| demonstrations |" in cfg_table
     assert "| 8 | Tasks>=4 | 0.080 |" in (tmp_path / "reports" / "kitchen-cfg" / "smoke" / "kitchen_cfg_paper.md").read_text()
+    assert "| transformer | diffusion_x | Tasks W (counts) |" in paper and "Tasks W (counts)" in main
+    # at smoke mse evaluates half-way: its learning curves (kitchen-cfg's runs have none: no figure there)
+    curves = out / "kitchen_learning_curves"
+    assert curves.with_suffix(".png").stat().st_size > 10_000 and curves.with_suffix(".pdf").is_file()
+    assert not (tmp_path / "reports" / "kitchen-cfg" / "smoke" / "kitchen_learning_curves.png").exists()
+    mse = next(r for r in runs if r.tags["method"] == "mse")
+    half = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).curve(mse.run_id, "tasks_mean")
+    assert [s for s, _ in half] == [4 * 64]  # step 4 of 8 at batch 64
     index = (tmp_path / "reports" / "index.md").read_text()
     assert "Kitchen dataset card" in index and "Kitchen: time to complete 1-4 tasks" in index
+    assert "Kitchen: learning curves" in index
 
 
 def test_task_orders_follow_the_human_first_task_shares():

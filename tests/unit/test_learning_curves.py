@@ -1,0 +1,56 @@
+"""A job evaluates its model at its budget's eval_fractions; the points travel as stepped metrics."""
+
+import dataclasses
+
+import pytest
+
+from harness.job import run_task
+from harness.protocol import expand
+from harness.registry import SUITES
+from harness.specs import Budget, GridEntry
+from harness.tracking import Tracker
+
+
+def gridworld_jobs(fractions):
+    suite = SUITES.get("gridworld-cfg")
+    entry = dataclasses.replace(suite.grid[0], samplers=((("w", 0.0),), (("w", 4.0),)),
+                                budget_overrides=GridEntry.of("x", [], budget_overrides={
+                                    "smoke": {"budget.eval_fractions": fractions, "budget.max_steps": 40}}
+                                ).budget_overrides)
+    return expand(dataclasses.replace(suite, grid=(entry,)), "smoke", seeds=1)
+
+
+def test_each_job_gets_its_curve_points_and_the_final_result_is_unchanged(tmp_path):
+    jobs = gridworld_jobs((0.25, 0.5))
+    assert [j.budget_config["eval_fractions"] for j in jobs] == [[0.25, 0.5]] * 2
+    records = run_task(jobs, tmp_path / "a")
+    assert [r.status for r in records] == ["FINISHED", "FINISHED"]
+    batch = jobs[0].budget_config["batch_size"]
+    for rec in records:
+        assert [s for s, _ in rec.series["learnt_p_right_o1"]] == [10 * batch, 20 * batch]  # steps 10, 20 of 40
+        losses = rec.series["train/loss"]
+        assert len(losses) == 40 and losses[-1][0] == 40 * batch
+        assert rec.metrics["train/samples"] == 40 * batch
+    # evaluating along the way changes neither the training nor the final evaluation
+    plain = run_task(gridworld_jobs(()), tmp_path / "b")
+    for with_curve, without in zip(records, plain, strict=True):
+        assert with_curve.metrics["learnt_p_right_o1"] == without.metrics["learnt_p_right_o1"]
+        assert with_curve.metrics["train/final_loss"] == without.metrics["train/final_loss"]
+        assert "learnt_p_right_o1" not in without.series
+
+
+def test_curves_are_logged_as_stepped_metrics(tmp_path):
+    rec = run_task(gridworld_jobs((0.5,)), tmp_path / "stage")[0]
+    tracker = Tracker("sqlite:///" + str(tmp_path / "mlflow.db"))
+    run_id = tracker.log_job(rec)
+    assert tracker.curve(run_id, "learnt_p_right_o1") == rec.series["learnt_p_right_o1"]
+    assert tracker.curve(run_id, "train/loss") == rec.series["train/loss"]
+    final = next(r for r in tracker.runs("gridworld-cfg") if r.run_id == run_id)
+    assert final.metrics["learnt_p_right_o1"] == rec.metrics["learnt_p_right_o1"]  # the final value, step 0
+
+
+def test_eval_fractions_are_checked():
+    with pytest.raises(ValueError, match="eval_fractions must increase within"):
+        Budget(name="smoke", eval_fractions=(0.5, 0.25))
+    with pytest.raises(ValueError, match="eval_fractions must increase within"):
+        Budget(name="smoke", eval_fractions=(1.0,))
