@@ -207,8 +207,10 @@ class Tracker:
             for r in self._runs(exp.experiment_id, filt):
                 if "job_id" not in r.data.tags:
                     continue
+                # a curve's latest point is no result of the run: curves are read with curve()
+                metrics = {k: v for k, v in r.data.metrics.items() if not k.startswith(CURVE)}
                 out.append(RunRecord(r.info.run_id, exp.name, r.info.status, dict(r.data.params),
-                                     dict(r.data.metrics), dict(r.data.tags), r.info.artifact_uri))
+                                     metrics, dict(r.data.tags), r.info.artifact_uri))
         return out
 
     def curve(self, run_id: str, name: str) -> list[tuple[int, float]]:

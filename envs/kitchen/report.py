@@ -43,7 +43,7 @@ PAPER_DIR = Path(__file__).parent / "paper"
 MAIN = (
     Column("tasks_ge_4", "Tasks>=4", "higher", 2),
     Column("tasks_wasserstein", "Tasks W", "lower", 2),
-    Column("tasks_wasserstein_counts", "Tasks W (counts)", "lower", 2),
+    Column("tasks_wasserstein_counts", "Tasks W (counts)", None, 2),  # shown, not ranked: a reconstruction
     Column("time_wasserstein", "Time W", "lower", 2),
     Column("state_wasserstein", "State W", "lower", 3),
     Column("density", "Density", "higher", 2),
@@ -411,12 +411,13 @@ def kitchen_learning_curves(ctx: Context) -> list[Item]:
     for (key, rs), color in zip(groups.items(), plt.cm.tab20(np.linspace(0, 1, max(len(groups), 2))), strict=False):
         for ax, (metric, _) in zip(axes, CURVE_METRICS, strict=True):
             curves = []
-            for r in rs:
+            for r in rs:  # the runs with a curve (a run logged without one is left out of the line)
                 pts = dict(ctx.tracker.curve(r.run_id, metric))
-                if metric in r.metrics and metric != "train/loss":  # the final evaluation closes the curve
-                    pts[int(r.metrics.get("train/samples", 0))] = r.metrics[metric]
-                curves.append(pts)
-            xs = sorted(set.intersection(*(set(c) for c in curves)))
+                if pts and metric in r.metrics and "train/samples" in r.metrics:  # the final evaluation closes it
+                    pts[int(r.metrics["train/samples"])] = r.metrics[metric]
+                if pts:
+                    curves.append(pts)
+            xs = sorted(set.intersection(*(set(c) for c in curves))) if curves else []
             if not xs:
                 continue
             ys = np.array([[c[x] for x in xs] for c in curves])

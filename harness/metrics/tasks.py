@@ -16,14 +16,14 @@ step at which each completed (counted from the episode's first action, 0-based).
 - ``tasks_wasserstein_counts``: a reconstruction of the paper's "Tasks Wasserstein" ("how many
   times each different task sequence was completed during rollouts ... the Wasserstein distance is
   then computed between the resulting histogram, compared to the human distribution"; it gives no
-  ground metric and no code). Bins: every sequence of ``n_tasks`` or more tasks seen on either side;
+  ground metric and no code). Bins: every sequence of ``n_tasks`` or more tasks seen on either side (a longer one is a bin of its own);
   the rollouts' histogram counts rollouts per bin, the demonstrations' is scaled to the rollouts'
   number; the value is scipy's 1-D ``wasserstein_distance`` between the two vectors of **counts**
   taken as samples (so it compares the shapes of the histograms, not which sequence is which).
   Rollouts with fewer tasks count in no bin; with none, the value is the demonstrations' mean count
   per bin (4.0 for 25 equally common sequences and 100 rollouts). It matches 14 of the paper's 16
   published values from their Tasks>=4 within about 0.25 (not K-Means's constant 5.25); ours above
-  stays the metric the tables rank.
+  stays the metric the tables rank (this one is shown, not ranked).
 - ``time_wasserstein``: for N = 1..4, the 1-D Wasserstein distance between the step at which
   the N-th task completed, over the episodes that completed N tasks, in rollouts and in
   demonstrations. Undefined (left out, a blank cell) when either side has no such episode;
@@ -93,6 +93,8 @@ def tasks_wasserstein_counts(rollout_sequences: Sequence[TaskSequence], demo_seq
     rollouts = Counter(tuple(s) for s in rollout_sequences if len(s) >= n_tasks)
     demos = Counter(tuple(s) for s in demo_sequences if len(s) >= n_tasks)
     bins = sorted(set(rollouts) | set(demos), key=repr)
+    if not bins:  # no episode on either side completed n_tasks: the histograms agree
+        return 0.0
     scale = len(rollout_sequences) / len(demo_sequences)
     a = np.array([rollouts[b] for b in bins], dtype=np.float64)
     h = np.array([demos[b] * scale for b in bins], dtype=np.float64)

@@ -62,10 +62,13 @@ def metric_cell(runs: Sequence[RunRecord], key: str) -> Cell:
 
 def overrides_note(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:
     """What some cells ran with beyond the suite's budget and the method's defaults."""
-    base = {f"budget.{k}": str(v) for k, v in to_dict(ctx.suite.budget(ctx.budget)).items()}
+    budget = ctx.suite.budget(ctx.budget)
     notes = []
     seen = set()
     for key, rs in sorted(cells(runs).items(), key=lambda kv: cell_order(ctx, kv[0])):
+        # the suite's budget for the cell's architecture (Suite.arch_budgets) is no override
+        arch_budget = dataclasses.replace(budget, **ctx.suite.arch_changes(ctx.budget, key[1]))
+        base = {f"budget.{k}": str(v) for k, v in to_dict(arch_budget).items()}
         defaults = {f"method_config.{f.name}": str(f.default) for f in dataclasses.fields(METHODS.get(key[0]).Config)}
         diff = {k: v for k, v in rs[0].params.items() if (k in base and base[k] != v)
                 or (k in defaults and defaults[k] != v)}

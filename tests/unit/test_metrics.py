@@ -175,3 +175,9 @@ def test_tasks_wasserstein_counts_compares_sequence_count_histograms():
     half = [("x", "y", "z", "w")] * 50 + [("a",)] * 50
     expected = wasserstein_distance([50] + [0] * 25, [0] + [4] * 25)
     assert abs(tasks_wasserstein_counts(half, demos) - expected) < 1e-12
+
+
+def test_tasks_wasserstein_counts_is_zero_when_no_episode_completes_the_tasks():
+    from harness.metrics import tasks_wasserstein_counts
+
+    assert tasks_wasserstein_counts([("a",)] * 10, [("a", "b")] * 5) == 0.0
