@@ -9,7 +9,6 @@ weights are untrained (timing does not depend on them).
 
 import numpy as np
 import pytest
-import torch
 
 from harness.registry import METHODS
 
@@ -17,12 +16,7 @@ OBS_SHAPE, ACTION_DIM = (2, 30), 9
 SAMPLERS = {"diffusion_x": {"M": 8}, "diffusion_kde": {"kde_samples": 100}, "diffusion_cfg": {"w": 4.0}}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.mark.parametrize("name", METHODS.names())

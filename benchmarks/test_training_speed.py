@@ -11,7 +11,6 @@ float32 is the training loop as it was before the precision option (the same cod
 
 import numpy as np
 import pytest
-import torch
 
 from harness.api import Dataset
 from harness.registry import METHODS
@@ -22,12 +21,7 @@ PAPER_BATCH = {"basic_mlp": 512, "mlp_sieve": 512, "transformer": 1024}
 STEPS = 40
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
