@@ -203,11 +203,10 @@ def data_builders() -> dict[str, Any]:
     return out
 
 
-def _data_builder(what: str) -> Any:
-    """The builder named ``what``, or declared by the env ``what``."""
+def _data_builder(what: str, builders: dict[str, Any]) -> Any:
+    """The builder named ``what``, or declared by the env ``what`` (``builders``: :func:`data_builders`)."""
     from harness.registry import ENVS, did_you_mean
 
-    builders = data_builders()
     if what in builders:
         return builders[what]
     if what in ENVS:
@@ -225,7 +224,8 @@ def cmd_data(argv: Sequence[str]) -> int:
 
     from harness.registry import ENVS
 
-    names = set(data_builders()) | set(ENVS.names())
+    builders = data_builders()
+    names = set(builders) | set(ENVS.names())
     # the name may stand anywhere among the options; else it is the first word that is no option
     # (preferring one that does not follow a flag, which would be that flag's value)
     words = [a for a in argv if not a.startswith("-")]
@@ -235,8 +235,8 @@ def cmd_data(argv: Sequence[str]) -> int:
         if {"-h", "--help"} & set(argv):
             _data_parser(None).print_help()
             return 0
-        raise CLIError(f"name a dataset: harness data NAME; valid choices: {', '.join(sorted(data_builders()))}")
-    builder = _data_builder(what)
+        raise CLIError(f"name a dataset: harness data NAME; valid choices: {', '.join(sorted(builders))}")
+    builder = _data_builder(what, builders)
     rest = list(argv)
     rest.remove(what)
     opts = _data_parser(builder).parse_args(rest)

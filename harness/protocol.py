@@ -46,19 +46,18 @@ def check_suite(suite: Suite) -> None:
         ENVS.get(suite.env)
         for feed in suite.feeds:
             REPORTS.get(feed)
-        for entry in suite.grid:
-            METHODS.get(entry.method)
+        classes = {entry.method: METHODS.get(entry.method) for entry in suite.grid}
     except RegistryError as e:
         raise ProtocolError(f"suite {suite.name}: {e.args[0]}") from None
     for entry in suite.grid:
-        cls = METHODS.get(entry.method)
+        cls = classes[entry.method]
         where = f"suite {suite.name}, method {entry.method}"
         for arch in entry.archs:
             if arch not in cls.archs:
                 raise _unknown("architecture", arch, cls.archs, where)
         if suite.encoder not in cls.encoders:
             raise _unknown("encoder", suite.encoder, cls.encoders, where)
-    known = sorted({a for entry in suite.grid for a in METHODS.get(entry.method).archs})
+    known = sorted({a for cls in classes.values() for a in cls.archs})
     for budget, per in suite.arch_budgets:
         suite.budget(budget)
         for arch, _ in per:

@@ -403,7 +403,9 @@ CURVE_METRICS = (("tasks_mean", "tasks per rollout"), ("tasks_ge_4", "Tasks>=4")
 def kitchen_learning_curves(ctx: Context) -> list[Item]:
     """Figure: tasks per rollout, Tasks>=4 and the training loss against training samples, one line per
     cell (mean over seeds), the seeds' range as a band; from the runs' stepped metrics."""
-    groups = {k: rs for k, rs in _ordered(ctx) if any(ctx.tracker.curve(r.run_id, "tasks_mean") for r in rs)}
+    # each run's stepped metrics, read from the store once
+    stepped = {r.run_id: {m: dict(ctx.tracker.curve(r.run_id, m)) for m, _ in CURVE_METRICS} for r in ctx.runs}
+    groups = {k: rs for k, rs in _ordered(ctx) if any(stepped[r.run_id]["tasks_mean"] for r in rs)}
     if not groups:
         return []
     plt = pyplot()
@@ -412,7 +414,7 @@ def kitchen_learning_curves(ctx: Context) -> list[Item]:
         for ax, (metric, _) in zip(axes, CURVE_METRICS, strict=True):
             curves = []
             for r in rs:  # the runs with a curve (a run logged without one is left out of the line)
-                pts = dict(ctx.tracker.curve(r.run_id, metric))
+                pts = dict(stepped[r.run_id][metric])
                 if pts and metric in r.metrics and "train/samples" in r.metrics:  # the final evaluation closes it
                     pts[int(r.metrics["train/samples"])] = r.metrics[metric]
                 if pts:
