@@ -156,6 +156,12 @@ class Env(ABC):
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
         """Score ``policy``; write what reports need (samples, rollouts) under ``artifact_dir``."""
 
+    def validation(self) -> Dataset | None:
+        """Held-out demonstrations for the validation loss every training run logs (None: none).
+
+        Demonstrations the model never trains on, from the same source as ``demonstrations()``."""
+        return None
+
     def prepare(self) -> None:
         """Build what every job of this env shares (a cached dataset), once, in the ``harness run``
         process before any worker starts, with progress shown. Default: nothing to build."""

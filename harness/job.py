@@ -29,14 +29,14 @@ from harness.tracking import JobRecord
 #: fixed evaluation seed: every method and training seed meets the same evaluation conditions
 EVAL_SEED = 0
 
-_DATASETS: dict[str, tuple[Env, Dataset]] = {}
+_DATASETS: dict[str, tuple[Env, Dataset, Dataset | None]] = {}
 
 
-def env_and_data(env_name: str) -> tuple[Env, Dataset]:
-    """The env and its demonstrations, built once per process."""
+def env_and_data(env_name: str) -> tuple[Env, Dataset, Dataset | None]:
+    """The env, its demonstrations and its held-out validation demonstrations, built once per process."""
     if env_name not in _DATASETS:
         env = ENVS.get(env_name)()
-        _DATASETS[env_name] = (env, env.demonstrations())
+        _DATASETS[env_name] = (env, env.demonstrations(), env.validation())
     return _DATASETS[env_name]
 
 
@@ -90,7 +90,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
     series: dict[str, dict[str, list[tuple[int, float]]]] = {job.id: {} for job in jobs}
     try:
         budget = budget_of(first.budget_config)
-        env, data = env_and_data(first.env)
+        env, data, validation = env_and_data(first.env)
         train = data.subset(budget.max_train_examples, seed=0)
         tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
         trainer = METHODS.get(trainer_name(first))
@@ -98,7 +98,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
                         encoder_weights=first.encoder_weights)
         curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
-        fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate),
+        fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation),
                        "train/task_seconds": time.perf_counter() - t0}
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
         return [_failed(job, e, stage[job.id], tags, t0) for job in jobs]
@@ -138,6 +138,10 @@ class _Curves:
                 self.series[job.id].setdefault("train/loss", []).append((step * self.batch, float(loss)))
         if self.bar is not None:
             self.bar(step, total, loss)
+
+    def validation(self, samples: int, loss: float) -> None:
+        for job in self.jobs:
+            self.series[job.id].setdefault("val_loss", []).append((samples, float(loss)))
 
     def evaluate(self, fraction: float, samples: int) -> None:
         for job in self.jobs:

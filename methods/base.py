@@ -28,6 +28,14 @@ from methods.nets import ARCHS, ENCODERS, PRETRAINED_ENCODERS, split_history
 
 #: progress(step, total_steps, loss) is called during training
 Progress = Callable[[int, int, float], None]
+#: vector-observation features whose deviation over the demonstrations is below this are centred but not
+#: scaled: with a floor of 1e-3 instead, a joint that never moves in the demonstrations (an unused knob,
+#: the kettle's quaternion) turned a small bump in a rollout into |z| of 10-100 (README, "Observation scaling")
+OBS_MIN_STD = 1e-2
+#: the validation loss is computed this many times over a training run (and at its end)
+VALIDATION_POINTS = 32
+#: the validation loss draws its noise (diffusion's tau and epsilon) from this fixed seed, every time
+VALIDATION_SEED = 12345
 
 
 class NonFiniteLoss(FloatingPointError):
@@ -90,11 +98,14 @@ class Method(ABC):
 
     # --- shared behaviour --------------------------------------------------------------------
     def fit(self, dataset: Dataset, budget: Budget, progress: Progress | None = None,
-            at_fraction: Callable[[float, int], None] | None = None) -> dict[str, float]:
-        """Train under ``budget``; returns training summaries (final loss, seconds, steps).
+            at_fraction: Callable[[float, int], None] | None = None, validation: Dataset | None = None,
+            on_validation: Callable[[int, float], None] | None = None) -> dict[str, float]:
+        """Train under ``budget``; returns training summaries (final loss, seconds, steps, and the final
+        validation loss when ``validation`` demonstrations are given).
 
         ``at_fraction(fraction, samples_seen)`` is called with the network in eval mode after each of
-        the budget's ``eval_fractions`` of the steps (learning curves); its time is not training time.
+        the budget's ``eval_fractions`` of the steps (learning curves); ``on_validation(samples_seen,
+        loss)`` with the validation loss ``VALIDATION_POINTS`` times. Neither counts as training time.
         """
         acts = np.asarray(dataset.actions, dtype=np.float32)
         self.act_mean = torch.from_numpy(acts.mean(0))
@@ -103,6 +114,8 @@ class Method(ABC):
         obs_t = self.scale_obs(torch.from_numpy(np.ascontiguousarray(dataset.obs)))
         act_t = (torch.from_numpy(acts) - self.act_mean) / self.act_std
         self.prepare(act_t.numpy())
+        val = self._normalised(validation) if validation is not None and len(validation) else None
+        val_loss = float("nan")
         gen = torch.Generator().manual_seed(self.seed)
         n = len(dataset)
         bs = min(budget.batch_size, n)
@@ -110,10 +123,12 @@ class Method(ABC):
         total = budget.epochs * steps_per_epoch
         if budget.max_steps:
             total = min(total, budget.max_steps)
-        opt = torch.optim.Adam(self.net.parameters(), lr=budget.lr)
+        # fused: one kernel for all parameters (4.1 -> 0.8 ms per mlp_sieve step on one core, measured)
+        opt = torch.optim.Adam(self.net.parameters(), lr=budget.lr, fused=True)
         sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1))
                  if budget.lr_schedule == "cosine" else None)
         curve_steps = {max(1, round(f * total)): f for f in budget.eval_fractions} if at_fraction else {}
+        val_every = max(1, total // VALIDATION_POINTS)
         self.net.train()
         t0 = time.perf_counter()
         paused = 0.0
@@ -138,6 +153,12 @@ class Method(ABC):
                 smooth = last if smooth is None else 0.98 * smooth + 0.02 * last
                 if progress is not None:
                     progress(step, total, smooth)
+                if val is not None and (step % val_every == 0 or step == total):
+                    t_eval = time.perf_counter()
+                    val_loss = self.validation_loss(*val, bs, budget.precision)
+                    if on_validation is not None:
+                        on_validation(step * bs, val_loss)
+                    paused += time.perf_counter() - t_eval
                 if step in curve_steps and step < total:
                     t_eval = time.perf_counter()
                     self.net.eval()
@@ -148,9 +169,32 @@ class Method(ABC):
                     break
         self.net.eval()
         seconds = time.perf_counter() - t0 - paused
-        return {"train/final_loss": last, "train/smoothed_loss": float(smooth if smooth is not None else last),
-                "train/seconds": seconds, "train/steps": float(step), "train/samples": float(step * bs),
-                "train/seconds_per_epoch": seconds / max(step / steps_per_epoch, 1e-9)}
+        out = {"train/final_loss": last, "train/smoothed_loss": float(smooth if smooth is not None else last),
+               "train/seconds": seconds, "train/steps": float(step), "train/samples": float(step * bs),
+               "train/seconds_per_epoch": seconds / max(step / steps_per_epoch, 1e-9)}
+        return out | ({"train/val_loss": val_loss} if val is not None else {})
+
+    def _normalised(self, data: Dataset) -> tuple[torch.Tensor, torch.Tensor]:
+        """Observations and actions of ``data`` scaled with the training set's statistics."""
+        obs = self.scale_obs(torch.from_numpy(np.ascontiguousarray(data.obs)))
+        acts = (torch.from_numpy(np.asarray(data.actions, dtype=np.float32)) - self.act_mean) / self.act_std
+        return obs, acts
+
+    @torch.no_grad()
+    def validation_loss(self, obs: torch.Tensor, actions: torch.Tensor, batch: int, precision: str) -> float:
+        """The training loss on held-out (normalised) demonstrations, in eval mode, with fixed noise: the
+        same value for the same weights, comparable along a run and across methods of one loss."""
+        was_training = self.net.training
+        self.net.eval()
+        gen = torch.Generator().manual_seed(VALIDATION_SEED)
+        total = 0.0
+        try:
+            for i in range(0, len(actions), batch):
+                with autocast(precision):
+                    total += float(self.loss(obs[i:i + batch], actions[i:i + batch], gen)) * len(actions[i:i + batch])
+        finally:
+            self.net.train(was_training)
+        return total / len(actions)
 
     def as_variant(self, cls: type[Method]) -> Method:
         """This trained model as a sampling variant ``cls`` (which must train as this method)."""
@@ -163,14 +207,16 @@ class Method(ABC):
 
     def fit_obs_scaling(self, obs: np.ndarray) -> None:
         """Standardise vector observations per feature (over every step of a history); images keep
-        their pixel scaling. A floor of 1e-3 on the deviation keeps near-constant features (a joint
-        that only carries sensor noise) from being blown up."""
+        their pixel scaling. Near-constant features (deviation below ``OBS_MIN_STD``: a joint that
+        only carries sensor noise) are centred but not scaled, so a rollout that bumps them sees a
+        small input, not one far outside anything it trained on."""
         _, step_shape = split_history(self.obs_shape)
         if len(step_shape) != 1:
             return
         flat = obs.reshape(-1, step_shape[0]).astype(np.float64)
+        std = flat.std(0)
         self.obs_mean = torch.from_numpy(flat.mean(0).astype(np.float32))
-        self.obs_std = torch.from_numpy(np.maximum(flat.std(0), 1e-3).astype(np.float32))
+        self.obs_std = torch.from_numpy(np.where(std < OBS_MIN_STD, 1.0, std).astype(np.float32))
 
     def scale_obs(self, obs: torch.Tensor) -> torch.Tensor:
         if self.obs_mean is None:

@@ -215,7 +215,9 @@ class Network(nn.Module):
             raw = torch.cat(raws, dim=-1) if raws else None
 
             def join(h: torch.Tensor) -> torch.Tensor:
-                return h if raw is None else torch.cat([h, raw], dim=-1)
+                # in h's dtype: a float32 raw would promote the join to float32 under bfloat16 autocast
+                # and cost two full-size casts per layer
+                return h if raw is None else torch.cat([h, raw.to(h.dtype)], dim=-1)
 
             h = self.act(self.l1(torch.cat(embeds, dim=-1)))
             h = h + self.act(self.l2(join(h)))

@@ -153,8 +153,9 @@ def _init_worker() -> None:
     _WORKER["demo"] = Demonstrator(sim, np.random.default_rng(0))
 
 
-def attempt(seed: int, index: int) -> dict[str, Any]:
-    """Demonstration attempt ``index`` of dataset seed ``seed`` (deterministic; run in a worker)."""
+def attempt(seed: int, index: int, dart: float = 0.0) -> dict[str, Any]:
+    """Demonstration attempt ``index`` of dataset seed ``seed`` (deterministic; run in a worker);
+    ``dart``: the deviation of the noise on executed actions (DART; 0: none)."""
     from envs.kitchen.demonstrator import sample_sequence
 
     if "demo" not in _WORKER:
@@ -163,6 +164,7 @@ def attempt(seed: int, index: int) -> dict[str, Any]:
     rng = np.random.default_rng([seed, index])
     sequence = sample_sequence(rng)
     demo.rng = rng
+    demo.dart = dart
     reset_seed = int(np.random.default_rng([seed, index, 1]).integers(2**31))
     ok = demo.run(sequence, seed=reset_seed)
     out: dict[str, Any] = {"index": index, "ok": ok, "sequence": sequence, "reset_seed": reset_seed,
@@ -173,22 +175,23 @@ def attempt(seed: int, index: int) -> dict[str, Any]:
     return out
 
 
-def _attempt_star(args: tuple[int, int]) -> dict[str, Any]:
+def _attempt_star(args: tuple[int, int, float]) -> dict[str, Any]:
     return attempt(*args)
 
 
 def generate(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, workers: int | None = None,
-             progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+             progress: Callable[[int, int], None] | None = None,
+             dart: float = 0.0) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Scripted demonstrations: attempts in index order until ``n_demos`` succeed.
 
-    The result depends only on (n_demos, seed): the first ``n_demos`` successful attempt indices
+    The result depends only on (n_demos, seed, dart): the first ``n_demos`` successful attempt indices
     are kept, whatever the number of workers.
     """
     from envs.kitchen.demonstrator import GENERATOR_VERSION
 
     workers = workers or os.cpu_count() or 1
     t0 = time.perf_counter()
-    results = _attempts(n_demos, seed, workers, progress)
+    results = _attempts(n_demos, seed, workers, progress, dart)
     demos = _kept(results, n_demos)
     attempts = max(d["index"] for d in demos) + 1
     failed = [results[i] for i in range(attempts) if not results[i]["ok"]]
@@ -200,7 +203,7 @@ def generate(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, workers: in
         "steps": np.array([[s for _, s in d["completions"][:N_SEQ]] for d in demos], dtype=np.int32),
         "reset_seeds": np.array([d["reset_seed"] for d in demos], dtype=np.int64),
     }
-    manifest = {"source": "scripted", "generator": GENERATOR_VERSION, "seed": seed, "count": n_demos,
+    manifest = {"source": "scripted", "generator": GENERATOR_VERSION, "seed": seed, "count": n_demos, "dart": dart,
                 "attempts": attempts, "failed_attempts": len(failed),
                 "failed_at": dict(Counter(_failure_point(f) for f in failed)),
                 "seconds": round(time.perf_counter() - t0, 1), "workers": workers}
@@ -218,8 +221,8 @@ def _kept(results: dict[int, dict[str, Any]], n_demos: int) -> list[dict[str, An
     return out
 
 
-def _attempts(n_demos: int, seed: int, workers: int,
-              progress: Callable[[int, int], None] | None) -> dict[int, dict[str, Any]]:
+def _attempts(n_demos: int, seed: int, workers: int, progress: Callable[[int, int], None] | None,
+              dart: float = 0.0) -> dict[int, dict[str, Any]]:
     """Run attempts in batches (a spawn pool when ``workers`` > 1) until ``n_demos`` have succeeded."""
     results: dict[int, dict[str, Any]] = {}
     ctx = mp.get_context("spawn")
@@ -228,8 +231,8 @@ def _attempts(n_demos: int, seed: int, workers: int,
         while len(kept := _kept(results, n_demos)) < n_demos:
             batch = max(workers, int((n_demos - len(kept)) * 1.1) + workers)
             indices = range(len(results), len(results) + batch)
-            it = pool.imap(_attempt_star, [(seed, i) for i in indices], chunksize=1) if pool else (
-                attempt(seed, i) for i in indices)
+            it = pool.imap(_attempt_star, [(seed, i, dart) for i in indices], chunksize=1) if pool else (
+                attempt(seed, i, dart) for i in indices)
             for r in it:
                 results[r["index"]] = r
                 if progress:
@@ -248,14 +251,15 @@ def _failure_point(r: dict[str, Any]) -> str:
     return f"task {len(done) + 1} ({seq[len(done)]})" if len(done) < len(seq) else "time"
 
 
-def scripted_name(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED) -> str:
-    return "kitchen-scripted" if (n_demos, seed) == (DEFAULT_DEMOS, DEFAULT_SEED) else \
+def scripted_name(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, dart: float = 0.0) -> str:
+    name = "kitchen-scripted" if (n_demos, seed) == (DEFAULT_DEMOS, DEFAULT_SEED) else \
         f"kitchen-scripted-n{n_demos}-s{seed}"
+    return f"{name}-dart{dart:g}" if dart else name
 
 
 def scripted(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, rebuild: bool = False,
              workers: int | None = None, progress: Callable[[int, int], None] | None = None,
-             root: Path | None = None) -> tuple[KitchenData, bool]:
+             root: Path | None = None, dart: float = 0.0) -> tuple[KitchenData, bool]:
     """The cached scripted dataset (built when missing or on ``rebuild``); also whether it was built now.
 
     A cached set whose manifest does not match (n_demos, seed, generator version) is an error:
@@ -263,22 +267,23 @@ def scripted(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, rebuild: bo
     """
     from envs.kitchen.demonstrator import GENERATOR_VERSION
 
-    directory = (root or data_dir()) / scripted_name(n_demos, seed)
+    directory = (root or data_dir()) / scripted_name(n_demos, seed, dart)
     if directory.exists() and not rebuild:
         data = load(directory)
         m = data.manifest
-        want = {"generator": GENERATOR_VERSION, "seed": seed, "count": n_demos}
-        have = {k: m.get(k) for k in want}
+        want = {"generator": GENERATOR_VERSION, "seed": seed, "count": n_demos, "dart": dart}
+        have = {k: m.get(k, 0.0 if k == "dart" else None) for k in want}
         if have != want:
             raise DatasetError(f"{directory / 'manifest.json'}: built with {have}, this harness makes {want}; "
                                f"rebuild it with `harness data kitchen --rebuild`")
         return data, False
-    arrays, manifest = generate(n_demos, seed, workers=workers, progress=progress)
+    arrays, manifest = generate(n_demos, seed, workers=workers, progress=progress, dart=dart)
     return write(directory, arrays, manifest), True
 
 
 def scripted_with_bar(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, rebuild: bool = False,
-                      workers: int | None = None, quiet: bool = False) -> tuple[KitchenData, bool]:
+                      workers: int | None = None, quiet: bool = False, dart: float = 0.0,
+                      desc: str = "kitchen demonstrations") -> tuple[KitchenData, bool]:
     """:func:`scripted` with a progress bar (successful demonstrations; attempts beside it) while it builds."""
     from tqdm import tqdm
 
@@ -287,13 +292,13 @@ def scripted_with_bar(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, re
     def progress(done: int, attempts: int) -> None:
         nonlocal bar
         if bar is None:
-            bar = tqdm(total=n_demos, desc="kitchen demonstrations", unit="demo", disable=quiet, mininterval=1.0)
+            bar = tqdm(total=n_demos, desc=desc, unit="demo", disable=quiet, mininterval=1.0)
         bar.n = min(done, n_demos)
         bar.set_postfix(attempts=attempts, refresh=False)
         bar.refresh()
 
     try:
-        return scripted(n_demos, seed, rebuild=rebuild, workers=workers, progress=progress)
+        return scripted(n_demos, seed, rebuild=rebuild, workers=workers, progress=progress, dart=dart)
     finally:
         if bar is not None:
             bar.close()
@@ -378,15 +383,16 @@ def write_card(data: KitchenData, out_dir: Path) -> Path:
     ax.legend()
     fig.suptitle(f"{data.name} ({data.fingerprint})")
     fig.tight_layout()
-    stem = out_dir / f"{data.name}_card"
-    fig.savefig(stem.with_suffix(".png"), dpi=110)
-    fig.savefig(stem.with_suffix(".pdf"))
+    # names may hold dots (kitchen-scripted-dart0.05): suffixes are appended, never replaced
+    stem = f"{data.name}_card"
+    fig.savefig(out_dir / f"{stem}.png", dpi=110)
+    fig.savefig(out_dir / f"{stem}.pdf")
     plt.close(fig)
     rows = "\n".join(f"| {' > '.join(q)} | {c} |" for q, c in seqs[:20])
-    md = (f"# Dataset card: {data.name}\n\n```\n{summary_text(s)}\n```\n\n![card]({stem.name}.png)\n\n"
+    md = (f"# Dataset card: {data.name}\n\n```\n{summary_text(s)}\n```\n\n![card]({stem}.png)\n\n"
           f"| sequence (top 20) | demonstrations |\n|---|---|\n{rows}\n\n"
           f"Manifest: `{json.dumps({k: v for k, v in data.manifest.items() if k != 'failed_at'})}`\n")
-    path = stem.with_suffix(".md")
+    path = out_dir / f"{stem}.md"
     path.write_text(md)
     return path
 
@@ -406,8 +412,12 @@ class KitchenDataOptions:
     layout: str = option("", "layout of --import: d4rl, minari or relay (default: detected)")
     name: str = option("kitchen-imported", "dataset name for --import (kitchen-real-v0 reads kitchen-imported)")
     workers: int = option(0, "worker processes for generation (default: the number of CPU cores)")
+    dart: float = option(0.0, "DART: execute the expert's action plus Gaussian noise of this deviation, record "
+                              "the clean action (0: off; kitchen-dart-v0 uses DART_NOISE)")
 
     def __post_init__(self) -> None:
+        if self.dart < 0:
+            raise ValueError(f"--dart must be 0 or more, not {self.dart}")
         if self.demos <= 0:
             raise ValueError(f"--demos must be positive, not {self.demos}")
         if self.workers < 0:
@@ -430,7 +440,7 @@ class KitchenDataBuilder(DataBuilder):
             data, built = import_dataset(Path(config.import_), name=config.name, layout=config.layout), True
         else:
             data, built = scripted_with_bar(config.demos, config.seed, rebuild=config.rebuild,
-                                            workers=config.workers or None, quiet=quiet)
+                                            workers=config.workers or None, quiet=quiet, dart=config.dart)
         card = write_card(data, data_dir() / data.name)
         s = summary(data) | {"built_now": built, "path": str(data_dir() / data.name), "card": str(card)}
         text = (("built " if built else "verified cached ") + summary_text(s)

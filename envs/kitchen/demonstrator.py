@@ -15,6 +15,12 @@ factor, occasional short pauses, smooth (Ornstein-Uhlenbeck) noise on every targ
 two ways of doing the kettle (grasp nearer either end of the handle, approach from above or
 from the front-side), the microwave (grasp low or high on the handle, approach straight or from
 the side) and the slide cabinet (push the handle's edge or grasp it).
+
+DART (Laskey et al. 2017), optional: with ``dart`` > 0 the action sent to the env is the
+expert's action plus Gaussian noise of that deviation (clipped to the box), while the expert's
+clean action for the state it reached is what is recorded. The recorded trajectories then drift
+off the expert's own path and show how the expert comes back, which a noise-free scripted
+expert's data never does.
 """
 
 from __future__ import annotations
@@ -133,8 +139,11 @@ class Recording:
 class Demonstrator:
     """Drives one :class:`KitchenSim` through a task sequence; records (state, action) at every step."""
 
-    def __init__(self, sim: KitchenSim, rng: np.random.Generator, max_steps: int = EPISODE_STEPS) -> None:
+    def __init__(self, sim: KitchenSim, rng: np.random.Generator, max_steps: int = EPISODE_STEPS,
+                 dart: float = 0.0) -> None:
         self.sim, self.rng, self.max_steps = sim, rng, max_steps
+        #: deviation of the noise added to each executed action (DART; 0: the expert's actions as they are)
+        self.dart = dart
         m = sim.model
         self.site_id = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, i): i for i in range(m.nsite)}
         self.ee = self.site_id["end_effector"]
@@ -159,6 +168,7 @@ class Demonstrator:
         the target noise off, so every skill starts from a posture it is known to work from.
         """
         rng, self.rng = self.rng, np.random.default_rng(0)
+        dart, self.dart = self.dart, 0.0
         try:
             for task, (site, offset, orient) in APPROACH.items():
                 self.state = self.sim.reset(0)
@@ -167,7 +177,7 @@ class Demonstrator:
                         noisy=False)
                 self.postures[task] = self.sim.data.qpos[:7].copy()
         finally:
-            self.rng = rng
+            self.rng, self.dart = rng, dart
 
     def transit(self, task: str, max_steps: int = 30) -> None:
         """A joint-space move to the task's starting posture (fingers open), at most ~0.14 rad a step."""
@@ -243,6 +253,8 @@ class Demonstrator:
         action = np.clip((target_q - self.sim.observed_qpos) / ACTION_SCALE, -1.0, 1.0)
         self.rec.states.append(self.state)
         self.rec.actions.append(action)
+        if self.dart > 0:  # execute a perturbed action; the clean one is the label
+            action = np.clip(action + self.rng.normal(0.0, self.dart, action.shape), -1.0, 1.0)
         self.state = self.sim.step(action)
 
     def act(self, target: np.ndarray, R: np.ndarray, grip: float, vmax: float, wmax: float = 0.3) -> float:

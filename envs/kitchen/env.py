@@ -13,7 +13,11 @@ the rollouts against the demonstrations (tasks, time and state Wasserstein, dens
 
 Demonstrations: ``kitchen-v0`` uses the scripted set ``kitchen-scripted`` (built and cached by
 ``harness data kitchen``; ``HARNESS_KITCHEN_DEMOS`` sets another count, for quick checks);
-``kitchen-real-v0`` uses the set imported by ``harness data kitchen --import PATH``.
+``kitchen-real-v0`` uses the set imported by ``harness data kitchen --import PATH``;
+``kitchen-dart-v0`` the scripted set made with DART noise (``DART_NOISE`` on every executed action,
+the clean action recorded). Held-out validation demonstrations (``VALIDATION_DEMOS`` scripted
+ones from generator seed ``VALIDATION_SEED``, never trained on, clean) give the validation loss of
+every scripted-kitchen training run.
 MuJoCo is imported only when a simulator is made.
 """
 
@@ -34,6 +38,11 @@ from harness.registry import ENVS
 
 #: how rollouts step their batch: 0 = in-process, N > 1 = N worker processes (default: see rollout_workers)
 ROLLOUT_WORKERS_ENV = "HARNESS_KITCHEN_ROLLOUT_WORKERS"
+#: held-out demonstrations for the validation loss: a tenth of the training set's count, another seed
+VALIDATION_DEMOS, VALIDATION_SEED = 57, 1
+#: kitchen-dart-v0: the deviation of the noise on every executed action (action units; 0.05 keeps 75% of
+#: attempts, 0.1 only 20%: the microwave door slips from a shaken grasp; measured on 40 and 98 attempts)
+DART_NOISE = 0.05
 
 
 def rollout_workers() -> int:
@@ -70,26 +79,41 @@ class KitchenEnv(Env):
     action_low = -np.ones(ACTION_DIM)
     action_high = np.ones(ACTION_DIM)
     data_builder = kd.KitchenDataBuilder
+    #: noise on the demonstrator's executed actions (DART); 0: none
+    dart = 0.0
 
     def __init__(self) -> None:
         self._data: kd.KitchenData | None = None
+        self._validation: kd.KitchenData | None = None
 
     # --- data ---
     def load_data(self, show_progress: bool = False) -> kd.KitchenData:
         """The demonstrations, built and cached on first use (with a progress bar if asked)."""
         if self._data is None:
             n = int(os.environ.get("HARNESS_KITCHEN_DEMOS", kd.DEFAULT_DEMOS))
-            self._data, _ = kd.scripted_with_bar(n, quiet=not show_progress)
+            self._data, _ = kd.scripted_with_bar(n, quiet=not show_progress, dart=self.dart)
         return self._data
 
-    def prepare(self) -> None:
-        """Build the demonstrations once, in the parent process, before any job runs."""
-        self.load_data(show_progress=True)
+    def load_validation(self, show_progress: bool = False) -> kd.KitchenData:
+        if self._validation is None:
+            self._validation, _ = kd.scripted_with_bar(VALIDATION_DEMOS, VALIDATION_SEED, quiet=not show_progress,
+                                                       desc="kitchen validation demonstrations")
+        return self._validation
 
-    def demonstrations(self) -> Dataset:
-        data = self.load_data()
+    def prepare(self) -> None:
+        """Build the demonstrations (and the validation set) once, in the parent process, before any job runs."""
+        self.load_data(show_progress=True)
+        self.load_validation(show_progress=True)
+
+    def _windows(self, data: kd.KitchenData) -> Dataset:
         obs = history_windows(data.states, data.lengths, self.history).astype(np.float32)
         return Dataset(data.name, obs, data.actions.astype(np.float32), data.fingerprint)
+
+    def demonstrations(self) -> Dataset:
+        return self._windows(self.load_data())
+
+    def validation(self) -> Dataset | None:
+        return self._windows(self.load_validation())
 
     # --- evaluation ---
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
@@ -113,6 +137,16 @@ class KitchenEnv(Env):
         return {**super().describe(), "episode_steps": EPISODE_STEPS, "tasks": list(TASKS)}
 
 
+@ENVS.register("kitchen-dart-v0")
+class KitchenDartEnv(KitchenEnv):
+    """Franka kitchen trained on scripted demonstrations with DART noise (DART_NOISE on executed actions)."""
+
+    dart = DART_NOISE
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "dart": self.dart}
+
+
 @ENVS.register("kitchen-real-v0")
 class KitchenRealEnv(KitchenEnv):
     """Franka kitchen trained on real demonstrations imported with `harness data kitchen --import PATH`."""
@@ -123,3 +157,10 @@ class KitchenRealEnv(KitchenEnv):
         if self._data is None:
             self._data = kd.load(kd.data_dir() / self.dataset_name)
         return self._data
+
+    def prepare(self) -> None:
+        self.load_data()
+
+    def validation(self) -> Dataset | None:
+        """None: an imported set has no held-out part yet (every imported demonstration trains)."""
+        return None

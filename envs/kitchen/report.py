@@ -396,12 +396,15 @@ def kitchen_actions_figure(ctx: Context) -> list[Item]:
     return [figure_item(ctx, "Kitchen: diffusion_bc action samples along a rollout", files, [run])]
 
 
-CURVE_METRICS = (("tasks_mean", "tasks per rollout"), ("tasks_ge_4", "Tasks>=4"), ("train/loss", "training loss"))
+CURVE_METRICS = (("tasks_mean", "tasks per rollout"), ("tasks_ge_4", "Tasks>=4"), ("train/loss", "training loss"),
+                 ("val_loss", "validation loss (held-out demonstrations)"))
+#: the curves drawn as lines on a log scale (logged often), not as evaluation points
+LOSSES = ("train/loss", "val_loss")
 
 
 @REPORTS.register("kitchen_learning_curves")
 def kitchen_learning_curves(ctx: Context) -> list[Item]:
-    """Figure: tasks per rollout, Tasks>=4 and the training loss against training samples, one line per
+    """Figure: tasks per rollout, Tasks>=4, the training and validation losses against training samples, one line per
     cell (mean over seeds), the seeds' range as a band; from the runs' stepped metrics."""
     # each run's stepped metrics, read from the store once
     stepped = {r.run_id: {m: dict(ctx.tracker.curve(r.run_id, m)) for m, _ in CURVE_METRICS} for r in ctx.runs}
@@ -423,12 +426,12 @@ def kitchen_learning_curves(ctx: Context) -> list[Item]:
             if not xs:
                 continue
             ys = np.array([[c[x] for x in xs] for c in curves])
-            ax.plot(xs, ys.mean(0), color=color, lw=1.4, marker="o" if metric != "train/loss" else None, ms=3,
+            ax.plot(xs, ys.mean(0), color=color, lw=1.4, marker=None if metric in LOSSES else "o", ms=3,
                     label=" ".join(_label(key)))
             ax.fill_between(xs, ys.min(0), ys.max(0), color=color, alpha=0.2, lw=0)
     for ax, (metric, title) in zip(axes, CURVE_METRICS, strict=True):
         ax.set(xscale="log", xlabel="training samples", title=title)
-        if metric == "train/loss":
+        if metric in LOSSES:
             ax.set_yscale("log")
     axes[0].legend(fontsize=6)
     fig.suptitle(f"Kitchen: learning curves (mean over seeds, band: their range; budget {ctx.budget})", fontsize=9)
@@ -443,6 +446,7 @@ def _dataset_card(ctx: Context) -> Item | None:
     if data is None:
         return None
     md = kd.write_card(data, ctx.out_dir)
-    files = [md.with_suffix(".png"), md, md.with_suffix(".pdf")]
+    stem = md.name.removesuffix(".md")
+    files = [md.parent / f"{stem}.png", md, md.parent / f"{stem}.pdf"]
     return Item(f"Kitchen dataset card: {data.name}", files, ctx.suite.name, ctx.budget,
                 [f"{data.name} ({data.fingerprint})"], [])

@@ -6,7 +6,8 @@ State observations (30-d) with a history of 2, 9-d joint-velocity actions, 100 r
 ``kitchen`` is the paper's main table: the three diffusion samplers on every architecture
 (Diffusion-X and Diffusion-KDE sample diffusion_bc's trained model), and mse, discretised,
 kmeans, kmeans_residual on the MLP sieve and the transformer, ebm_dfo on the sieve.
-``kitchen-cfg`` trains diffusion with observation dropout 0.1 and samples it at w = 0, 1, 4, 8.
+``kitchen-cfg`` trains diffusion with observation dropout 0.1 and samples it at w = 0, 1, 4, 8;
+``kitchen-dart`` trains mse and diffusion on DART demonstrations (``kitchen-dart-v0``).
 
 The quick budget is sized so the whole ``kitchen`` grid runs on a 2-core machine in under two
 hours (README, "Kitchen"): the same 4000 optimiser steps for every method, except the energy
@@ -84,4 +85,16 @@ KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
     budgets=_budgets(),
     arch_budgets=TRANSFORMER_PAPER,
     feeds=("kitchen_cfg", "kitchen_learning_curves"),
+))
+
+KITCHEN_DART = SUITES.add("kitchen-dart", Suite(
+    name="kitchen-dart",
+    env="kitchen-dart-v0",
+    description="Franka kitchen on DART demonstrations (noise on the executed actions, clean labels): mse and "
+                "diffusion on the MLP sieve, to set beside the same cells of `kitchen`",
+    grid=(GridEntry.of("mse", SIEVE, budget_overrides={"smoke": {"budget.eval_fractions": (0.5,)}}),
+          GridEntry.of("diffusion_bc", SIEVE),
+          GridEntry.of("diffusion_x", SIEVE)),
+    budgets=_budgets(),
+    feeds=("kitchen_main", "kitchen_tasks", "kitchen_learning_curves"),
 ))
