@@ -24,6 +24,10 @@ class Dataset:
     obs: np.ndarray
     actions: np.ndarray
     fingerprint: str
+    #: vector-observation features whose deviation is below this (in the observation's own units) are
+    #: centred but not scaled when a method standardises them: they only carry sensor noise here, and
+    #: scaling them would turn a small bump in a rollout into an input far outside training
+    obs_min_std: float = 1e-3
 
     def __post_init__(self) -> None:
         if len(self.obs) != len(self.actions):
@@ -37,7 +41,8 @@ class Dataset:
         if n <= 0 or n >= len(self):
             return self
         idx = np.sort(np.random.default_rng(seed).choice(len(self), n, replace=False))
-        return Dataset(f"{self.name}[{n}]", self.obs[idx], self.actions[idx], f"{self.fingerprint}:{n}")
+        return Dataset(f"{self.name}[{n}]", self.obs[idx], self.actions[idx], f"{self.fingerprint}:{n}",
+                       self.obs_min_std)
 
 
 def fingerprint(*arrays: np.ndarray, salt: str = "") -> str:

@@ -24,14 +24,10 @@ from torch import nn
 from harness.api import Dataset
 from harness.config import replace_checked, to_dict
 from harness.specs import Budget
-from methods.nets import ARCHS, ENCODERS, PRETRAINED_ENCODERS, split_history
+from methods.nets import ARCHS, ENCODERS, PRETRAINED_ENCODERS, net_config, split_history
 
 #: progress(step, total_steps, loss) is called during training
 Progress = Callable[[int, int, float], None]
-#: vector-observation features whose deviation over the demonstrations is below this are centred but not
-#: scaled: with a floor of 1e-3 instead, a joint that never moves in the demonstrations (an unused knob,
-#: the kettle's quaternion) turned a small bump in a rollout into |z| of 10-100 (README, "Observation scaling")
-OBS_MIN_STD = 1e-2
 #: the validation loss is computed this many times over a training run (and at its end)
 VALIDATION_POINTS = 32
 #: the validation loss draws its noise (diffusion's tau and epsilon) from this fixed seed, every time
@@ -69,8 +65,9 @@ class Method(ABC):
         self.action_dim = action_dim
         self.arch = arch
         self.seed = seed
-        #: what ``methods.nets.Network`` needs to build the observation encoder
-        self.encoder_options = {"encoder": encoder, "encoder_weights": encoder_weights}
+        #: what ``methods.nets.Network`` needs beside the shapes: the observation encoder and the network
+        #: choices of the config (``methods.nets.NetConfig``)
+        self.encoder_options = {"encoder": encoder, "encoder_weights": encoder_weights, "net": net_config(config)}
         torch.manual_seed(seed)
         self.net = self.build()
         self.act_mean = torch.zeros(action_dim)
@@ -110,7 +107,7 @@ class Method(ABC):
         acts = np.asarray(dataset.actions, dtype=np.float32)
         self.act_mean = torch.from_numpy(acts.mean(0))
         self.act_std = torch.from_numpy(acts.std(0) + 1e-6)
-        self.fit_obs_scaling(np.asarray(dataset.obs))
+        self.fit_obs_scaling(np.asarray(dataset.obs), dataset.obs_min_std)
         obs_t = self.scale_obs(torch.from_numpy(np.ascontiguousarray(dataset.obs)))
         act_t = (torch.from_numpy(acts) - self.act_mean) / self.act_std
         self.prepare(act_t.numpy())
@@ -137,6 +134,8 @@ class Method(ABC):
             perm = torch.randperm(n, generator=gen)
             for i in range(0, n, bs):
                 idx = perm[i : i + bs]
+                if len(idx) < 2 < n:  # a last batch of one example: BatchNorm cannot train on it
+                    continue
                 # bfloat16 around the forward pass and loss only: with the optimiser step inside, an MLP
                 # stopped learning (loss stuck at 1.0, measured)
                 with autocast(budget.precision):
@@ -205,18 +204,18 @@ class Method(ABC):
         variant.__dict__.update(self.__dict__)
         return variant
 
-    def fit_obs_scaling(self, obs: np.ndarray) -> None:
+    def fit_obs_scaling(self, obs: np.ndarray, min_std: float = 1e-3) -> None:
         """Standardise vector observations per feature (over every step of a history); images keep
-        their pixel scaling. Near-constant features (deviation below ``OBS_MIN_STD``: a joint that
-        only carries sensor noise) are centred but not scaled, so a rollout that bumps them sees a
-        small input, not one far outside anything it trained on."""
+        their pixel scaling. Near-constant features (deviation below ``min_std``, the dataset's
+        ``obs_min_std``: a joint that only carries sensor noise) are centred but not scaled, so a
+        rollout that bumps them sees a small input, not one far outside anything it trained on."""
         _, step_shape = split_history(self.obs_shape)
         if len(step_shape) != 1:
             return
         flat = obs.reshape(-1, step_shape[0]).astype(np.float64)
         std = flat.std(0)
         self.obs_mean = torch.from_numpy(flat.mean(0).astype(np.float32))
-        self.obs_std = torch.from_numpy(np.where(std < OBS_MIN_STD, 1.0, std).astype(np.float32))
+        self.obs_std = torch.from_numpy(np.where(std < min_std, 1.0, std).astype(np.float32))
 
     def scale_obs(self, obs: torch.Tensor) -> torch.Tensor:
         if self.obs_mean is None:

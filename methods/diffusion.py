@@ -2,10 +2,10 @@
 
 Training minimises the epsilon-prediction loss with tau ~ U{1..T}; sampling is the
 paper's Algorithm 1 (ancestral DDPM sampling). The paper leaves sigma_tau open; Ho et al.
-(2020) give two choices, sigma^2 = beta and the posterior variance
-beta~_tau = beta_tau (1 - alpha_bar_{tau-1}) / (1 - alpha_bar_tau). The default is the
-posterior variance: with T=50 it adds far less noise in the last steps, which measurably
-puts more claw samples inside the toys; ``variance="beta"`` gives the other.
+(2020) give two choices, sigma^2 = beta (the official code's, the default) and the posterior
+variance beta~_tau = beta_tau (1 - alpha_bar_{tau-1}) / (1 - alpha_bar_tau), which adds far
+less noise in the last steps. It is a sampler option (``variance``): one trained model is
+sampled both ways.
 """
 
 from __future__ import annotations
@@ -19,21 +19,16 @@ from torch import nn
 from harness.config import option
 from harness.registry import METHODS
 from methods.base import Method
-from methods.nets import Network
+from methods.nets import NetConfig, Network
 
 
 @dataclass(frozen=True)
-class DiffusionConfig:
+class DiffusionConfig(NetConfig):
     """DDPM hyperparameters (the paper's defaults)."""
 
     n_timesteps: int = option(50, "denoising steps T (the paper: 50; 20 for the aim game)")
     beta_min: float = option(1e-4, "first value of the linear beta schedule")
     beta_max: float = option(0.02, "last value of the linear beta schedule")
-    variance: str = option("posterior", "sampling noise sigma_tau^2: posterior (beta~_tau) or beta (beta_tau)")
-
-    def __post_init__(self) -> None:
-        if self.variance not in ("posterior", "beta"):
-            raise ValueError(f"variance must be posterior or beta, not {self.variance!r}")
 
 
 class Schedule:
@@ -47,12 +42,10 @@ class Schedule:
         alpha = 1 - self.beta
         self.alpha = alpha
         self.alpha_bar = torch.cumprod(alpha.double(), 0).float()
-        if cfg.variance == "beta":
-            self.sigma = self.beta.sqrt()
-        else:
-            var = self.beta.clone()
-            var[2:] = (1 - self.alpha_bar[1:-1]) / (1 - self.alpha_bar[2:]) * self.beta[2:]
-            self.sigma = var.sqrt()
+        var = self.beta.clone()
+        var[2:] = (1 - self.alpha_bar[1:-1]) / (1 - self.alpha_bar[2:]) * self.beta[2:]
+        #: sigma_tau per ``DiffusionSampler.variance``
+        self.sigmas = {"beta": self.beta.sqrt(), "posterior": var.sqrt()}
 
 
 @dataclass(frozen=True)
@@ -63,6 +56,12 @@ class DiffusionSampler:
     kde_samples: int = option(0, "draw this many samples, return the one most likely under a Gaussian KDE "
                                  "of them (Diffusion-KDE, Algorithm 3; 0: off)")
     kde_bandwidth: float = option(0.4, "KDE bandwidth in the normalised action space")
+    variance: str = option("beta", "sampling noise sigma_tau^2: beta (beta_tau: the official code) or posterior "
+                                   "(beta~_tau, less noise in the last steps)")
+
+    def __post_init__(self) -> None:
+        if self.variance not in ("beta", "posterior"):
+            raise ValueError(f"variance must be beta or posterior, not {self.variance!r}")
 
 
 @METHODS.register("diffusion_bc")
@@ -101,7 +100,7 @@ class DiffusionBC(Method):
         eps = self.eps(ctx, a, t, sampler)
         mean = (a - (1 - s.alpha[tau]) / (1 - s.alpha_bar[tau]).sqrt() * eps) / s.alpha[tau].sqrt()
         if tau > 1:
-            mean = mean + s.sigma[tau] * torch.randn(a.shape, generator=gen)
+            mean = mean + s.sigmas[sampler.variance][tau] * torch.randn(a.shape, generator=gen)
         return mean
 
     def denoise(self, ctx: torch.Tensor, gen: torch.Generator, sampler: Any) -> torch.Tensor:

@@ -21,11 +21,11 @@ from torch.nn import functional as F
 from harness.config import option
 from harness.registry import METHODS
 from methods.base import Method
-from methods.nets import Network, drop_context
+from methods.nets import NetConfig, Network, drop_context
 
 
 @dataclass(frozen=True)
-class DiscretisedConfig:
+class DiscretisedConfig(NetConfig):
     """Bins per action dimension (the paper: 20)."""
 
     n_bins: int = option(20, "uniform bins per action dimension, spanning the training actions' range")

@@ -18,11 +18,11 @@ from torch.nn import functional as F
 from harness.config import option
 from harness.registry import METHODS
 from methods.base import Method
-from methods.nets import Network
+from methods.nets import NetConfig, Network
 
 
 @dataclass(frozen=True)
-class EBMDFOConfig:
+class EBMDFOConfig(NetConfig):
     """The paper's defaults (its appendix, 'Energy-Based Model Implementation')."""
 
     counter_examples: int = option(256, "uniform counter-examples per training example (InfoNCE)")

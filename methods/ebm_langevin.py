@@ -16,10 +16,11 @@ from torch.nn.attention import SDPBackend, sdpa_kernel
 from harness.config import option
 from harness.registry import METHODS
 from methods.ebm_dfo import EnergyModel
+from methods.nets import NetConfig
 
 
 @dataclass(frozen=True)
-class EBMLangevinConfig:
+class EBMLangevinConfig(NetConfig):
     """The paper's defaults (its appendix, 'Energy-Based Model Implementation')."""
 
     counter_examples: int = option(32, "Langevin counter-examples per training example")

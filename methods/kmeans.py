@@ -13,11 +13,11 @@ from torch.nn import functional as F
 from harness.config import option
 from harness.registry import METHODS
 from methods.base import Method
-from methods.nets import Network
+from methods.nets import NetConfig, Network
 
 
 @dataclass(frozen=True)
-class KMeansConfig:
+class KMeansConfig(NetConfig):
     """Number of clusters (the paper: 64 in the kitchen, 10 in the claw)."""
 
     n_clusters: int = option(64, "K-Means clusters over all training actions")

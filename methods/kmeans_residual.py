@@ -14,15 +14,16 @@ from harness.config import option
 from harness.registry import METHODS
 from methods.base import Method
 from methods.kmeans import fit_centres, nearest
-from methods.nets import Network
+from methods.nets import NetConfig, Network
 
 
 @dataclass(frozen=True)
-class KMeansResidualConfig:
+class KMeansResidualConfig(NetConfig):
     """Clusters and the weight of the residual loss."""
 
     n_clusters: int = option(64, "K-Means clusters over all training actions")
-    residual_weight: float = option(1.0, "weight of the residual MSE beside the cluster cross-entropy")
+    residual_weight: float = option(100.0, "weight of the residual MSE beside the cluster cross-entropy (the paper "
+                                           "is silent; the official code and BeT: 100)")
 
 
 @METHODS.register("kmeans_residual")

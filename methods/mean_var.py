@@ -11,11 +11,11 @@ from torch import nn
 from harness.config import option
 from harness.registry import METHODS
 from methods.base import Method
-from methods.nets import Network
+from methods.nets import NetConfig, Network
 
 
 @dataclass(frozen=True)
-class MeanVarConfig:
+class MeanVarConfig(NetConfig):
     """Bounds on the predicted log-variance, for a stable NLL."""
 
     min_log_var: float = option(-10.0, "lower clamp of the predicted log-variance")

@@ -10,11 +10,11 @@ from torch import nn
 
 from harness.registry import METHODS
 from methods.base import Method
-from methods.nets import Network
+from methods.nets import NetConfig, Network
 
 
 @dataclass(frozen=True)
-class MSEConfig:
+class MSEConfig(NetConfig):
     """MSE has no options beyond the architecture and the budget."""
 
 

@@ -15,10 +15,14 @@ token of each.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 from torch import nn
+from torch.nn import functional as F
+
+from harness.config import option
 
 ARCHS = ("basic_mlp", "mlp_sieve", "transformer")
 ENCODERS = ("auto", "mlp", "cnn", "resnet18")
@@ -27,6 +31,46 @@ PRETRAINED_ENCODERS = ("resnet18",)
 HIDDEN = 512
 EMBED = 128
 TF_DIM, TF_HEADS, TF_BLOCKS = 64, 16, 4
+SIEVE_BLOCKS = ("batchnorm", "plain")
+T_ENCODERS = ("sin_mlp", "embedding")
+TF_NORMS = ("layer_pre", "batch_post")
+TF_READOUTS = ("all", "last")
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Network choices the paper leaves open, shared by every method (each method's config extends it).
+
+    Defaults follow the paper, then the official code (microsoft/Imitating-Human-Behaviour-w-Diffusion)
+    where the paper is silent; README, "Where the paper is silent", lists each with its source."""
+
+    sieve_block: str = option("batchnorm", "MLP Sieve hidden layers: batchnorm (Linear, BatchNorm1d, GELU; each "
+                                           "residual sum scaled by 1/sqrt(2): the official code) or plain "
+                                           "(Linear, GELU, unscaled residuals)")
+    t_encoder: str = option("sin_mlp", "timestep encoder: sin_mlp (Linear(1, 128) of tau/T, sin, Linear: the paper's "
+                                       "'sinusoidal activations', as the official code) or embedding (a fixed-"
+                                       "frequency sinusoidal embedding of tau, then Linear, LeakyReLU, Linear)")
+    tf_head_dim: int = option(0, "transformer attention head size: 0 = width / heads (4: a standard encoder "
+                                 "block, the paper) or e.g. 64 (the official code projects q, k, v to 16 x 64)")
+    tf_norm: str = option("layer_pre", "transformer normalisation: layer_pre (LayerNorm before attention and MLP) "
+                                       "or batch_post (BatchNorm1d after each residual sum: the official code)")
+    tf_readout: str = option("all", "transformer output read from: all (every token's final state, "
+                                    "concatenated: the official code) or last (the last token's)")
+
+    def __post_init__(self) -> None:
+        for name, valid in (("sieve_block", SIEVE_BLOCKS), ("t_encoder", T_ENCODERS), ("tf_norm", TF_NORMS),
+                            ("tf_readout", TF_READOUTS)):
+            if getattr(self, name) not in valid:
+                raise ValueError(f"{name} must be one of {', '.join(valid)}, not {getattr(self, name)!r}")
+        if self.tf_head_dim < 0:
+            raise ValueError(f"tf_head_dim must be 0 (width / heads) or positive, not {self.tf_head_dim}")
+
+
+def net_config(config: object) -> NetConfig:
+    """The network choices of a method config (the defaults for a config that does not extend NetConfig)."""
+    if isinstance(config, NetConfig):
+        return NetConfig(**{f: getattr(config, f) for f in NetConfig.__dataclass_fields__})
+    return NetConfig()
 
 
 def sinusoidal(t: torch.Tensor, dim: int, max_period: float = 1000.0) -> torch.Tensor:
@@ -125,6 +169,46 @@ def make_encoder(kind: str, step_shape: tuple[int, ...], out_dim: int, weights: 
     return SmallCNN(step_shape, out_dim) if kind == "cnn" else ResNet18(step_shape, out_dim, weights)
 
 
+class Sin(nn.Module):
+    """sin as an activation (the timestep encoder's 'sinusoidal activations')."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.sin(x)
+
+
+class EncoderBlock(nn.Module):
+    """A transformer encoder block: multi-head self-attention and a GELU MLP (4x width), each with a
+    residual; normalised before each (``layer_pre``) or after each residual sum by BatchNorm1d over the
+    features of every token (``batch_post``, the official code's). ``head_dim`` x ``heads`` is the
+    width q, k and v are projected to (standard: the model width)."""
+
+    def __init__(self, dim: int, heads: int, head_dim: int, norm: str) -> None:
+        super().__init__()
+        self.heads, self.head_dim, self.pre = heads, head_dim, norm == "layer_pre"
+        inner = heads * head_dim
+        self.qkv = nn.Linear(dim, 3 * inner)
+        self.proj = nn.Linear(inner, dim)
+        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(), nn.Linear(4 * dim, dim))
+        make = (lambda: nn.LayerNorm(dim)) if self.pre else (lambda: nn.BatchNorm1d(dim))
+        self.norm1, self.norm2 = make(), make()
+
+    def _norm(self, norm: nn.Module, x: torch.Tensor) -> torch.Tensor:
+        return norm(x) if self.pre else norm(x.reshape(-1, x.shape[-1])).reshape(x.shape)
+
+    def attend(self, x: torch.Tensor) -> torch.Tensor:
+        b, n, _ = x.shape
+        q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
+        y = F.scaled_dot_product_attention(q, k, v)  # (b, heads, n, head_dim)
+        return self.proj(y.transpose(1, 2).reshape(b, n, self.heads * self.head_dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.pre:
+            x = x + self.attend(self.norm1(x))
+            return x + self.mlp(self.norm2(x))
+        x = self._norm(self.norm1, x + self.attend(x))
+        return self._norm(self.norm2, x + self.mlp(x))
+
+
 class Network(nn.Module):
     """An architecture with a method-specific output size.
 
@@ -135,8 +219,9 @@ class Network(nn.Module):
 
     def __init__(self, arch: str, obs_shape: tuple[int, ...], out_dim: int, action_dim: int = 0,
                  timestep: bool = False, n_timesteps: int = 1, encoder: str = "auto",
-                 encoder_weights: str = "") -> None:
+                 encoder_weights: str = "", net: NetConfig | None = None) -> None:
         super().__init__()
+        self.cfg = net = net or NetConfig()
         if arch not in ARCHS:
             raise ValueError(f"unknown architecture {arch!r}; valid architectures: {', '.join(ARCHS)}")
         self.arch = arch
@@ -160,7 +245,9 @@ class Network(nn.Module):
             return
         self.obs_encoder = make_encoder(encoder, step_shape, EMBED, encoder_weights)
         if self.timestep:
-            self.t_embed = nn.Sequential(nn.Linear(EMBED, EMBED), nn.LeakyReLU(), nn.Linear(EMBED, EMBED))
+            self.t_embed = (nn.Sequential(nn.Linear(1, EMBED, bias=False), Sin(), nn.Linear(EMBED, EMBED))
+                            if net.t_encoder == "sin_mlp" else
+                            nn.Sequential(nn.Linear(EMBED, EMBED), nn.LeakyReLU(), nn.Linear(EMBED, EMBED)))
         if action_dim:
             self.a_embed = nn.Sequential(nn.Linear(action_dim, EMBED), nn.LeakyReLU(), nn.Linear(EMBED, EMBED))
         if arch == "mlp_sieve":
@@ -170,6 +257,9 @@ class Network(nn.Module):
             self.l3 = nn.Linear(HIDDEN + raw, HIDDEN)
             self.out = nn.Linear(HIDDEN + raw, out_dim)
             self.act = nn.GELU()
+            batchnorm = net.sieve_block == "batchnorm"
+            self.norms = nn.ModuleList([nn.BatchNorm1d(HIDDEN) if batchnorm else nn.Identity() for _ in range(3)])
+            self.res_scale = 1 / math.sqrt(2) if batchnorm else 1.0
         else:
             n_tokens = k + (1 if self.timestep else 0) + 1  # the last token is the action (or an output query)
             self.to_token = nn.Linear(EMBED, TF_DIM)
@@ -177,11 +267,11 @@ class Network(nn.Module):
             nn.init.normal_(self.pos, std=0.02)
             if not action_dim:
                 self.query = nn.Parameter(torch.zeros(1, 1, TF_DIM))
-            block = nn.TransformerEncoderLayer(TF_DIM, TF_HEADS, dim_feedforward=4 * TF_DIM, dropout=0.0,
-                                               activation="gelu", batch_first=True, norm_first=True)
-            self.blocks = nn.TransformerEncoder(block, TF_BLOCKS, enable_nested_tensor=False)
-            self.norm = nn.LayerNorm(TF_DIM)
-            self.out = nn.Linear(TF_DIM, out_dim)
+            head_dim = net.tf_head_dim or TF_DIM // TF_HEADS
+            self.blocks = nn.Sequential(*(EncoderBlock(TF_DIM, TF_HEADS, head_dim, net.tf_norm)
+                                          for _ in range(TF_BLOCKS)))
+            self.norm = nn.LayerNorm(TF_DIM) if net.tf_norm == "layer_pre" else nn.Identity()
+            self.out = nn.Linear(TF_DIM * (n_tokens if net.tf_readout == "all" else 1), out_dim)
 
     def encode(self, obs: torch.Tensor) -> torch.Tensor:
         """The observation context, computed once per observation: (B, k, e) or (B, e) for basic_mlp."""
@@ -208,7 +298,8 @@ class Network(nn.Module):
             return self.mlp(torch.cat([ctx, *raws], dim=-1))
         embeds = [ctx[:, i] for i in range(ctx.shape[1])]
         if self.timestep:
-            embeds.append(self.t_embed(sinusoidal(t, EMBED)))
+            t_in = raws[0] if self.cfg.t_encoder == "sin_mlp" else sinusoidal(t, EMBED)  # tau / T, or its embedding
+            embeds.append(self.t_embed(t_in))
         if self.action_dim:
             embeds.append(self.a_embed(action))
         if self.arch == "mlp_sieve":
@@ -219,15 +310,16 @@ class Network(nn.Module):
                 # and cost two full-size casts per layer
                 return h if raw is None else torch.cat([h, raw.to(h.dtype)], dim=-1)
 
-            h = self.act(self.l1(torch.cat(embeds, dim=-1)))
-            h = h + self.act(self.l2(join(h)))
-            h = h + self.act(self.l3(join(h)))
+            n1, n2, n3 = self.norms
+            h = self.act(n1(self.l1(torch.cat(embeds, dim=-1))))
+            h = (h + self.act(n2(self.l2(join(h))))) * self.res_scale
+            h = (h + self.act(n3(self.l3(join(h))))) * self.res_scale
             return self.out(join(h))
         tokens = self.to_token(torch.stack(embeds, dim=1))
         if not self.action_dim:
             tokens = torch.cat([tokens, self.query.expand(len(tokens), -1, -1)], dim=1)
-        h = self.blocks(tokens + self.pos)
-        return self.out(self.norm(h[:, -1]))
+        h = self.norm(self.blocks(tokens + self.pos))
+        return self.out(h.flatten(1) if self.cfg.tf_readout == "all" else h[:, -1])
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor | None = None,
                 t: torch.Tensor | None = None) -> torch.Tensor:

@@ -40,6 +40,10 @@ from harness.registry import ENVS
 ROLLOUT_WORKERS_ENV = "HARNESS_KITCHEN_ROLLOUT_WORKERS"
 #: held-out demonstrations for the validation loss: a tenth of the training set's count, another seed
 VALIDATION_DEMOS, VALIDATION_SEED = 57, 1
+#: features (rad, m, quaternion parts) that move less than this over the demonstrations are centred, not
+#: scaled: with the general floor of 1e-3 an unused knob or the hinge door turned a small bump in a rollout
+#: into |z| of 10-100 (README, "Observation scaling")
+OBS_MIN_STD = 1e-2
 #: kitchen-dart-v0: the deviation of the noise on every executed action (action units; 0.05 keeps 75% of
 #: attempts, 0.1 only 20%: the microwave door slips from a shaken grasp; measured on 40 and 98 attempts)
 DART_NOISE = 0.05
@@ -107,7 +111,7 @@ class KitchenEnv(Env):
 
     def _windows(self, data: kd.KitchenData) -> Dataset:
         obs = history_windows(data.states, data.lengths, self.history).astype(np.float32)
-        return Dataset(data.name, obs, data.actions.astype(np.float32), data.fingerprint)
+        return Dataset(data.name, obs, data.actions.astype(np.float32), data.fingerprint, OBS_MIN_STD)
 
     def demonstrations(self) -> Dataset:
         return self._windows(self.load_data())

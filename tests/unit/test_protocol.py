@@ -34,7 +34,9 @@ def test_unknown_arch_and_bad_seeds():
 def test_every_job_carries_its_resolved_config():
     job = expand(SUITES.get("claw"), "paper", methods=["diffusion_bc"])[0]
     cfg = job.resolved()
-    assert cfg["method_config"] == {"n_timesteps": 50, "beta_min": 1e-4, "beta_max": 0.02, "variance": "posterior"}
+    assert cfg["method_config"] == {"n_timesteps": 50, "beta_min": 1e-4, "beta_max": 0.02, "sieve_block": "batchnorm",
+                                    "t_encoder": "sin_mlp", "tf_head_dim": 0, "tf_norm": "layer_pre",
+                                    "tf_readout": "all"}
     assert cfg["budget"]["batch_size"] == 32
 
 
