@@ -4,13 +4,15 @@ float32 against bfloat16 autocast (``Budget.precision``), mse and diffusion_bc.
 Kitchen shapes (observation (2, 30), action 9), random data (speed does not depend on it), one torch
 thread (a job's share of the cores in a grid). Each case: a short warm-up fit, then ``STEPS`` timed
 optimiser steps (``train/seconds`` times the loop only: batches, forward, loss, backward, Adam).
-float32 is the training loop as it was before the precision option (the same code path).
+float32 is the training loop as it was before the precision option (the same code path);
+``optimizer=loop`` is the previous commit's Adam (one kernel per parameter), ``fused`` today's.
 
     .venv/bin/python -m pytest benchmarks/test_training_speed.py --benchmark-only -m ''
 """
 
 import numpy as np
 import pytest
+import torch
 
 from harness.api import Dataset
 from harness.registry import METHODS
@@ -32,10 +34,14 @@ def data():
     return Dataset("random", obs, acts, "random")
 
 
+@pytest.mark.parametrize("optimizer", ["fused", "loop"])
 @pytest.mark.parametrize("precision", ["float32", "bfloat16"])
 @pytest.mark.parametrize("arch", list(PAPER_BATCH))
 @pytest.mark.parametrize("method", ["mse", "diffusion_bc"])
-def test_training_samples_per_second(benchmark, data, method, arch, precision):
+def test_training_samples_per_second(benchmark, monkeypatch, data, method, arch, precision, optimizer):
+    if optimizer == "loop":
+        adam = torch.optim.Adam
+        monkeypatch.setattr(torch.optim, "Adam", lambda params, **kw: adam(params, **{**kw, "fused": False}))
     cls = METHODS.get(method)
     bs = PAPER_BATCH[arch]
 

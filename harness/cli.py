@@ -39,6 +39,8 @@ class RunArgs:
     rerun: bool = option(False, "run every job again, even those with a FINISHED run")
     encoder_weights: str = option("", "local file of weights for the suite's pixel encoder (e.g. ResNet-18); "
                                       "nothing is downloaded")
+    device: str = option("auto", "where models train and sample: cpu, cuda, or auto (cuda when PyTorch sees one, "
+                                 "else cpu); recorded with every run, not part of its id")
     dry_run: bool = option(False, "expand the grid and print each job id; train nothing, touch no store")
     json: bool = option(False, "with --dry-run: one JSON object per job with its fully resolved config")
 
@@ -149,14 +151,19 @@ def cmd_run(args: RunArgs) -> int:
                   seeds=args.seeds or None, encoder_weights=args.encoder_weights)
     if args.dry_run:
         return _dry_run(jobs, as_json=args.json)
+    from harness.device import resolve_device
     from harness.executor import run_grid
     from harness.tracking import Tracker
 
+    try:
+        device = resolve_device(args.device)
+    except ValueError as e:
+        raise CLIError(f"--device: {e}") from None
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
     _prepare_envs(sorted({job.env for job in jobs}))
-    print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} jobs; tracking {tracker.uri}")
-    summary = run_grid(jobs, tracker, workers=args.workers or None, rerun=args.rerun)
+    print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} jobs on {device}; tracking {tracker.uri}")
+    summary = run_grid(jobs, tracker, workers=args.workers or None, rerun=args.rerun, device=device)
     print(f"{summary.finished} finished, {summary.failed} failed, {summary.skipped} skipped")
     return min(summary.failed, 100)
 

@@ -59,10 +59,10 @@ def _job_bar(job: JobSpec, position: int) -> tuple[tqdm, Callable[[int, int, flo
     return bar, progress
 
 
-def _worker_run(task: list[JobSpec], staging_root: Path) -> list[JobRecord]:
+def _worker_run(task: list[JobSpec], staging_root: Path, device: str) -> list[JobRecord]:
     bar, progress = _job_bar(task[0], _slot + 1)
     try:
-        return run_task(task, staging_root, progress)
+        return run_task(task, staging_root, progress, device)
     finally:
         bar.close()
 
@@ -84,8 +84,10 @@ Record = Callable[[JobRecord], None]
 
 
 def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, rerun: bool = False,
-             staging_root: Path | None = None, echo: Callable[[str], None] = print) -> GridSummary:
-    """Run every job not yet FINISHED in the store; returns how many finished and failed."""
+             staging_root: Path | None = None, echo: Callable[[str], None] = print,
+             device: str = "cpu") -> GridSummary:
+    """Run every job not yet FINISHED in the store on ``device`` (cpu, cuda); returns how many finished
+    and failed."""
     done: set[str] = set()
     if not rerun:
         for s in sorted({j.suite for j in jobs}):
@@ -113,9 +115,9 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
 
     try:
         if workers == 1:
-            _run_in_process(tasks, staging_root, cores, record)
+            _run_in_process(tasks, staging_root, cores, record, device)
         else:
-            _run_in_pool(tasks, staging_root, workers, cores, record)
+            _run_in_pool(tasks, staging_root, workers, cores, record, device)
     finally:
         overall.close()
         _clean(staging_root)
@@ -135,21 +137,23 @@ def _count(summary: GridSummary, rec: JobRecord, n_todo: int) -> None:
         tqdm.write(f"FAILED {rec.job_id}: {reason}", file=sys.stderr)
 
 
-def _run_in_process(tasks: list[list[JobSpec]], staging_root: Path, cores: int, record: Record) -> None:
+def _run_in_process(tasks: list[list[JobSpec]], staging_root: Path, cores: int, record: Record,
+                    device: str = "cpu") -> None:
     import torch
 
     torch.set_num_threads(cores)
     for task in tasks:
         bar, progress = _job_bar(task[0], 1)
         try:
-            recs = run_task(task, staging_root, progress)
+            recs = run_task(task, staging_root, progress, device)
         finally:
             bar.close()
         for rec in recs:
             record(rec)
 
 
-def _run_in_pool(tasks: list[list[JobSpec]], staging_root: Path, workers: int, cores: int, record: Record) -> None:
+def _run_in_pool(tasks: list[list[JobSpec]], staging_root: Path, workers: int, cores: int, record: Record,
+                 device: str = "cpu") -> None:
     """Tasks in a spawn pool of ``workers`` processes, ``cores // workers`` torch threads each; the
     parent records each task's jobs as it ends. A dead worker fails its task only."""
     ctx = mp.get_context("spawn")
@@ -161,7 +165,7 @@ def _run_in_pool(tasks: list[list[JobSpec]], staging_root: Path, workers: int, c
     threads = max(1, cores // workers)
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                              initargs=(lock, slots, threads)) as pool:
-        pending: dict[Future, list[JobSpec]] = {pool.submit(_worker_run, t, staging_root): t for t in tasks}
+        pending: dict[Future, list[JobSpec]] = {pool.submit(_worker_run, t, staging_root, device): t for t in tasks}
         try:
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)

@@ -22,6 +22,7 @@ import numpy as np
 
 from harness.api import Dataset, EnergyFn, EnergyModel, Env, Policy
 from harness.config import stable_hash
+from harness.device import describe_device
 from harness.registry import ENVS, METHODS
 from harness.specs import JobSpec, budget_of
 from harness.tracking import JobRecord
@@ -71,8 +72,8 @@ def train_key(job: JobSpec) -> tuple:
             stable_hash([job.method_config, training_budget, job.encoder, job.encoder_weights]))
 
 
-def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, int, float], None] | None = None
-             ) -> list[JobRecord]:
+def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, int, float], None] | None = None,
+             device: str = "cpu") -> list[JobRecord]:
     """Train once, evaluate every job (sampling variant) of the task; artifacts go to ``staging_root/<job id>``.
 
     Never raises: a failure becomes a FAILED record for each job it stopped.
@@ -86,7 +87,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         shutil.rmtree(stage[job.id], ignore_errors=True)
         stage[job.id].mkdir(parents=True)
     tags = {"arch": first.arch, "seed": str(first.seed), "budget": first.budget, "env": first.env,
-            "trained_with": first.id}
+            "trained_with": first.id, "device": device}
     series: dict[str, dict[str, list[tuple[int, float]]]] = {job.id: {} for job in jobs}
     try:
         budget = budget_of(first.budget_config)
@@ -96,7 +97,8 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         trainer = METHODS.get(trainer_name(first))
         cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
         model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
-                        encoder_weights=first.encoder_weights)
+                        encoder_weights=first.encoder_weights, device=device)
+        tags["device"] = describe_device(device)
         curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
         fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation),
                        "train/task_seconds": time.perf_counter() - t0}

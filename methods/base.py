@@ -23,6 +23,7 @@ from torch import nn
 
 from harness.api import Dataset
 from harness.config import replace_checked, to_dict
+from harness.device import resolve_device
 from harness.specs import Budget
 from methods.nets import ARCHS, ENCODERS, PRETRAINED_ENCODERS, net_config, split_history
 
@@ -59,8 +60,10 @@ class Method(ABC):
     pretrained_encoders: ClassVar[tuple[str, ...]] = PRETRAINED_ENCODERS
 
     def __init__(self, config: Any, obs_shape: tuple[int, ...], action_dim: int, arch: str, seed: int = 0,
-                 encoder: str = "auto", encoder_weights: str = "") -> None:
+                 encoder: str = "auto", encoder_weights: str = "", device: str = "cpu") -> None:
         self.config = config
+        #: where the network, its training and its sampling run (``resolve_device``); arrays in and out are NumPy
+        self.device = torch.device(resolve_device(device))
         self.obs_shape = tuple(obs_shape)
         self.action_dim = action_dim
         self.arch = arch
@@ -69,9 +72,10 @@ class Method(ABC):
         #: choices of the config (``methods.nets.NetConfig``)
         self.encoder_options = {"encoder": encoder, "encoder_weights": encoder_weights, "net": net_config(config)}
         torch.manual_seed(seed)
-        self.net = self.build()
-        self.act_mean = torch.zeros(action_dim)
-        self.act_std = torch.ones(action_dim)
+        with self.on_device():  # parameters and schedule constants are made on the device
+            self.net = self.build()
+            self.act_mean = torch.zeros(action_dim)
+            self.act_std = torch.ones(action_dim)
         #: per-feature statistics of vector observations (None: images, or not fitted: no scaling)
         self.obs_mean: torch.Tensor | None = None
         self.obs_std: torch.Tensor | None = None
@@ -104,16 +108,25 @@ class Method(ABC):
         the budget's ``eval_fractions`` of the steps (learning curves); ``on_validation(samples_seen,
         loss)`` with the validation loss ``VALIDATION_POINTS`` times. Neither counts as training time.
         """
+        with self.on_device():
+            return self._fit(dataset, budget, progress, at_fraction, validation, on_validation)
+
+    def _fit(self, dataset: Dataset, budget: Budget, progress: Progress | None,
+             at_fraction: Callable[[float, int], None] | None, validation: Dataset | None,
+             on_validation: Callable[[int, float], None] | None) -> dict[str, float]:
+        dev = self.device
         acts = np.asarray(dataset.actions, dtype=np.float32)
-        self.act_mean = torch.from_numpy(acts.mean(0))
-        self.act_std = torch.from_numpy(acts.std(0) + 1e-6)
+        self.act_mean = torch.from_numpy(acts.mean(0)).to(dev)
+        self.act_std = torch.from_numpy(acts.std(0) + 1e-6).to(dev)
         self.fit_obs_scaling(np.asarray(dataset.obs), dataset.obs_min_std)
-        obs_t = self.scale_obs(torch.from_numpy(np.ascontiguousarray(dataset.obs)))
-        act_t = (torch.from_numpy(acts) - self.act_mean) / self.act_std
-        self.prepare(act_t.numpy())
+        self._to_device()
+        obs_t = self.scale_obs(torch.from_numpy(np.ascontiguousarray(dataset.obs)).to(dev))
+        act_t = (torch.from_numpy(acts).to(dev) - self.act_mean) / self.act_std
+        self.prepare(act_t.cpu().numpy())
+        self._to_device()
         val = self._normalised(validation) if validation is not None and len(validation) else None
         val_loss = float("nan")
-        gen = torch.Generator().manual_seed(self.seed)
+        gen = torch.Generator(device=dev).manual_seed(self.seed)
         n = len(dataset)
         bs = min(budget.batch_size, n)
         steps_per_epoch = math.ceil(n / bs)
@@ -138,7 +151,7 @@ class Method(ABC):
                     continue
                 # bfloat16 around the forward pass and loss only: with the optimiser step inside, an MLP
                 # stopped learning (loss stuck at 1.0, measured)
-                with autocast(budget.precision):
+                with autocast(budget.precision, dev.type):
                     loss = self.loss(obs_t[idx], act_t[idx], gen)
                 if not torch.isfinite(loss):
                     raise NonFiniteLoss(f"non-finite training loss {loss.item()} at step {step + 1} of {total}")
@@ -175,21 +188,36 @@ class Method(ABC):
 
     def _normalised(self, data: Dataset) -> tuple[torch.Tensor, torch.Tensor]:
         """Observations and actions of ``data`` scaled with the training set's statistics."""
-        obs = self.scale_obs(torch.from_numpy(np.ascontiguousarray(data.obs)))
-        acts = (torch.from_numpy(np.asarray(data.actions, dtype=np.float32)) - self.act_mean) / self.act_std
-        return obs, acts
+        obs = self.scale_obs(torch.from_numpy(np.ascontiguousarray(data.obs)).to(self.device))
+        acts = (torch.from_numpy(np.asarray(data.actions, dtype=np.float32)).to(self.device) - self.act_mean)
+        return obs, acts / self.act_std
 
-    @torch.no_grad()
+    def on_device(self) -> contextlib.AbstractContextManager:
+        """Tensors made inside default to the model's device. On the CPU nothing is entered: torch's
+        device context is a function mode that costs every operator a Python call."""
+        return self.device if self.device.type != "cpu" else contextlib.nullcontext()
+
+    def _to_device(self) -> None:
+        """Move the fitted statistics and extra state (cluster centres, bounds) to the model's device."""
+        for key, value in self.extra_state.items():
+            if isinstance(value, torch.Tensor):
+                self.extra_state[key] = value.to(self.device)
+        if self.obs_mean is not None and self.obs_std is not None:
+            self.obs_mean, self.obs_std = self.obs_mean.to(self.device), self.obs_std.to(self.device)
+        self.act_mean, self.act_std = self.act_mean.to(self.device), self.act_std.to(self.device)
+
     def validation_loss(self, obs: torch.Tensor, actions: torch.Tensor, batch: int, precision: str) -> float:
         """The training loss on held-out (normalised) demonstrations, in eval mode, with fixed noise: the
-        same value for the same weights, comparable along a run and across methods of one loss."""
+        same value for the same weights, comparable along a run and across methods of one loss. Gradients
+        stay on: a loss may differentiate inside (the Langevin energy model's chain and penalty); none
+        reaches the weights (no backward, no optimiser step)."""
         was_training = self.net.training
         self.net.eval()
-        gen = torch.Generator().manual_seed(VALIDATION_SEED)
+        gen = torch.Generator(device=self.device).manual_seed(VALIDATION_SEED)
         total = 0.0
         try:
             for i in range(0, len(actions), batch):
-                with autocast(precision):
+                with autocast(precision, self.device.type):
                     total += float(self.loss(obs[i:i + batch], actions[i:i + batch], gen)) * len(actions[i:i + batch])
         finally:
             self.net.train(was_training)
@@ -230,10 +258,12 @@ class Method(ABC):
                sampler: dict[str, Any] | None = None) -> np.ndarray:
         """``n`` actions per observation, shape (batch, n, action_dim), in the env's action units."""
         self.net.eval()
-        gen = torch.Generator().manual_seed(self.seed if seed is None else seed)
-        obs_t = self.scale_obs(torch.as_tensor(np.ascontiguousarray(obs)))
-        out = self.sample_normalised(obs_t, n, gen, self.sampler_options(sampler))
-        return (out * self.act_std + self.act_mean).numpy()
+        options = self.sampler_options(sampler)
+        with self.on_device():
+            gen = torch.Generator(device=self.device).manual_seed(self.seed if seed is None else seed)
+            obs_t = self.scale_obs(torch.as_tensor(np.ascontiguousarray(obs)).to(self.device))
+            out = self.sample_normalised(obs_t, n, gen, options)
+            return (out * self.act_std + self.act_mean).cpu().numpy()
 
     def save(self, path: Path) -> None:
         torch.save({
@@ -245,7 +275,7 @@ class Method(ABC):
         }, path)
 
     @classmethod
-    def load(cls, path: Path) -> Method:
+    def load(cls, path: Path, device: str = "cpu") -> Method:
         # tensors and plain values only: a checkpoint read from any tracking store runs no pickled code
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
         if cls.registry_name and ckpt["method"] != cls.registry_name:
@@ -253,19 +283,20 @@ class Method(ABC):
         cfg = replace_checked(cls.Config(), {k: _untuple(v) for k, v in ckpt["config"].items()}, str(path))
         # the weights file was only the starting point: the checkpoint holds the trained encoder
         m = cls(cfg, tuple(ckpt["obs_shape"]), ckpt["action_dim"], ckpt["arch"], ckpt["seed"],
-                encoder=ckpt.get("encoder", "auto"))
+                encoder=ckpt.get("encoder", "auto"), device=device)
         m.net.load_state_dict(ckpt["state_dict"])
         m.act_mean, m.act_std = ckpt["act_mean"], ckpt["act_std"]
         m.obs_mean, m.obs_std = ckpt.get("obs_mean"), ckpt.get("obs_std")
         m.extra_state = ckpt["extra_state"]
+        m._to_device()
         m.net.eval()
         return m
 
 
-def autocast(precision: str) -> contextlib.AbstractContextManager:
-    """The forward-pass context of a training precision (``Budget.precision``)."""
+def autocast(precision: str, device_type: str = "cpu") -> contextlib.AbstractContextManager:
+    """The forward-pass context of a training precision (``Budget.precision``) on a device type."""
     if precision == "bfloat16":
-        return torch.autocast(device_type="cpu", dtype=torch.bfloat16)
+        return torch.autocast(device_type=device_type, dtype=torch.bfloat16)
     return contextlib.nullcontext()
 
 
@@ -273,9 +304,9 @@ def _untuple(v: Any) -> Any:
     return tuple(v) if isinstance(v, list) else v
 
 
-def load_checkpoint(path: Path) -> Method:
+def load_checkpoint(path: Path, device: str = "cpu") -> Method:
     """Load any registered method's checkpoint."""
     from harness.registry import METHODS
 
     name = torch.load(path, map_location="cpu", weights_only=True)["method"]
-    return METHODS.get(name).load(path)
+    return METHODS.get(name).load(path, device)

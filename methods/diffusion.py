@@ -124,8 +124,8 @@ def kde_select(candidates: torch.Tensor, bandwidth: float) -> torch.Tensor:
     """For each set of candidates (S, K, D): the one of highest Gaussian-KDE density (scikit-learn)."""
     from sklearn.neighbors import KernelDensity
 
-    out = torch.empty(candidates.shape[0], candidates.shape[2])
-    for i, cand in enumerate(candidates.numpy().astype("float64")):
+    out = torch.empty(candidates.shape[0], candidates.shape[2], device="cpu")
+    for i, cand in enumerate(candidates.cpu().numpy().astype("float64")):
         log_density = KernelDensity(kernel="gaussian", bandwidth=bandwidth).fit(cand).score_samples(cand)
         out[i] = torch.from_numpy(cand[log_density.argmax()])
-    return out
+    return out.to(candidates.device)

@@ -88,9 +88,10 @@ class EnergyModel(Method):
     @torch.no_grad()
     def energy(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Energies of env-unit actions (B, K, D) for observations (B, ...): for landscape figures."""
-        ctx = self.net.encode(self.scale_obs(torch.as_tensor(np.ascontiguousarray(obs))))
-        a = (torch.as_tensor(actions, dtype=torch.float32) - self.act_mean) / self.act_std
-        return self.energies(ctx, a).numpy()
+        with self.on_device():
+            ctx = self.net.encode(self.scale_obs(torch.as_tensor(np.ascontiguousarray(obs)).to(self.device)))
+            a = (torch.as_tensor(actions, dtype=torch.float32).to(self.device) - self.act_mean) / self.act_std
+            return self.energies(ctx, a).cpu().numpy()
 
 
 @METHODS.register("ebm_dfo")

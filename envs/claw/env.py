@@ -89,16 +89,22 @@ class ClawEnv(Env):
         self.images = np.stack([render(s).transpose(2, 0, 1) for s in self.scenes])  # (7, 3, H, W)
 
     def demonstrations(self) -> Dataset:
-        rng = np.random.default_rng(self.seed)
-        which = rng.integers(len(self.scenes), size=self.n_demos)
-        actions = np.empty((self.n_demos, 2))
+        return self._sample(self.n_demos, np.random.default_rng(self.seed), f"claw-synthetic-{self.n_demos}")
+
+    def validation(self) -> Dataset:
+        """A tenth as many held-out demonstrations, from another stream of the same seed."""
+        n = max(self.n_demos // 10, 1)
+        return self._sample(n, np.random.default_rng([self.seed, 1]), f"claw-synthetic-validation-{n}")
+
+    def _sample(self, n: int, rng: np.random.Generator, name: str) -> Dataset:
+        which = rng.integers(len(self.scenes), size=n)
+        actions = np.empty((n, 2))
         for i, scene in enumerate(self.scenes):
             idx = np.flatnonzero(which == i)
             actions[idx] = sample_valid(scene, len(idx), rng)
         obs = self.images[which]
         actions = actions.astype(np.float32)
-        fp = fingerprint(obs, actions, salt=GENERATOR_VERSION)
-        return Dataset(f"claw-synthetic-{self.n_demos}", obs, actions, fp)
+        return Dataset(name, obs, actions, fingerprint(obs, actions, salt=GENERATOR_VERSION))
 
     def true_samples(self, image: int, n: int, seed: int) -> np.ndarray:
         return sample_valid(self.scenes[image], n, np.random.default_rng([seed, image]))

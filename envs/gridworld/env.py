@@ -59,15 +59,21 @@ class GridWorld(Env):
         self.seed = seed
 
     def demonstrations(self) -> Dataset:
-        rng = np.random.default_rng(self.seed)
-        right = rng.random(self.n_episodes) < P_RIGHT
-        states = np.stack([np.zeros(self.n_episodes, int), np.ones(self.n_episodes, int),
-                           np.where(right, 2, 3)], axis=1).ravel()
-        actions = np.stack([np.full(self.n_episodes, STRAIGHT), np.where(right, RIGHT, STRAIGHT),
-                            np.full(self.n_episodes, STRAIGHT)], axis=1).ravel()
+        return self._episodes(self.n_episodes, np.random.default_rng(self.seed), f"gridworld-{self.n_episodes}")
+
+    def validation(self) -> Dataset:
+        """A tenth as many held-out episodes, from another stream of the same seed."""
+        n = max(self.n_episodes // 10, 1)
+        return self._episodes(n, np.random.default_rng([self.seed, 1]), f"gridworld-validation-{n}")
+
+    def _episodes(self, n: int, rng: np.random.Generator, name: str) -> Dataset:
+        right = rng.random(n) < P_RIGHT
+        states = np.stack([np.zeros(n, int), np.ones(n, int), np.where(right, 2, 3)], axis=1).ravel()
+        actions = np.stack([np.full(n, STRAIGHT), np.where(right, RIGHT, STRAIGHT), np.full(n, STRAIGHT)],
+                           axis=1).ravel()
         obs = np.eye(4, dtype=np.float32)[states]
         acts = actions.astype(np.float32)[:, None]
-        return Dataset(f"gridworld-{self.n_episodes}", obs, acts, fingerprint(obs, acts, salt=GENERATOR_VERSION))
+        return Dataset(name, obs, acts, fingerprint(obs, acts, salt=GENERATOR_VERSION))
 
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
         a = np.asarray(policy.sample(one_hot(1)[None], n=n_eval, seed=seed))[0, :, 0]

@@ -15,8 +15,8 @@ Demonstrations: ``kitchen-v0`` uses the scripted set ``kitchen-scripted`` (built
 ``harness data kitchen``; ``HARNESS_KITCHEN_DEMOS`` sets another count, for quick checks);
 ``kitchen-real-v0`` uses the set imported by ``harness data kitchen --import PATH``;
 ``kitchen-dart-v0`` the scripted set made with DART noise (``DART_NOISE`` on every executed action,
-the clean action recorded). Held-out validation demonstrations (``VALIDATION_DEMOS`` scripted
-ones from generator seed ``VALIDATION_SEED``, never trained on, clean) give the validation loss of
+the clean action recorded). Held-out validation demonstrations (scripted
+ones from generator seed ``VALIDATION_SEED``, a tenth of the training count, never trained on, clean) give the validation loss of
 every scripted-kitchen training run.
 MuJoCo is imported only when a simulator is made.
 """
@@ -38,8 +38,13 @@ from harness.registry import ENVS
 
 #: how rollouts step their batch: 0 = in-process, N > 1 = N worker processes (default: see rollout_workers)
 ROLLOUT_WORKERS_ENV = "HARNESS_KITCHEN_ROLLOUT_WORKERS"
-#: held-out demonstrations for the validation loss: a tenth of the training set's count, another seed
-VALIDATION_DEMOS, VALIDATION_SEED = 57, 1
+#: held-out demonstrations for the validation loss: a tenth of the training set's count (57 for 566, at
+#: least 2), from another generator seed
+VALIDATION_SEED = 1
+
+
+def validation_demos(n_train: int) -> int:
+    return max(2, round(n_train / 10))
 #: features (rad, m, quaternion parts) that move less than this over the demonstrations are centred, not
 #: scaled: with the general floor of 1e-3 an unused knob or the hinge door turned a small bump in a rollout
 #: into |z| of 10-100 (README, "Observation scaling")
@@ -94,13 +99,17 @@ class KitchenEnv(Env):
     def load_data(self, show_progress: bool = False) -> kd.KitchenData:
         """The demonstrations, built and cached on first use (with a progress bar if asked)."""
         if self._data is None:
-            n = int(os.environ.get("HARNESS_KITCHEN_DEMOS", kd.DEFAULT_DEMOS))
-            self._data, _ = kd.scripted_with_bar(n, quiet=not show_progress, dart=self.dart)
+            self._data, _ = kd.scripted_with_bar(self.n_demos(), quiet=not show_progress, dart=self.dart)
         return self._data
+
+    @staticmethod
+    def n_demos() -> int:
+        return int(os.environ.get("HARNESS_KITCHEN_DEMOS", kd.DEFAULT_DEMOS))
 
     def load_validation(self, show_progress: bool = False) -> kd.KitchenData:
         if self._validation is None:
-            self._validation, _ = kd.scripted_with_bar(VALIDATION_DEMOS, VALIDATION_SEED, quiet=not show_progress,
+            self._validation, _ = kd.scripted_with_bar(validation_demos(self.n_demos()), VALIDATION_SEED,
+                                                       quiet=not show_progress,
                                                        desc="kitchen validation demonstrations")
         return self._validation
 

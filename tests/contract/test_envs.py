@@ -15,3 +15,16 @@ def test_demonstrations_are_deterministic_and_shaped(name):
     assert a.obs.shape[1:] == tuple(env.obs_shape)
     assert a.actions.shape[1:] == (env.action_dim,)
     assert (a.actions >= env.action_low).all() and (a.actions <= env.action_high).all()
+
+
+@pytest.mark.parametrize("name", ENVS.names())
+def test_validation_demonstrations_are_held_out_and_shaped_like_the_training_ones(name):
+    env = ENVS.get(name)()
+    val = env.validation()
+    if val is None:  # an imported set has no held-out part
+        assert name == "kitchen-real-v0"
+        return
+    train = env.demonstrations()
+    assert len(val) > 0 and val.fingerprint != train.fingerprint
+    assert val.obs.shape[1:] == train.obs.shape[1:] and val.actions.shape[1:] == train.actions.shape[1:]
+    assert env.validation().fingerprint == val.fingerprint

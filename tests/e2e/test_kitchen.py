@@ -69,6 +69,30 @@ def test_demonstrations_replay_to_the_same_task_sequence():
         assert np.abs(r["actions"]).max() <= 1.0
 
 
+def test_dart_demonstrations_record_the_clean_action_not_the_executed_one():
+    """With DART noise the recorded actions no longer replay to the recorded states (what was executed
+    was perturbed), yet every recorded state is one the perturbed run really visited, and the expert
+    still completes its tasks from the drifted states."""
+    from envs.kitchen.dataset import attempt
+    from envs.kitchen.sim import KitchenSim
+
+    clean = attempt(7, 2)
+    noisy = [r for r in (attempt(7, i, dart=0.05) for i in range(2, 8)) if r["ok"]]
+    assert noisy and clean["ok"]
+    r = noisy[0]
+    assert tuple(t for t, _ in r["completions"]) == r["sequence"]
+    if r["index"] == clean["index"]:
+        assert not np.array_equal(r["states"][:50], clean["states"][:50])
+    sim = KitchenSim()
+    states = [sim.reset(r["reset_seed"])]
+    for a in r["actions"][:60]:
+        states.append(sim.step(a))
+    replayed = np.array(states[:-1])
+    assert np.abs(replayed - r["states"][:60]).max() > 1e-3  # the labels are not what drove the arm
+    np.testing.assert_array_equal(replayed[0], r["states"][0])
+    assert np.abs(r["actions"]).max() <= 1.0
+
+
 def test_attempts_are_deterministic_and_differ_between_indices():
     from envs.kitchen.dataset import attempt
 

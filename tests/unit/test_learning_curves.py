@@ -54,3 +54,36 @@ def test_eval_fractions_are_checked():
         Budget(name="smoke", eval_fractions=(0.5, 0.25))
     with pytest.raises(ValueError, match="eval_fractions must increase within"):
         Budget(name="smoke", eval_fractions=(1.0,))
+
+
+def test_the_validation_loss_tracks_held_out_demonstrations_and_shows_overfitting():
+    """Fit 32 examples of random actions: the training loss falls toward 0 while the loss on held-out
+    examples (other random actions) stays high; the validation loss is logged VALIDATION_POINTS times
+    and does not change the training."""
+    import numpy as np
+
+    from harness.api import Dataset
+    from harness.registry import METHODS
+    from methods.base import VALIDATION_POINTS
+
+    rng = np.random.default_rng(0)
+
+    def data(n):
+        return Dataset("toy", rng.normal(size=(n, 2, 4)).astype(np.float32),
+                       rng.normal(size=(n, 2)).astype(np.float32), "fp")
+
+    train, held_out = data(32), data(256)
+    budget = Budget(name="smoke", epochs=300, batch_size=32, lr=1e-3, lr_schedule="constant")
+    cls = METHODS.get("mse")
+    points = []
+    m = cls(cls.Config(), (2, 4), 2, "mlp_sieve", seed=0)
+    out = m.fit(train, budget, validation=held_out, on_validation=lambda s, v: points.append((s, v)))
+    every = 300 // VALIDATION_POINTS  # every 9 steps, and at the last
+    assert [s for s, _ in points] == [k * 32 for k in range(every, 300, every)] + [300 * 32]
+    assert points[-1] == (300 * 32, out["train/val_loss"])
+    assert out["train/final_loss"] < 0.05
+    assert out["train/val_loss"] > 0.8
+    assert out["train/val_loss"] > min(v for _, v in points)  # it went up again: the model overfits
+    again = cls(cls.Config(), (2, 4), 2, "mlp_sieve", seed=0)
+    assert again.fit(train, budget)["train/final_loss"] == out["train/final_loss"]
+    assert m.validation_loss(*m._normalised(held_out), 32, "float32") == pytest.approx(out["train/val_loss"])

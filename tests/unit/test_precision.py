@@ -58,3 +58,41 @@ def test_network_outputs_stay_float32_under_autocast():
 def test_an_unknown_precision_names_the_valid_ones():
     with pytest.raises(ValueError, match="precision must be one of float32, bfloat16"):
         Budget(name="quick", precision="float16")
+
+
+def test_device_choice_resolves_and_a_missing_cuda_is_a_clear_error():
+    import torch
+
+    from harness.device import describe_device, resolve_device
+
+    assert resolve_device("auto") == ("cuda" if torch.cuda.is_available() else "cpu")
+    assert resolve_device("cpu") == "cpu" and describe_device("cpu") == "cpu"
+    with pytest.raises(ValueError, match="valid devices: auto, cpu, cuda"):
+        resolve_device("tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA device"):
+            resolve_device("cuda")
+
+
+def test_a_model_trains_and_samples_on_the_device_it_was_given():
+    """Every tensor a method keeps (network, statistics, cluster centres) lives on its device; NumPy in
+    and out. On this CPU-only machine the device is the CPU; a CUDA machine runs the same test on cuda."""
+    import numpy as np
+    import torch
+
+    from harness.api import Dataset
+    from harness.device import resolve_device
+
+    device = resolve_device("auto")
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(128, 2, 4)).astype(np.float32)
+    data = Dataset("toy", obs, np.tanh(obs[:, -1, :2]).astype(np.float32), "fp")
+    for name in ("mse", "kmeans_residual", "diffusion_bc"):
+        cls = METHODS.get(name)
+        m = cls(cls.Config(), (2, 4), 2, "mlp_sieve", seed=0, device=device)
+        m.fit(data, Budget(name="smoke", epochs=1, batch_size=32, lr=1e-3), validation=data)
+        tensors = [*m.net.parameters(), m.act_mean, m.obs_std,
+                   *(v for v in m.extra_state.values() if isinstance(v, torch.Tensor))]
+        assert {t.device.type for t in tensors} == {torch.device(device).type}, name
+        out = m.sample(obs[:3], n=2, seed=0)
+        assert isinstance(out, np.ndarray) and out.shape == (3, 2, 2)

@@ -1,0 +1,29 @@
+"""Where models train and sample: ``cpu``, ``cuda`` or ``auto`` (``harness run --device``).
+
+The device is recorded with every run (tag ``device``) and is not part of a job's id: the same job on
+another device is the same experiment, with numbers equal within floating-point tolerance.
+"""
+
+from __future__ import annotations
+
+import torch
+
+DEVICES = ("auto", "cpu", "cuda")
+
+
+def resolve_device(device: str) -> str:
+    """``auto``: cuda when PyTorch sees a CUDA device, else cpu; ``cuda`` without one is an error."""
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.split(":")[0] not in DEVICES[1:]:
+        raise ValueError(f"unknown device {device!r}; valid devices: {', '.join(DEVICES)}")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {device}: PyTorch sees no CUDA device here (torch.cuda.is_available() is "
+                         f"False); use cpu or auto")
+    return device
+
+
+def describe_device(device: str) -> str:
+    """The device with its hardware name, as runs record it (e.g. 'cuda (NVIDIA H100)', 'cpu')."""
+    d = torch.device(resolve_device(device))
+    return f"cuda ({torch.cuda.get_device_name(d)})" if d.type == "cuda" else "cpu"

@@ -1,0 +1,126 @@
+"""The network choices the paper leaves open (methods.nets.NetConfig): each builds what it says and
+is recorded in every method's config; the defaults are the paper's, then the official code's."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from harness.api import Dataset
+from harness.registry import METHODS
+from harness.specs import Budget
+from methods.nets import TF_DIM, TF_HEADS, EncoderBlock, NetConfig, Network
+
+OBS = (2, 5)
+
+
+def net(arch="mlp_sieve", **choices):
+    torch.manual_seed(0)
+    return Network(arch, OBS, out_dim=3, action_dim=3, timestep=True, n_timesteps=50, net=NetConfig(**choices))
+
+
+def call(n, b=4):
+    torch.manual_seed(1)
+    return n(torch.randn(b, *OBS), torch.randn(b, 3), torch.randint(1, 51, (b,)))
+
+
+def test_every_method_config_carries_the_network_choices():
+    for name in METHODS.names():
+        cfg = METHODS.get(name).Config()
+        assert isinstance(cfg, NetConfig), name
+        assert {f.name for f in dataclasses.fields(NetConfig)} <= set(dataclasses.asdict(cfg)), name
+
+
+def test_defaults_are_the_papers_then_the_official_codes():
+    assert NetConfig() == NetConfig(sieve_block="batchnorm", t_encoder="sin_mlp", tf_head_dim=0,
+                                    tf_norm="layer_pre", tf_readout="all")
+    assert METHODS.get("kmeans_residual").Config().residual_weight == 100.0
+    assert METHODS.get("diffusion_bc").Sampler().variance == "beta"
+
+
+@pytest.mark.parametrize("field,value", [("sieve_block", "layernorm"), ("t_encoder", "fourier"),
+                                         ("tf_norm", "rms"), ("tf_readout", "mean"), ("tf_head_dim", -1)])
+def test_a_bad_choice_names_the_field_and_the_valid_ones(field, value):
+    with pytest.raises(ValueError, match=field):
+        NetConfig(**{field: value})
+    with pytest.raises(ValueError, match=field):
+        METHODS.get("mse").Config(**{field: value})
+
+
+def test_sieve_batchnorm_block_normalises_and_scales_its_residuals():
+    bn, plain = net(sieve_block="batchnorm"), net(sieve_block="plain")
+    assert sum(isinstance(m, nn.BatchNorm1d) for m in bn.modules()) == 3
+    assert not any(isinstance(m, nn.BatchNorm1d) for m in plain.modules())
+    assert bn.res_scale == pytest.approx(1 / math.sqrt(2)) and plain.res_scale == 1.0
+    # in training mode each hidden layer's pre-activation is batch-normalised
+    seen = []
+    bn.norms[1].register_forward_hook(lambda m, i, o: seen.append(o.detach()))
+    bn.train()
+    call(bn, b=64)
+    assert seen[0].mean(0).abs().max() < 1e-4 and (seen[0].std(0, unbiased=False) - 1).abs().max() < 1e-2
+    bn.eval()  # and at batch 1 in eval mode it runs on the running statistics
+    assert call(bn, b=1).shape == (1, 3)
+
+
+def test_sin_mlp_timestep_encoder_reads_tau_over_T():
+    n = net(t_encoder="sin_mlp")
+    first = n.t_embed[0]
+    assert isinstance(first, nn.Linear) and first.in_features == 1 and first.bias is None
+    seen = []
+    first.register_forward_hook(lambda m, i, o: seen.append(i[0].detach()))
+    n(torch.randn(2, *OBS), torch.randn(2, 3), torch.tensor([10, 50]))
+    np.testing.assert_allclose(seen[0].squeeze(-1).numpy(), [0.2, 1.0])
+    assert net(t_encoder="embedding").t_embed[0].in_features == 128
+
+
+def test_transformer_head_size_normalisation_and_readout():
+    std = net("transformer")
+    block = std.blocks[0]
+    assert block.qkv.out_features == 3 * TF_DIM and block.head_dim == TF_DIM // TF_HEADS
+    assert net("transformer", tf_head_dim=64).blocks[0].qkv.out_features == 3 * TF_HEADS * 64
+    assert isinstance(net("transformer", tf_norm="batch_post").blocks[0].norm1, nn.BatchNorm1d)
+    n_tokens = std.pos.shape[1]
+    assert std.out.in_features == n_tokens * TF_DIM
+    assert net("transformer", tf_readout="last").out.in_features == TF_DIM
+    for choices in ({}, {"tf_head_dim": 64}, {"tf_norm": "batch_post"}, {"tf_readout": "last"}):
+        assert call(net("transformer", **choices)).shape == (4, 3)
+
+
+def test_the_standard_block_is_torchs_pre_norm_encoder_layer():
+    """layer_pre at width / heads is exactly nn.TransformerEncoderLayer(norm_first=True) with the same weights."""
+    torch.manual_seed(0)
+    ref = nn.TransformerEncoderLayer(TF_DIM, TF_HEADS, 4 * TF_DIM, dropout=0.0, activation="gelu",
+                                     batch_first=True, norm_first=True).eval()
+    ours = EncoderBlock(TF_DIM, TF_HEADS, TF_DIM // TF_HEADS, "layer_pre").eval()
+    with torch.no_grad():
+        ours.qkv.weight.copy_(ref.self_attn.in_proj_weight)
+        ours.qkv.bias.copy_(ref.self_attn.in_proj_bias)
+        ours.proj.weight.copy_(ref.self_attn.out_proj.weight)
+        ours.proj.bias.copy_(ref.self_attn.out_proj.bias)
+        for a, b in ((ours.mlp[0], ref.linear1), (ours.mlp[2], ref.linear2), (ours.norm1, ref.norm1),
+                     (ours.norm2, ref.norm2)):
+            a.weight.copy_(b.weight)
+            a.bias.copy_(b.bias)
+        x = torch.randn(5, 4, TF_DIM)
+        torch.testing.assert_close(ours(x), ref(x), atol=1e-5, rtol=1e-5)
+
+
+def test_the_sampling_variance_is_a_sampler_option_of_one_trained_model():
+    cls = METHODS.get("diffusion_bc")
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(256, *OBS)).astype(np.float32)
+    data = Dataset("toy", obs, np.tanh(obs[:, -1, :3]).astype(np.float32), "fp")
+    m = cls(cls.Config(), OBS, 3, "mlp_sieve", seed=0)
+    m.fit(data, Budget(name="smoke", epochs=2, batch_size=64, lr=1e-3))
+    s = m.schedule
+    torch.testing.assert_close(s.sigmas["beta"][1:] ** 2, s.beta[1:])
+    assert (s.sigmas["posterior"][2:] < s.sigmas["beta"][2:]).all()
+    beta = m.sample(obs[:8], n=16, seed=3, sampler={"variance": "beta"})
+    post = m.sample(obs[:8], n=16, seed=3, sampler={"variance": "posterior"})
+    assert beta.std(1).mean() > post.std(1).mean()  # more noise in the last steps: wider samples
+    np.testing.assert_array_equal(beta, m.sample(obs[:8], n=16, seed=3))  # the default is beta
+    with pytest.raises(ValueError, match="variance must be beta or posterior"):
+        m.sample(obs[:1], sampler={"variance": "ddim"})
