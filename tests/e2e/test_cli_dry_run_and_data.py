@@ -40,6 +40,17 @@ def test_json_without_dry_run_is_refused(workdir, capsys):
     assert "--json goes with --dry-run" in capsys.readouterr().err
 
 
+def test_a_device_that_is_not_here_is_refused_before_anything_runs(workdir, capsys):
+    import torch
+
+    assert main(["run", "--suite", "claw", "--budget", "smoke", "--device", "tpu"]) == 2
+    assert "valid devices: auto, cpu, cuda" in capsys.readouterr().err
+    if not torch.cuda.is_available():
+        assert main(["run", "--suite", "claw", "--budget", "smoke", "--device", "cuda"]) == 2
+        assert "no CUDA device" in capsys.readouterr().err
+    assert not (workdir / "results").exists()
+
+
 @pytest.mark.parametrize(("argv", "expect"), [
     (["data", "claw-v0"], "env claw-v0 declares no data builder"),
     (["data", "kitchn"], "did you mean 'kitchen'"),

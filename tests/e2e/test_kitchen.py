@@ -152,6 +152,10 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path):
                   HARNESS_KITCHEN_DEMOS="3")
     assert cfg.returncode == 0, cfg.stderr[-3000:]
     assert "4 finished, 0 failed" in cfg.stdout
+    dart = harness("run", "--suite", "kitchen-dart", "--budget", "smoke", "--workers", "2", cwd=tmp_path,
+                   HARNESS_KITCHEN_DEMOS="3")
+    assert dart.returncode == 0, dart.stderr[-3000:]
+    assert "3 finished, 0 failed" in dart.stdout
     from harness.tracking import Tracker
 
     runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("kitchen")
@@ -193,6 +197,11 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path):
     mse = next(r for r in runs if r.tags["method"] == "mse")
     half = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).curve(mse.run_id, "tasks_mean")
     assert [s for s, _ in half] == [4 * 64]  # step 4 of 8 at batch 64
+    for r in runs:  # every kitchen training run logs its loss on the held-out validation demonstrations
+        assert r.metrics["train/val_loss"] > 0
+    dart_runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("kitchen-dart")
+    assert {r.tags["dataset"] for r in dart_runs} == {"kitchen-scripted-n3-s0-dart0.05"}
+    assert (tmp_path / "reports" / "kitchen-dart" / "smoke" / "kitchen_main.md").is_file()
     index = (tmp_path / "reports" / "index.md").read_text()
     assert "Kitchen dataset card" in index and "Kitchen: time to complete 1-4 tasks" in index
     assert "Kitchen: learning curves" in index
