@@ -35,6 +35,14 @@ class GridSummary:
     failures: list[tuple[str, str]]
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity: a cluster's cpuset or ``taskset``), else all."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # no affinity on this platform
+        return os.cpu_count() or 1
+
+
 def _init_worker(lock, slots, threads: int) -> None:
     global _slot
     import torch
@@ -100,7 +108,7 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
     staging_root = staging_root or Path("results") / "staging"
     staging_root.mkdir(parents=True, exist_ok=True)
     tasks = group_tasks(todo)
-    cores = os.cpu_count() or 1
+    cores = available_cores()
     workers = max(1, min(workers or cores, len(tasks)))
     overall = tqdm(total=len(todo), position=0, desc="grid", unit="job", dynamic_ncols=True, disable=None)
 
