@@ -128,7 +128,7 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
             _run_in_pool(tasks, staging_root, workers, cores, record, device)
     finally:
         overall.close()
-        _clean(staging_root)
+        _clean(staging_root, [j.id for j in todo])
     return summary
 
 
@@ -193,6 +193,13 @@ def _run_in_pool(tasks: list[list[JobSpec]], staging_root: Path, workers: int, c
             raise
 
 
-def _clean(staging_root: Path) -> None:
-    """Leave nothing half-written: staging holds only jobs in flight."""
-    shutil.rmtree(staging_root, ignore_errors=True)
+def _clean(staging_root: Path, job_ids: list[str]) -> None:
+    """Leave nothing half-written: remove this grid's staging directories (and the root once empty). Only
+    its own: another grid running from the same directory stages its jobs beside them (a whole-root
+    removal deleted a concurrent grid's job mid-run, measured)."""
+    for job_id in job_ids:
+        shutil.rmtree(staging_root / job_id, ignore_errors=True)
+    try:
+        staging_root.rmdir()
+    except OSError:  # not empty: another grid's jobs are in flight
+        pass
