@@ -218,7 +218,8 @@ class Method(ABC):
         try:
             for i in range(0, len(actions), batch):
                 with autocast(precision, self.device.type):
-                    total += float(self.loss(obs[i:i + batch], actions[i:i + batch], gen)) * len(actions[i:i + batch])
+                    loss = self.loss(obs[i:i + batch], actions[i:i + batch], gen)
+                total += float(loss.detach()) * len(actions[i:i + batch])
         finally:
             self.net.train(was_training)
         return total / len(actions)
