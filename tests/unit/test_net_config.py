@@ -28,7 +28,9 @@ def call(n, b=4):
 
 
 def test_every_method_config_carries_the_network_choices():
-    for name in METHODS.names():
+    builtin = [n for n in METHODS.names() if METHODS.get(n).__module__.startswith("methods.")]
+    assert len(builtin) == 11  # (other tests register plug-in methods of their own)
+    for name in builtin:
         cfg = METHODS.get(name).Config()
         assert isinstance(cfg, NetConfig), name
         assert {f.name for f in dataclasses.fields(NetConfig)} <= set(dataclasses.asdict(cfg)), name
