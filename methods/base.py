@@ -116,12 +116,11 @@ class Method(ABC):
              on_validation: Callable[[int, float], None] | None) -> dict[str, float]:
         dev = self.device
         acts = np.asarray(dataset.actions, dtype=np.float32)
-        self.act_mean = torch.from_numpy(acts.mean(0)).to(dev)
-        self.act_std = torch.from_numpy(acts.std(0) + 1e-6).to(dev)
+        self.act_mean = torch.from_numpy(acts.mean(0))
+        self.act_std = torch.from_numpy(acts.std(0) + 1e-6)
         self.fit_obs_scaling(np.asarray(dataset.obs), dataset.obs_min_std)
         self._to_device()
-        obs_t = self.scale_obs(torch.from_numpy(np.ascontiguousarray(dataset.obs)).to(dev))
-        act_t = (torch.from_numpy(acts).to(dev) - self.act_mean) / self.act_std
+        obs_t, act_t = self._normalised(dataset)
         self.prepare(act_t.cpu().numpy())
         self._to_device()
         val = self._normalised(validation) if validation is not None and len(validation) else None
