@@ -30,6 +30,9 @@ from harness.tracking import JobRecord
 #: fixed evaluation seed: every method and training seed meets the same evaluation conditions
 EVAL_SEED = 0
 
+#: budget fields that only say how a job evaluates: the jobs of one task may differ in them
+EVALUATION_FIELDS = ("n_eval", "eval_fractions")
+
 _DATASETS: dict[str, tuple[Env, Dataset, Dataset | None]] = {}
 
 
@@ -67,7 +70,8 @@ def trainer_name(job: JobSpec) -> str:
 
 def train_key(job: JobSpec) -> tuple:
     """Jobs with the same key share one trained model (sampling variants, CFG weights)."""
-    training_budget = {k: v for k, v in job.budget_config.items() if k != "n_eval"}
+    # what a variant evaluates (its sample count, its learning-curve points) is not part of the training
+    training_budget = {k: v for k, v in job.budget_config.items() if k not in EVALUATION_FIELDS}
     return (job.suite, job.env, trainer_name(job), job.arch, job.seed, job.budget,
             stable_hash([job.method_config, training_budget, job.encoder, job.encoder_weights]))
 
@@ -90,7 +94,9 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
             "trained_with": first.id, "device": device}
     series: dict[str, dict[str, list[tuple[int, float]]]] = {job.id: {} for job in jobs}
     try:
-        budget = budget_of(first.budget_config)
+        # the model stops at every learning-curve point any of its jobs asks for
+        fractions = sorted({float(f) for job in jobs for f in job.budget_config.get("eval_fractions", ())})
+        budget = dataclasses.replace(budget_of(first.budget_config), eval_fractions=tuple(fractions))
         env, data, validation = env_and_data(first.env)
         train = data.subset(budget.max_train_examples, seed=0)
         tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
@@ -127,8 +133,8 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
 
 class _Curves:
     """Learning curves of a task: the smoothed training loss about 200 times, and every job's metrics at
-    the budget's ``eval_fractions`` (each sampling variant of the model evaluated as at the end), keyed
-    by training samples seen."""
+    the budget's ``eval_fractions`` (each sampling variant of the model evaluated as at the end, at the
+    fractions of its own budget: a costly variant may have none), keyed by training samples seen."""
 
     def __init__(self, jobs: list[JobSpec], model: Any, env: Env, series: dict[str, dict[str, list]],
                  batch: int, progress: Callable[[int, int, float], None] | None) -> None:
@@ -147,6 +153,8 @@ class _Curves:
 
     def evaluate(self, fraction: float, samples: int) -> None:
         for job in self.jobs:
+            if not any(abs(float(f) - fraction) < 1e-12 for f in job.budget_config.get("eval_fractions", ())):
+                continue
             method = self.model.as_variant(METHODS.get(job.method))
             with tempfile.TemporaryDirectory(prefix="harness-curve-") as tmp:
                 metrics = self.env.evaluate(BoundPolicy(method, dict(job.sampler)), job.budget_config["n_eval"],

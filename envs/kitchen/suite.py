@@ -66,9 +66,12 @@ KITCHEN = SUITES.add("kitchen", Suite(
                       "budget.n_seeds": 1}}),
         GridEntry.of("diffusion_bc", ALL),
         GridEntry.of("diffusion_x", ALL),
-        # 100 diffusion samples per action cost 100 diffusion rollouts: 4 at quick
+        # 100 diffusion samples per action cost 100 diffusion rollouts: 4 at quick; at paper it is
+        # evaluated once, at the end (an evaluation takes about an hour on one core here: 12-15 s per
+        # step of 100 rollouts, measured), not at the learning-curve points of the model it shares
         GridEntry.of("diffusion_kde", ALL, budget_overrides={"smoke": {"sampler.kde_samples": 2},
-                                                              "quick": {"sampler.kde_samples": 4}}),
+                                                              "quick": {"sampler.kde_samples": 4},
+                                                              "paper": {"budget.eval_fractions": ()}}),
     ),
     budgets=_budgets(),
     arch_budgets=TRANSFORMER_PAPER,
