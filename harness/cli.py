@@ -1,4 +1,4 @@
-"""The ``harness`` command: list, run, report, data.
+"""The ``harness`` command: list, run, report, data, export, import.
 
 Each subcommand's options are a frozen config dataclass; its field help texts are
 the ``--help``. Bad input exits with status 2 and one line, before any training.
@@ -52,6 +52,30 @@ class ReportArgs:
     suite: str = option("", "only this suite (default: every suite with runs)")
     out: str = option("reports", "output directory")
     tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
+    from_: str = option("", "build from this run export (`harness export`, e.g. results/reference) instead of a "
+                            "tracking store: its runs are read into a temporary store; nothing else is read")
+
+
+@dataclass(frozen=True)
+class ExportArgs:
+    """Write finished runs (params, tags, metric histories, small artifacts) to a folder that can be
+    committed or copied, and read back with `harness import` or `harness report --from`."""
+
+    to: str = option("", "the export folder (replaced as a whole when the export is complete)")
+    suite: str = option("", "only this suite's runs (default: every suite)")
+    budget: str = option("", "only runs of this budget (default: every budget)")
+    max_artifact_kb: int = option(512, "leave out artifacts larger than this many KiB (checkpoints, raw rollout "
+                                       "states); each is listed in runs.jsonl")
+    tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
+
+
+@dataclass(frozen=True)
+class ImportArgs:
+    """Recreate the runs of an export in a tracking store: `harness report` shows them and `harness run`
+    counts their jobs as done (a grid continues in another store or another sitting)."""
+
+    src: str = option("", "the export folder (`harness export --to`)")
+    tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
 
 
 @dataclass(frozen=True)
@@ -96,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 "with Diffusion Models' and your own.")
     sub = p.add_subparsers(dest="command", required=True)
     for name, cls, pos in (("list", ListArgs, ("what",)), ("run", RunArgs, ()), ("report", ReportArgs, ()),
-                           ("data", DataArgs, ())):
+                           ("data", DataArgs, ()), ("export", ExportArgs, ()), ("import", ImportArgs, ("src",))):
         sp = sub.add_parser(name, help=cls.__doc__.splitlines()[0], description=cls.__doc__)
         _add_options(sp, cls, pos)
     return p
@@ -266,12 +290,16 @@ def _data_parser(builder: Any) -> argparse.ArgumentParser:
 
 
 def cmd_report(args: ReportArgs) -> int:
+    import tempfile
+
     from harness.registry import SUITES
     from harness.report.build import build_reports
     from harness.tracking import Tracker
 
     if args.suite:
         SUITES.get(args.suite)
+    if args.from_ and args.tracking_uri:
+        raise CLIError("--from and --tracking-uri name two sources of runs; give one")
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -279,10 +307,62 @@ def cmd_report(args: ReportArgs) -> int:
         raise CLIError(f"cannot create the output directory {out}: {e.strerror}") from None
     if not os.access(out, os.W_OK):
         raise CLIError(f"the output directory {out} is not writable")
+    if args.from_:
+        from harness.transfer import import_runs, read_export
+
+        read_export(Path(args.from_))  # a bad folder fails before any work
+        with tempfile.TemporaryDirectory(prefix="harness-from-") as tmp:
+            tracker = Tracker("sqlite:///" + str(Path(tmp) / "mlflow.db"))
+            tracker.check()
+            n = import_runs(tracker, Path(args.from_)).imported
+            print(f"{n} runs read from the export {args.from_}")
+            index = build_reports(tracker, out, suite=args.suite or None, source=f"the export `{args.from_}`")
+    else:
+        tracker = Tracker(args.tracking_uri or None)
+        tracker.check()
+        index = build_reports(tracker, out, suite=args.suite or None)
+    print(f"report: {index}")
+    return 0
+
+
+def cmd_export(args: ExportArgs) -> int:
+    from harness.registry import SUITES
+    from harness.tracking import Tracker
+    from harness.transfer import export_runs
+
+    if not args.to:
+        raise CLIError("--to is required: the folder to write the export to (e.g. results/reference)")
+    if args.suite:
+        SUITES.get(args.suite)
+    if args.max_artifact_kb < 0:
+        raise CLIError(f"--max-artifact-kb must be 0 or more, not {args.max_artifact_kb}")
+    dest = Path(args.to)
+    try:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CLIError(f"cannot create {dest.parent}: {e.strerror}") from None
+    if not os.access(dest.parent, os.W_OK):
+        raise CLIError(f"the folder {dest.parent} is not writable")
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
-    index = build_reports(tracker, out, suite=args.suite or None)
-    print(f"report: {index}")
+    s = export_runs(tracker, dest, suite=args.suite or None, budget=args.budget or None,
+                    max_artifact_bytes=args.max_artifact_kb * 1024)
+    print(f"{s.runs} runs exported to {s.path} ({s.artifacts} artifacts; {s.left_out} larger than "
+          f"{args.max_artifact_kb} KiB left out)")
+    return 0
+
+
+def cmd_import(args: ImportArgs) -> int:
+    from harness.tracking import Tracker
+    from harness.transfer import import_runs, read_export
+
+    if not args.src:
+        raise CLIError("name the export folder: harness import DIR")
+    read_export(Path(args.src))
+    tracker = Tracker(args.tracking_uri or None)
+    tracker.check()
+    s = import_runs(tracker, Path(args.src))
+    print(f"{s.imported} runs imported into {tracker.uri}; {s.skipped} already there")
     return 0
 
 
@@ -291,6 +371,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from harness.protocol import ProtocolError
     from harness.registry import RegistryError
     from harness.tracking import TrackingError
+    from harness.transfer import TransferError  # noqa: F401  (a ValueError: exit 2 with its line)
 
     for stream in (sys.stdout, sys.stderr):
         if hasattr(stream, "reconfigure"):
@@ -300,7 +381,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if argv[:1] == ["data"]:
             return cmd_data(argv[1:])
         ns = build_parser().parse_args(argv)
-        handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run), "report": (ReportArgs, cmd_report)}
+        handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run), "report": (ReportArgs, cmd_report),
+                    "export": (ExportArgs, cmd_export), "import": (ImportArgs, cmd_import)}
         cls, handler = handlers[ns.command]
         return handler(_parse(cls, ns))
     except (CLIError, RegistryError, ProtocolError, TrackingError, ValueError) as e:  # data errors are ValueErrors

@@ -355,11 +355,13 @@ def kitchen_actions_figure(ctx: Context) -> list[Item]:
     plt = pyplot()
 
     groups = cells(ctx.runs)
-    keys = [k for k in groups if k[0] == "diffusion_bc"]
+    # a run imported from an export (`harness import`, `report --from`) has no checkpoint: not drawn
+    keys = [k for k in groups if k[0] == "diffusion_bc"
+            and any(ctx.has_artifact(r, "model.pt") and ctx.has_artifact(r, "rollouts.npz") for r in groups[k])]
     if not keys:
         return []
     key = min(keys, key=lambda k: ({"mlp_sieve": 0, "transformer": 1}.get(k[1], 2), k))
-    run = groups[key][0]
+    run = next(r for r in groups[key] if ctx.has_artifact(r, "model.pt") and ctx.has_artifact(r, "rollouts.npz"))
     model = load_checkpoint(ctx.artifact(run, "model.pt"))
     with np.load(ctx.artifact(run, "rollouts.npz")) as z:
         states = z["states"][0]

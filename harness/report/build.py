@@ -46,7 +46,8 @@ def _warn(msg: str) -> None:
 
 
 def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results: Path = Path("results"),
-                  warn: Callable[[str], None] = _warn) -> Path:
+                  warn: Callable[[str], None] = _warn, source: str | None = None) -> Path:
+    """``source`` names where the runs come from on the index page (default: the tracking URI)."""
     runs = tracker.runs(suite)
     export_runs(runs, results / "runs.csv")
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
@@ -67,11 +68,11 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results
                 items.extend(REPORTS.get(feed)(ctx))
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    return write_index(out, items, tracker.uri, len(runs))
+    return write_index(out, items, source or f"`{tracker.uri}`", len(runs))
 
 
-def write_index(out: Path, items: list[Item], uri: str, n_runs: int) -> Path:
-    lines = ["# Reports", "", (f"Built from {n_runs} finished runs in `{uri}` "
+def write_index(out: Path, items: list[Item], source: str, n_runs: int) -> Path:
+    lines = ["# Reports", "", (f"Built from {n_runs} finished runs in {source} "
              "(exported to `results/runs.csv`). Every number below comes from the runs listed with it."), ""]
     if not items:
         lines.append("No finished runs yet: run a suite first (`harness list suites`, `harness run --suite NAME`).")

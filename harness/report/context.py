@@ -37,6 +37,11 @@ class Context:
             return local
         return self.tracker.download(run.run_id, path, self.scratch / run.run_id)
 
+    def has_artifact(self, run: RunRecord, path: str) -> bool:
+        """Whether a run holds an artifact (runs imported from an export lack their checkpoints)."""
+        return (self.scratch / run.run_id / path).exists() or any(
+            f.path == path for f in self.tracker.client.list_artifacts(run.run_id))
+
     def once(self, key: Any, compute: Callable[[], V]) -> V:
         """``compute()`` the first time ``key`` is asked for in this report, the memo after."""
         if key not in self.memo:

@@ -39,6 +39,22 @@ def test_each_job_gets_its_curve_points_and_the_final_result_is_unchanged(tmp_pa
         assert "learnt_p_right_o1" not in without.series
 
 
+def test_variants_of_one_model_may_have_their_own_curve_points(tmp_path):
+    """A costly sampling variant (diffusion_kde at paper) is evaluated at the end only; it still shares
+    the model its task trains, which stops at every point any of its variants asks for."""
+    curved, plain = gridworld_jobs((0.25, 0.5))[0], gridworld_jobs(())[1]
+    from harness.job import train_key
+
+    assert train_key(curved) == train_key(plain)
+    records = run_task([plain, curved], tmp_path / "a")  # the first job has no curve points
+    assert [r.status for r in records] == ["FINISHED", "FINISHED"]
+    batch = curved.budget_config["batch_size"]
+    assert "learnt_p_right_o1" not in records[0].series
+    assert [s for s, _ in records[1].series["learnt_p_right_o1"]] == [10 * batch, 20 * batch]
+    assert records[0].tags["trained_with"] == records[1].tags["trained_with"]
+    assert records[0].metrics["train/final_loss"] == records[1].metrics["train/final_loss"]
+
+
 def test_curves_are_logged_as_stepped_metrics(tmp_path):
     rec = run_task(gridworld_jobs((0.5,)), tmp_path / "stage")[0]
     tracker = Tracker("sqlite:///" + str(tmp_path / "mlflow.db"))
