@@ -5,7 +5,9 @@ Kitchen shapes (observation (2, 30), action 9), random data (speed does not depe
 thread (a job's share of the cores in a grid). Each case: a short warm-up fit, then ``STEPS`` timed
 optimiser steps (``train/seconds`` times the loop only: batches, forward, loss, backward, Adam).
 float32 is the training loop as it was before the precision option (the same code path);
-``optimizer=loop`` is the previous commit's Adam (one kernel per parameter), ``fused`` today's.
+``optimizer=loop`` is the previous commit's Adam (one kernel per parameter), ``fused`` today's;
+``attention=sdpa`` is the previous commit's attention (PyTorch's fused CPU kernel), ``math`` today's
+(softmax(q k^T / sqrt(d)) v in three operations; transformer only).
 
     .venv/bin/python -m pytest benchmarks/test_training_speed.py --benchmark-only -m ''
 """
@@ -34,11 +36,25 @@ def data():
     return Dataset("random", obs, acts, "random")
 
 
-@pytest.mark.parametrize("optimizer", ["fused", "loop"])
+def _sdpa_attend(self, x: torch.Tensor) -> torch.Tensor:
+    """The previous commit's EncoderBlock.attend: PyTorch's fused attention kernel."""
+    b, n, _ = x.shape
+    q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
+    y = torch.nn.functional.scaled_dot_product_attention(q, k, v)
+    return self.proj(y.transpose(1, 2).reshape(b, n, self.heads * self.head_dim))
+
+
+CASES = [(a, o, "math") for a in PAPER_BATCH for o in ("fused", "loop")] + [("transformer", "fused", "sdpa")]
+
+
+@pytest.mark.parametrize(("arch", "optimizer", "attention"), CASES)
 @pytest.mark.parametrize("precision", ["float32", "bfloat16"])
-@pytest.mark.parametrize("arch", list(PAPER_BATCH))
 @pytest.mark.parametrize("method", ["mse", "diffusion_bc"])
-def test_training_samples_per_second(benchmark, monkeypatch, data, method, arch, precision, optimizer):
+def test_training_samples_per_second(benchmark, monkeypatch, data, method, arch, precision, optimizer, attention):
+    if attention == "sdpa":
+        from methods.nets import EncoderBlock
+
+        monkeypatch.setattr(EncoderBlock, "attend", _sdpa_attend)
     if optimizer == "loop":
         adam = torch.optim.Adam
         monkeypatch.setattr(torch.optim, "Adam", lambda params, **kw: adam(params, **{**kw, "fused": False}))

@@ -20,7 +20,6 @@ from pathlib import Path
 
 import torch
 from torch import nn
-from torch.nn import functional as F
 
 from harness.config import option
 
@@ -198,7 +197,11 @@ class EncoderBlock(nn.Module):
     def attend(self, x: torch.Tensor) -> torch.Tensor:
         b, n, _ = x.shape
         q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
-        y = F.scaled_dot_product_attention(q, k, v)  # (b, heads, n, head_dim)
+        # softmax(q k^T / sqrt(d)) v written out: with a few tokens and heads of 4, PyTorch's fused CPU
+        # kernel (scaled_dot_product_attention) costs more than the three plain operations (1.7x in
+        # float32, 2.5x in bfloat16, forward and backward, measured); the same function
+        scores = (q @ k.transpose(-1, -2)) * self.head_dim ** -0.5
+        y = scores.softmax(-1) @ v  # (b, heads, n, head_dim)
         return self.proj(y.transpose(1, 2).reshape(b, n, self.heads * self.head_dim))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

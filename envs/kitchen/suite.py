@@ -41,8 +41,9 @@ def _budgets() -> tuple[Budget, ...]:
 
 
 #: the paper's transformer budget in the kitchen (appendix: "transformer models used a learning rate
-#: of 5e-4 and batchsize of 1024"), in float32: its bfloat16 step is slower on this CPU (0.71x, measured)
-TRANSFORMER_PAPER = per_arch({"paper": {"transformer": {"lr": 5e-4, "batch_size": 1024, "precision": "float32"}}})
+#: of 5e-4 and batchsize of 1024"), in bfloat16 like the MLPs: with attention written out (methods/nets.py)
+#: its bfloat16 step is faster than float32 (1.25x; the fused attention kernel made it 0.71x, measured)
+TRANSFORMER_PAPER = per_arch({"paper": {"transformer": {"lr": 5e-4, "batch_size": 1024}}})
 
 
 KITCHEN = SUITES.add("kitchen", Suite(

@@ -33,7 +33,7 @@ def curve(method: str, arch: str, precision: str) -> list[float]:
 
 @pytest.mark.parametrize(("method", "arch"), [
     ("mse", "mlp_sieve"), ("diffusion_bc", "mlp_sieve"),
-    pytest.param("mse", "transformer", marks=pytest.mark.slow),  # 34 s; bfloat16 is slower there (README)
+    pytest.param("mse", "transformer", marks=pytest.mark.slow),  # 34 s
 ])
 def test_bfloat16_trains_to_the_float32_loss(method, arch):
     torch.set_num_threads(1)
