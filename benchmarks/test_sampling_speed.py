@@ -32,3 +32,20 @@ def test_sampling_time_per_action(benchmark, name):
                              rounds=5 if name.startswith("ebm") or name == "diffusion_kde" else 20,
                              warmup_rounds=1)
     assert out.shape == (1, 1, ACTION_DIM)
+
+
+@pytest.mark.parametrize("batch", [1, 100])
+@pytest.mark.parametrize("path", ["fast", "previous"])
+def test_diffusion_sampler_fast_against_previous(benchmark, path, batch):
+    """diffusion_bc (T = 50, mlp_sieve) per call at batch 1 (one action) and 100 (a kitchen rollout step):
+    the fast inference path against the sampler before it (tests/diffusion_reference.py), one run."""
+    from tests.diffusion_reference import reference_sample
+
+    cls = METHODS.get("diffusion_bc")
+    method = cls(cls.Config(), OBS_SHAPE, ACTION_DIM, "mlp_sieve", seed=0)
+    method.net.eval()
+    obs = np.random.default_rng(0).normal(size=(batch, *OBS_SHAPE)).astype(np.float32)
+    sample = method.sample if path == "fast" else (lambda o, **kw: reference_sample(method, o, **kw))
+    out = benchmark.pedantic(sample, args=(obs,), kwargs={"n": 1, "seed": 0}, rounds=20 if batch == 1 else 5,
+                             warmup_rounds=2)
+    assert out.shape == (batch, 1, ACTION_DIM)

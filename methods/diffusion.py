@@ -19,7 +19,7 @@ from torch import nn
 from harness.config import option
 from harness.registry import METHODS
 from methods.base import Method
-from methods.nets import NetConfig, Network
+from methods.nets import Denoiser, NetConfig, Network
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,10 @@ class Schedule:
         var[2:] = (1 - self.alpha_bar[1:-1]) / (1 - self.alpha_bar[2:]) * self.beta[2:]
         #: sigma_tau per ``DiffusionSampler.variance``
         self.sigmas = {"beta": self.beta.sqrt(), "posterior": var.sqrt()}
+        # the sampler's constants as plain numbers: a_{tau-1} = (a_tau - eps_coef eps) inv_sqrt_alpha + sigma z
+        self.eps_coef = [0.0] + [float((1 - alpha[t]) / (1 - self.alpha_bar[t]).sqrt()) for t in range(1, T + 1)]
+        self.inv_sqrt_alpha = [float(1 / alpha[t].sqrt()) for t in range(T + 1)]
+        self.sigma = {k: [float(x) for x in v] for k, v in self.sigmas.items()}
 
 
 @dataclass(frozen=True)
@@ -88,33 +92,53 @@ class DiffusionBC(Method):
         noisy = ab.sqrt() * actions + (1 - ab).sqrt() * z
         return ((self.net.head(self.context(obs, gen), noisy, tau) - z) ** 2).mean()
 
-    def eps(self, ctx: torch.Tensor, a: torch.Tensor, t: torch.Tensor, sampler: Any) -> torch.Tensor:
+    def denoiser(self) -> Denoiser:
+        """The network's head in its sampling form (methods.nets.Denoiser), rebuilt when the weights change
+        (learning-curve evaluations sample a model that is still training)."""
+        version = tuple(p._version for p in self.net.parameters()) + tuple(
+            b._version for b in self.net.buffers())
+        cached = self.__dict__.get("_denoiser")
+        if cached is None or cached[0] != version or cached[1].net is not self.net:
+            with torch.inference_mode(False), torch.no_grad():
+                cached = (version, self.net.denoiser())
+            self.__dict__["_denoiser"] = cached
+        return cached[1]
+
+    def contexts(self, den: Denoiser, ctx: torch.Tensor, sampler: Any) -> list[torch.Tensor]:
+        """The per-observation contexts the sampler's noise prediction uses (CFG adds an unconditional one)."""
+        return [den.context(ctx)]
+
+    def guided_eps(self, den: Denoiser, contexts: list[torch.Tensor], a: torch.Tensor, tau: int,
+                   sampler: Any) -> torch.Tensor:
         """The predicted noise (CFG mixes in the unconditional prediction)."""
-        return self.net.head(ctx, a, t)
+        return den.eps(contexts[0], a, tau)
 
-    def denoise_step(self, ctx: torch.Tensor, a: torch.Tensor, tau: int, gen: torch.Generator,
-                     sampler: Any) -> torch.Tensor:
-        """One step of Algorithm 1: a_tau -> a_{tau-1} (no noise is added at tau = 1)."""
+    def denoise(self, contexts: list[torch.Tensor], gen: torch.Generator, sampler: Any,
+                den: Denoiser | None = None) -> torch.Tensor:
+        """Algorithms 1 and 2: T steps of a_tau -> a_{tau-1} (no noise added at tau = 1), then M more at
+        tau = 1; one action per context row. The schedule's constants are plain numbers, the noise is drawn
+        into one buffer, and only the head's own operations run per step."""
+        den = den or self.denoiser()
         s = self.schedule
-        t = torch.full((len(a),), tau, dtype=torch.long)
-        eps = self.eps(ctx, a, t, sampler)
-        mean = (a - (1 - s.alpha[tau]) / (1 - s.alpha_bar[tau]).sqrt() * eps) / s.alpha[tau].sqrt()
-        if tau > 1:
-            mean = mean + s.sigmas[sampler.variance][tau] * torch.randn(a.shape, generator=gen)
-        return mean
-
-    def denoise(self, ctx: torch.Tensor, gen: torch.Generator, sampler: Any) -> torch.Tensor:
-        """Algorithms 1 and 2: T steps, then M more at tau = 1; one action per context row."""
-        a = torch.randn((len(ctx), self.action_dim), generator=gen)
-        for i in range(self.schedule.T, -sampler.M, -1):
-            a = self.denoise_step(ctx, a, max(i, 1), gen, sampler)
+        c = contexts[0]
+        a = torch.randn((len(c), self.action_dim), generator=gen, device=c.device)
+        noise = torch.empty_like(a)
+        for i in range(s.T, -sampler.M, -1):
+            tau = max(i, 1)
+            eps = self.guided_eps(den, contexts, a, tau, sampler)
+            a = torch.add(a, eps, alpha=-s.eps_coef[tau]).mul_(s.inv_sqrt_alpha[tau])
+            if tau > 1:
+                a.add_(torch.randn(a.shape, generator=gen, out=noise), alpha=s.sigma[sampler.variance][tau])
         return a
 
+    @torch.inference_mode()
     def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
         b = len(obs)
-        ctx = self.net.encode(obs)  # the observation is encoded once; only the head runs T times
+        den = self.denoiser()
+        # the observation is encoded (and its share of the head computed) once; only the rest runs T times
         k = max(sampler.kde_samples, 1)
-        a = self.denoise(ctx.repeat_interleave(n * k, dim=0), gen, sampler)
+        contexts = [c.repeat_interleave(n * k, dim=0) for c in self.contexts(den, self.net.encode(obs), sampler)]
+        a = self.denoise(contexts, gen, sampler, den)
         if sampler.kde_samples:
             return kde_select(a.reshape(b * n, k, self.action_dim), sampler.kde_bandwidth).reshape(b, n, -1)
         return a.reshape(b, n, self.action_dim)

@@ -16,7 +16,7 @@ import torch
 from harness.config import option
 from harness.registry import METHODS
 from methods.diffusion import DiffusionBC, DiffusionConfig, DiffusionSampler
-from methods.nets import drop_context
+from methods.nets import Denoiser, drop_context
 
 
 @dataclass(frozen=True)
@@ -43,9 +43,12 @@ class DiffusionCFG(DiffusionBC):
     def context(self, obs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
         return drop_context(self.net.encode(obs), self.config.obs_dropout, gen)
 
-    def eps(self, ctx: torch.Tensor, a: torch.Tensor, t: torch.Tensor, sampler: Any) -> torch.Tensor:
-        cond = self.net.head(ctx, a, t)
+    def contexts(self, den: Denoiser, ctx: torch.Tensor, sampler: Any) -> list[torch.Tensor]:
+        return [den.context(ctx)] + ([den.context(torch.zeros_like(ctx))] if sampler.w else [])
+
+    def guided_eps(self, den: Denoiser, contexts: list[torch.Tensor], a: torch.Tensor, tau: int,
+                   sampler: Any) -> torch.Tensor:
+        cond = den.eps(contexts[0], a, tau)
         if sampler.w == 0:
             return cond
-        uncond = self.net.head(torch.zeros_like(ctx), a, t)
-        return (1 + sampler.w) * cond - sampler.w * uncond
+        return (1 + sampler.w) * cond - sampler.w * den.eps(contexts[1], a, tau)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from harness.config import option
 
@@ -301,8 +302,7 @@ class Network(nn.Module):
             return self.mlp(torch.cat([ctx, *raws], dim=-1))
         embeds = [ctx[:, i] for i in range(ctx.shape[1])]
         if self.timestep:
-            t_in = raws[0] if self.cfg.t_encoder == "sin_mlp" else sinusoidal(t, EMBED)  # tau / T, or its embedding
-            embeds.append(self.t_embed(t_in))
+            embeds.append(self.t_embedding(t))
         if self.action_dim:
             embeds.append(self.a_embed(action))
         if self.arch == "mlp_sieve":
@@ -324,6 +324,86 @@ class Network(nn.Module):
         h = self.norm(self.blocks(tokens + self.pos))
         return self.out(h.flatten(1) if self.cfg.tf_readout == "all" else h[:, -1])
 
+    def t_embedding(self, t: torch.Tensor) -> torch.Tensor:
+        """The embedding of integer timesteps t (B,): of tau / T, or of its sinusoidal features."""
+        t_in = (t.float() / self.n_timesteps).reshape(-1, 1) if self.cfg.t_encoder == "sin_mlp" else sinusoidal(t, EMBED)
+        return self.t_embed(t_in)
+
     def forward(self, obs: torch.Tensor, action: torch.Tensor | None = None,
                 t: torch.Tensor | None = None) -> torch.Tensor:
         return self.head(self.encode(obs), action, t)
+
+    def denoiser(self) -> Denoiser:
+        """This (eval-mode) network's head as a denoiser for sampling: folded where the architecture allows."""
+        if self.arch == "mlp_sieve" and self.timestep and self.action_dim:
+            return SieveDenoiser(self)
+        return Denoiser(self)
+
+
+class Denoiser:
+    """A timestep-conditioned head for inference: ``context`` once per observation, then ``eps(c, a, tau)`` per
+    denoising step with a Python-int tau (its tensor made once per batch size). Any architecture."""
+
+    def __init__(self, net: Network) -> None:
+        self.net = net
+        self._t: dict[tuple[int, int], torch.Tensor] = {}
+
+    def context(self, ctx: torch.Tensor) -> torch.Tensor:
+        return ctx
+
+    def eps(self, c: torch.Tensor, a: torch.Tensor, tau: int) -> torch.Tensor:
+        key = (len(a), tau)
+        if key not in self._t:
+            self._t[key] = torch.full((len(a),), tau, dtype=torch.long, device=a.device)
+        return self.net.head(c, a, self._t[key])
+
+
+class SieveDenoiser(Denoiser):
+    """The MLP-sieve head rearranged for sampling, the same function in fewer operations: eval-mode BatchNorm
+    folded into its Linear; the observation's share of the first layer computed once per observation
+    (``context``) and the timestep's once per tau (a table); the action embedding's second Linear folded
+    into the first layer (nothing nonlinear lies between them); each layer's raw inputs (tau / T, the
+    action) as one small product."""
+
+    def __init__(self, net: Network) -> None:
+        super().__init__(net)
+        with torch.no_grad():
+            h, k, e = HIDDEN, net.history, EMBED
+            (w1, b1), (w2, b2), (w3, b3) = (_fold(lin, norm) for lin, norm in zip(
+                (net.l1, net.l2, net.l3), net.norms, strict=True))
+            taus = torch.arange(net.n_timesteps + 1, device=w1.device)
+            t_emb = net.t_embedding(taus)  # (T + 1, E); row 0 is never used
+            w1_ctx, w1_t, w1_a = w1[:, : k * e], w1[:, k * e : (k + 1) * e], w1[:, (k + 1) * e :]
+            a1, a2 = net.a_embed[0], net.a_embed[2]
+            self.ctx_w, self.ctx_b = w1_ctx.t().contiguous(), b1
+            self.a1_w, self.a1_b = a1.weight.t().contiguous(), a1.bias.clone()
+            # W1a (A2 x + c2) = (W1a A2) x + W1a c2: one product from the leaky ReLU's output to the layer
+            self.l1_w = (w1_a @ a2.weight).t().contiguous()
+            frac = (taus.float() / net.n_timesteps).reshape(-1, 1)
+            self.l1_t = t_emb @ w1_t.t() + a2.bias @ w1_a.t()  # (T + 1, H)
+            # the raw inputs of layers 2, 3 and the output, [tau / T, a], as one (d, 2H + out) product
+            outs = [(w2, b2), (w3, b3), (net.out.weight, net.out.bias)]
+            self.raw_w = torch.cat([w[:, h + 1 :] for w, _ in outs], dim=0).t().contiguous()
+            self.raw_t = torch.cat([frac * w[:, h] + b for w, b in outs], dim=1)  # (T + 1, 2H + out)
+            self.h_w = [w[:, :h].t().contiguous() for w, _ in outs]
+            self.split, self.res = (h, 2 * h), float(net.res_scale)
+
+    def context(self, ctx: torch.Tensor) -> torch.Tensor:
+        return torch.addmm(self.ctx_b, ctx.flatten(1), self.ctx_w)
+
+    def eps(self, c: torch.Tensor, a: torch.Tensor, tau: int) -> torch.Tensor:
+        raw = torch.addmm(self.raw_t[tau], a, self.raw_w)
+        r2, r3, r_out = raw[:, : self.split[0]], raw[:, self.split[0] : self.split[1]], raw[:, self.split[1] :]
+        x = F.leaky_relu(torch.addmm(self.a1_b, a, self.a1_w))
+        h = F.gelu(torch.addmm(c + self.l1_t[tau], x, self.l1_w))
+        h = (h + F.gelu(torch.addmm(r2, h, self.h_w[0]))).mul_(self.res)
+        h = (h + F.gelu(torch.addmm(r3, h, self.h_w[1]))).mul_(self.res)
+        return torch.addmm(r_out, h, self.h_w[2])
+
+
+def _fold(lin: nn.Linear, norm: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
+    """A Linear followed by an eval-mode BatchNorm1d (or Identity) as one (weight, bias)."""
+    if not isinstance(norm, nn.BatchNorm1d):
+        return lin.weight, lin.bias
+    scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)
+    return lin.weight * scale[:, None], (lin.bias - norm.running_mean) * scale + norm.bias
