@@ -6,6 +6,10 @@ another device is the same experiment, with numbers equal within floating-point 
 
 from __future__ import annotations
 
+import functools
+import platform
+from pathlib import Path
+
 import torch
 
 DEVICES = ("auto", "cpu", "cuda")
@@ -27,3 +31,20 @@ def describe_device(device: str) -> str:
     """The device with its hardware name, as runs record it (e.g. 'cuda (NVIDIA H100)', 'cpu')."""
     d = torch.device(resolve_device(device))
     return f"cuda ({torch.cuda.get_device_name(d)})" if d.type == "cuda" else "cpu"
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_model() -> str:
+    """The CPU's model name (from /proc/cpuinfo where there is one), as runs record it."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def compute_tags() -> dict[str, str]:
+    """What a run's timings depend on beside its device: the CPU model and torch's thread count."""
+    return {"cpu_model": cpu_model(), "threads": str(torch.get_num_threads())}

@@ -22,7 +22,7 @@ import numpy as np
 
 from harness.api import Dataset, EnergyFn, EnergyModel, Env, Policy
 from harness.config import stable_hash
-from harness.device import describe_device
+from harness.device import compute_tags, describe_device
 from harness.registry import ENVS, METHODS
 from harness.specs import JobSpec, budget_of
 from harness.tracking import JobRecord
@@ -105,6 +105,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
                         encoder_weights=first.encoder_weights, device=device)
         tags["device"] = describe_device(device)
+        tags.update(compute_tags())
         curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
         fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation),
                        "train/task_seconds": time.perf_counter() - t0}

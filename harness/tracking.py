@@ -196,6 +196,29 @@ class Tracker:
         self.client.set_terminated(rid, status=rec.status)
         return rid
 
+    def log_run(self, suite: str, tags: dict[str, str], params: dict[str, str],
+                metrics: dict[str, list[list[float]]], status: str, start_time: int | None = None,
+                end_time: int | None = None, artifact_dir: Path | None = None) -> str:
+        """Recreate a run as it was recorded elsewhere (``harness import``): its tags, params, every metric
+        point ``[step, value, timestamp]``, artifacts and times; returns the new run id."""
+        from mlflow.entities import Metric, Param
+
+        run = self.client.create_run(self.experiment_id(suite), start_time=start_time, tags=tags,
+                                     run_name=tags.get("mlflow.runName") or tags.get("job_id") or None)
+        rid = run.info.run_id
+        try:
+            ps = [Param(k, v) for k, v in params.items()]
+            ms = [Metric(k, float(v), int(ts), int(step)) for k, pts in metrics.items() for step, v, ts in pts]
+            for i in range(0, max(len(ps), len(ms), 1), 100):
+                self.client.log_batch(rid, metrics=ms[i : i + 100], params=ps[i : i + 100])
+            if artifact_dir is not None:
+                self.client.log_artifacts(rid, str(artifact_dir))
+        except BaseException:
+            self.client.set_terminated(rid, status="FAILED")
+            raise
+        self.client.set_terminated(rid, status=status, end_time=end_time)
+        return rid
+
     def runs(self, suite: str | None = None, status: str | None = "FINISHED") -> list[RunRecord]:
         """Every run (of one suite, or all), flattened."""
         exps = self.client.search_experiments()

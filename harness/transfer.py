@@ -149,10 +149,7 @@ def read_export(src: Path) -> list[dict[str, Any]]:
 def import_runs(tracker: Tracker, src: Path) -> ImportSummary:
     """Recreate the runs of the export ``src`` in ``tracker``'s store; a job already FINISHED there
     (or a run imported before) is skipped."""
-    from mlflow.entities import Metric, Param, RunTag
-
     runs = read_export(src)
-    client = tracker.client
     done: dict[str, set[str]] = {}
     imported = skipped = 0
     for run in runs:
@@ -164,25 +161,10 @@ def import_runs(tracker: Tracker, src: Path) -> ImportSummary:
         if run["run_id"] in done[suite] or (run["status"] == "FINISHED" and job_id in done[suite]):
             skipped += 1
             continue
-        exp = tracker.experiment_id(suite)
-        tags = {**run["tags"], IMPORTED_FROM: run["run_id"]}
-        new = client.create_run(exp, start_time=run.get("start_time"), tags=tags,
-                                run_name=tags.get("mlflow.runName") or job_id or None)
-        rid = new.info.run_id
-        try:
-            params = [Param(k, v) for k, v in run["params"].items()]
-            metrics = [Metric(k, float(v), int(ts), int(step)) for k, pts in run["metrics"].items()
-                       for step, v, ts in pts]
-            for i in range(0, max(len(params), len(metrics), 1), 100):
-                client.log_batch(rid, metrics=metrics[i:i + 100], params=params[i:i + 100])
-            client.log_batch(rid, tags=[RunTag(IMPORTED_FROM, run["run_id"])])
-            art = Path(src) / "artifacts" / run["run_id"]
-            if art.is_dir():
-                client.log_artifacts(rid, str(art))
-        except BaseException:
-            client.set_terminated(rid, status="FAILED")
-            raise
-        client.set_terminated(rid, status=run["status"], end_time=run.get("end_time"))
+        art = Path(src) / "artifacts" / run["run_id"]
+        tracker.log_run(suite, tags={**run["tags"], IMPORTED_FROM: run["run_id"]}, params=run["params"],
+                        metrics=run["metrics"], status=run["status"], start_time=run.get("start_time"),
+                        end_time=run.get("end_time"), artifact_dir=art if art.is_dir() else None)
         done[suite] |= {run["run_id"], job_id}
         imported += 1
     return ImportSummary(imported, skipped)

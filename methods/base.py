@@ -139,6 +139,9 @@ class Method(ABC):
         curve_steps = {max(1, round(f * total)): f for f in budget.eval_fractions} if at_fraction else {}
         val_every = max(1, total // VALIDATION_POINTS)
         self.net.train()
+        # the steady-state rate leaves out the first steps (allocator, kernel selection): the timing table's
+        warm = min(10, total // 5)
+        t_warm = paused_warm = None
         t0 = time.perf_counter()
         paused = 0.0
         step, last, smooth = 0, float("nan"), None
@@ -161,6 +164,8 @@ class Method(ABC):
                     sched.step()
                 step += 1
                 last = loss.item()
+                if step == warm:
+                    t_warm, paused_warm = time.perf_counter(), paused
                 smooth = last if smooth is None else 0.98 * smooth + 0.02 * last
                 if progress is not None:
                     progress(step, total, smooth)
@@ -179,10 +184,14 @@ class Method(ABC):
                 if step >= total:
                     break
         self.net.eval()
-        seconds = time.perf_counter() - t0 - paused
+        t_end = time.perf_counter()
+        seconds = t_end - t0 - paused
         out = {"train/final_loss": last, "train/smoothed_loss": float(smooth if smooth is not None else last),
                "train/seconds": seconds, "train/steps": float(step), "train/samples": float(step * bs),
                "train/seconds_per_epoch": seconds / max(step / steps_per_epoch, 1e-9)}
+        if t_warm is not None and step > warm:
+            steady = (t_end - t_warm - (paused - paused_warm)) / (step - warm)
+            out["train/steady_seconds_per_epoch"] = steady * steps_per_epoch
         return out | ({"train/val_loss": val_loss} if val is not None else {})
 
     def _normalised(self, data: Dataset) -> tuple[torch.Tensor, torch.Tensor]:
