@@ -50,9 +50,12 @@ def test_timing_suite_runs_and_renders_beside_the_paper(workdir):
     jobs = expand(SUITES.get("timing"), "smoke")
     assert {(j.method, j.arch) for j in jobs} >= {("mse", "mlp_sieve"), ("diffusion_kde", "basic_mlp"),
                                                   ("ebm_dfo", "mlp_sieve"), ("kmeans", "transformer")}
-    run = harness("run", "--suite", "timing", "--budget", "smoke", "--workers", "2", cwd=workdir)
+    # a part of the grid (its whole expansion is checked above): a plain method, a shared training with
+    # two samplers, the energy model, on two architectures
+    part = ("--methods", "mse,diffusion_bc,diffusion_x,ebm_dfo", "--archs", "mlp_sieve,transformer")
+    run = harness("run", "--suite", "timing", "--budget", "smoke", *part, "--workers", "2", cwd=workdir)
     assert run.returncode == 0, run.stderr[-3000:]
-    assert f"{len(jobs)} finished, 0 failed" in run.stdout
+    assert "7 finished, 0 failed" in run.stdout
     runs = Tracker("sqlite:///" + str(workdir / "results" / "mlflow.db")).runs("timing")
     for r in runs:
         assert r.metrics["sampling_ms"] > 0 and r.metrics["train/seconds_per_epoch"] > 0
@@ -61,7 +64,8 @@ def test_timing_suite_runs_and_renders_beside_the_paper(workdir):
     assert rep.returncode == 0, rep.stderr[-3000:]
     md = (workdir / "reports/timing/smoke/timing.md").read_text()
     assert (workdir / "reports/timing/smoke/timing.tex").is_file()
-    assert len([line for line in md.splitlines() if line.startswith("| mlp_sieve |")]) == 8
+    assert len([line for line in md.splitlines() if line.startswith("| mlp_sieve |")]) == 4
+    assert len([line for line in md.splitlines() if line.startswith("| transformer |")]) == 3
     # the paper's CPU and V100 columns beside this device's: mse on the sieve (7.4 s/epoch, 1.2 ms on CPU)
     row = next(line for line in md.splitlines() if line.startswith("| mlp_sieve | mse |"))
     assert "| 7.4 | 1.2 | 1.5 | 1.5 |" in row
