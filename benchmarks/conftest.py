@@ -36,11 +36,14 @@ def pytest_terminal_summary(terminalreporter, config):
     if paths:
         terminalreporter.write_sep("-", "diffusion_bc T=50 mlp_sieve: fast path against the previous sampler")
         for batch in (1, 100):
-            fast, prev = (paths.get(f"test_diffusion_sampler_fast_against_previous[{p}-{batch}]")
-                          for p in ("fast", "previous"))
+            fast, prev, official = (paths.get(f"test_diffusion_sampler_fast_against_previous[{p}-{batch}]")
+                                    for p in ("fast", "previous", "official"))
             if fast and prev:
-                terminalreporter.write_line(f"batch {batch:3d}: fast {fast * 1e3:8.2f} ms  previous {prev * 1e3:8.2f} ms"
-                                            f"  speed-up x{prev / fast:.2f}")
+                line = (f"batch {batch:3d}: fast {fast * 1e3:8.2f} ms  previous {prev * 1e3:8.2f} ms"
+                        f"  speed-up x{prev / fast:.2f}")
+                if official:
+                    line += f"  official {official * 1e3:8.2f} ms  speed-up x{official / fast:.2f}"
+                terminalreporter.write_line(line)
     means = {b.name: b.stats.mean for b in session.benchmarks
              if b.stats is not None and b.name.startswith("test_sampling_time_per_action")}
     if not means:

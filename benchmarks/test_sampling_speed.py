@@ -7,6 +7,8 @@ weights are untrained (timing does not depend on them).
     .venv/bin/python -m pytest benchmarks --benchmark-only
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -34,18 +36,56 @@ def test_sampling_time_per_action(benchmark, name):
     assert out.shape == (1, 1, ACTION_DIM)
 
 
+#: the official code's directory (microsoft/Imitating-Human-Behaviour-w-Diffusion, its ``code/``, holding
+#: ``models.py``): read from a checkout the user gives, never copied into this project
+OFFICIAL_ENV = "HARNESS_OFFICIAL_CODE"
+
+
+def official_sampler(batch: int):
+    """The official code's Model_Cond_Diffusion with its fc network (MLP sieve: history 2 of 30-d states,
+    embeddings 128, hidden 512, T = 50, no guidance), in eval mode: ``sample(obs)`` -> actions."""
+    import importlib.util
+    import os
+
+    import torch
+
+    code = os.environ.get(OFFICIAL_ENV, "")
+    path = Path(code) / "models.py"
+    if not code or not path.is_file():
+        pytest.skip(f"set {OFFICIAL_ENV} to the official repository's code/ directory (with models.py) to time "
+                    "its sampler beside this project's")
+    spec = importlib.util.spec_from_file_location("official_models", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    x_dim = OBS_SHAPE[0] * OBS_SHAPE[1]
+    net = mod.Model_mlp_diff_embed(x_dim, 512, ACTION_DIM, embed_dim=128, net_type="fc", use_prev=True)
+    model = mod.Model_Cond_Diffusion(net, betas=(1e-4, 0.02), n_T=50, device="cpu", x_dim=x_dim, y_dim=ACTION_DIM,
+                                     drop_prob=0.0, guide_w=0.0).eval()
+
+    def sample(obs: np.ndarray, n: int = 1, seed: int = 0) -> np.ndarray:
+        torch.manual_seed(seed)
+        with torch.no_grad():
+            return model.sample(torch.from_numpy(obs.reshape(len(obs), -1))).numpy()[:, None]
+
+    return sample
+
+
 @pytest.mark.parametrize("batch", [1, 100])
-@pytest.mark.parametrize("path", ["fast", "previous"])
+@pytest.mark.parametrize("path", ["fast", "previous", "official"])
 def test_diffusion_sampler_fast_against_previous(benchmark, path, batch):
     """diffusion_bc (T = 50, mlp_sieve) per call at batch 1 (one action) and 100 (a kitchen rollout step):
-    the fast inference path against the sampler before it (tests/diffusion_reference.py), one run."""
+    the fast inference path against the sampler before it (tests/diffusion_reference.py) and, where a
+    checkout of it is given (``HARNESS_OFFICIAL_CODE``), the official code's sampler, in one run."""
     from tests.diffusion_reference import reference_sample
 
     cls = METHODS.get("diffusion_bc")
     method = cls(cls.Config(), OBS_SHAPE, ACTION_DIM, "mlp_sieve", seed=0)
     method.net.eval()
     obs = np.random.default_rng(0).normal(size=(batch, *OBS_SHAPE)).astype(np.float32)
-    sample = method.sample if path == "fast" else (lambda o, **kw: reference_sample(method, o, **kw))
+    if path == "official":
+        sample = official_sampler(batch)
+    else:
+        sample = method.sample if path == "fast" else (lambda o, **kw: reference_sample(method, o, **kw))
     out = benchmark.pedantic(sample, args=(obs,), kwargs={"n": 1, "seed": 0}, rounds=20 if batch == 1 else 5,
                              warmup_rounds=2)
     assert out.shape == (batch, 1, ACTION_DIM)
