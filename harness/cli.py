@@ -301,12 +301,7 @@ def cmd_report(args: ReportArgs) -> int:
     if args.from_ and args.tracking_uri:
         raise CLIError("--from and --tracking-uri name two sources of runs; give one")
     out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise CLIError(f"cannot create the output directory {out}: {e.strerror}") from None
-    if not os.access(out, os.W_OK):
-        raise CLIError(f"the output directory {out} is not writable")
+    _writable_dir(out, "the output directory")
     if args.from_:
         from harness.transfer import import_runs, read_export
 
@@ -325,6 +320,16 @@ def cmd_report(args: ReportArgs) -> int:
     return 0
 
 
+def _writable_dir(path: Path, what: str) -> None:
+    """Create ``path`` if needed; a CLIError naming it when it cannot be created or written."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CLIError(f"cannot create {what} {path}: {e.strerror}") from None
+    if not os.access(path, os.W_OK):
+        raise CLIError(f"{what} {path} is not writable")
+
+
 def cmd_export(args: ExportArgs) -> int:
     from harness.registry import SUITES
     from harness.tracking import Tracker
@@ -337,12 +342,7 @@ def cmd_export(args: ExportArgs) -> int:
     if args.max_artifact_kb < 0:
         raise CLIError(f"--max-artifact-kb must be 0 or more, not {args.max_artifact_kb}")
     dest = Path(args.to)
-    try:
-        dest.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise CLIError(f"cannot create {dest.parent}: {e.strerror}") from None
-    if not os.access(dest.parent, os.W_OK):
-        raise CLIError(f"the folder {dest.parent} is not writable")
+    _writable_dir(dest.parent, "the folder")
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
     s = export_runs(tracker, dest, suite=args.suite or None, budget=args.budget or None,
