@@ -8,12 +8,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 @pytest.fixture(scope="module")
 def one_thread():
-    """One torch thread: a job's share of the cores in a grid (restored afterwards)."""
+    """One thread for torch, ONNX Runtime and numpy's BLAS: a job's share of the cores in a grid (restored
+    afterwards)."""
     import torch
+    from threadpoolctl import threadpool_limits
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    yield
+    with threadpool_limits(1):
+        yield
     torch.set_num_threads(threads)
 
 
@@ -36,14 +39,17 @@ def pytest_terminal_summary(terminalreporter, config):
     if paths:
         terminalreporter.write_sep("-", "diffusion_bc T=50 mlp_sieve: fast path against the previous sampler")
         for batch in (1, 100):
-            fast, prev, official = (paths.get(f"test_diffusion_sampler_fast_against_previous[{p}-{batch}]")
-                                    for p in ("fast", "previous", "official"))
-            if fast and prev:
-                line = (f"batch {batch:3d}: fast {fast * 1e3:8.2f} ms  previous {prev * 1e3:8.2f} ms"
-                        f"  speed-up x{prev / fast:.2f}")
-                if official:
-                    line += f"  official {official * 1e3:8.2f} ms  speed-up x{official / fast:.2f}"
-                terminalreporter.write_line(line)
+            t = {p: paths.get(f"test_diffusion_sampler_fast_against_previous[{p}-{batch}]")
+                 for p in ("fast", "eager", "previous", "official", "floor")}
+            if not t["fast"]:
+                continue
+            line = f"batch {batch:3d}: fast {t['fast'] * 1e3:7.2f} ms"
+            for p in ("eager", "previous", "official"):
+                if t[p]:
+                    line += f"  {p} {t[p] * 1e3:7.2f} ms (x{t[p] / t['fast']:.2f})"
+            if t["floor"]:
+                line += f"  floor {t['floor'] * 1e3:6.2f} ms (fast/floor {t['fast'] / t['floor']:.2f})"
+            terminalreporter.write_line(line)
     means = {b.name: b.stats.mean for b in session.benchmarks
              if b.stats is not None and b.name.startswith("test_sampling_time_per_action")}
     if not means:

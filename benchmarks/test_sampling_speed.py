@@ -70,22 +70,52 @@ def official_sampler(batch: int):
     return sample
 
 
+def arithmetic_floor(method, batch: int):
+    """The sampler's products alone, T times, with numpy's BLAS on the folded weights (at batch 1 as
+    matrix-vector products): the head's arithmetic with no elementwise work, no framework, no noise."""
+    den = method.denoiser()
+    weights = [w.numpy() for w in (torch_cat([den.raw_w, den.a1_w]), den.l1_w, *den.h_w)]
+    rng = np.random.default_rng(0)
+    shape = (lambda k: (k,)) if batch == 1 else (lambda k: (batch, k))
+    inputs = [rng.normal(size=shape(w.shape[0])).astype(np.float32) for w in weights]
+    mats = [np.ascontiguousarray(w.T) if batch == 1 else w for w in weights]
+
+    def run(obs, n: int = 1, seed: int = 0) -> np.ndarray:
+        for _ in range(method.schedule.T):
+            for w, x in zip(mats, inputs, strict=True):
+                w @ x if batch == 1 else x @ w
+        return np.zeros((batch, 1, ACTION_DIM), np.float32)
+
+    return run
+
+
+def torch_cat(tensors):
+    import torch
+
+    return torch.cat(tensors, dim=1)
+
+
 @pytest.mark.parametrize("batch", [1, 100])
-@pytest.mark.parametrize("path", ["fast", "previous", "official"])
-def test_diffusion_sampler_fast_against_previous(benchmark, path, batch):
+@pytest.mark.parametrize("path", ["fast", "eager", "previous", "official", "floor"])
+def test_diffusion_sampler_fast_against_previous(benchmark, path, batch, monkeypatch):
     """diffusion_bc (T = 50, mlp_sieve) per call at batch 1 (one action) and 100 (a kitchen rollout step):
-    the fast inference path against the sampler before it (tests/diffusion_reference.py) and, where a
-    checkout of it is given (``HARNESS_OFFICIAL_CODE``), the official code's sampler, in one run."""
+    the fast inference path (one ONNX Runtime graph) against the same folded head run eagerly by PyTorch
+    (``HARNESS_ONNX=0``), the sampler before both (tests/diffusion_reference.py), where a checkout of it is
+    given (``HARNESS_OFFICIAL_CODE``) the official code's sampler, and the arithmetic floor, in one run."""
     from tests.diffusion_reference import reference_sample
 
     cls = METHODS.get("diffusion_bc")
     method = cls(cls.Config(), OBS_SHAPE, ACTION_DIM, "mlp_sieve", seed=0)
     method.net.eval()
     obs = np.random.default_rng(0).normal(size=(batch, *OBS_SHAPE)).astype(np.float32)
+    if path == "eager":
+        monkeypatch.setenv("HARNESS_ONNX", "0")
     if path == "official":
         sample = official_sampler(batch)
+    elif path == "floor":
+        sample = arithmetic_floor(method, batch)
     else:
-        sample = method.sample if path == "fast" else (lambda o, **kw: reference_sample(method, o, **kw))
+        sample = (lambda o, **kw: reference_sample(method, o, **kw)) if path == "previous" else method.sample
     out = benchmark.pedantic(sample, args=(obs,), kwargs={"n": 1, "seed": 0}, rounds=20 if batch == 1 else 5,
                              warmup_rounds=2)
     assert out.shape == (batch, 1, ACTION_DIM)

@@ -161,6 +161,16 @@ class Env(ABC):
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
         """Score ``policy``; write what reports need (samples, rollouts) under ``artifact_dir``."""
 
+    def evaluate_curve(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
+        """Score ``policy`` at a learning-curve point (a model still training). Default: as ``evaluate``; an env
+        may leave out there what is costly and not drawn as a curve."""
+        return self.evaluate(policy, n_eval, seed, artifact_dir)
+
+    def rescore(self, artifact_dir: Path, dataset_fingerprint: str) -> dict[str, float]:
+        """Metrics computed again from what an earlier ``evaluate`` stored under ``artifact_dir`` (``harness
+        rescore``: a metric made exact after the runs). Default: this env has nothing to rescore."""
+        raise NotImplementedError(f"{type(self).__name__} has no metric to rescore")
+
     def validation(self) -> Dataset | None:
         """Held-out demonstrations for the validation loss every training run logs (None: none).
 

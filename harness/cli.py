@@ -1,4 +1,4 @@
-"""The ``harness`` command: list, run, report, data, export, import.
+"""The ``harness`` command: list, run, report, data, export, import, rescore.
 
 Each subcommand's options are a frozen config dataclass; its field help texts are
 the ``--help``. Bad input exits with status 2 and one line, before any training.
@@ -79,6 +79,17 @@ class ImportArgs:
 
 
 @dataclass(frozen=True)
+class RescoreArgs:
+    """Compute a metric again from what finished runs stored (the kitchen's exact state Wasserstein, from their
+    rollouts) and log it to the same runs; runs already exact are skipped."""
+
+    suite: str = option("", "the suite whose runs to rescore")
+    budget: str = option("", "only runs of this budget (default: every budget)")
+    force: bool = option(False, "rescore runs that are already exact too")
+    tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
+
+
+@dataclass(frozen=True)
 class DataArgs:
     """Build, verify or import an env's demonstration dataset and print its summary.
 
@@ -120,7 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 "with Diffusion Models' and your own.")
     sub = p.add_subparsers(dest="command", required=True)
     for name, cls, pos in (("list", ListArgs, ("what",)), ("run", RunArgs, ()), ("report", ReportArgs, ()),
-                           ("data", DataArgs, ()), ("export", ExportArgs, ()), ("import", ImportArgs, ("src",))):
+                           ("data", DataArgs, ()), ("export", ExportArgs, ()), ("import", ImportArgs, ("src",)),
+                           ("rescore", RescoreArgs, ())):
         sp = sub.add_parser(name, help=cls.__doc__.splitlines()[0], description=cls.__doc__)
         _add_options(sp, cls, pos)
     return p
@@ -187,7 +199,16 @@ def cmd_run(args: RunArgs) -> int:
     tracker.check()
     _prepare_envs(sorted({job.env for job in jobs}))
     print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} jobs on {device}; tracking {tracker.uri}")
-    summary = run_grid(jobs, tracker, workers=args.workers or None, rerun=args.rerun, device=device)
+    # the jobs whose stored models this grid may load: its own suite's whole grid, and the suite it trains with
+    siblings = expand(suite, args.budget, archs=_csv(args.archs) or None, seeds=args.seeds or None,
+                      encoder_weights=args.encoder_weights)
+    if suite.trains_with:
+        other = SUITES.get(suite.trains_with)
+        siblings += expand(other, args.budget, archs=[a for a in (_csv(args.archs) or suite.archs())
+                                                       if a in other.archs()] or None,
+                           seeds=args.seeds or None, encoder_weights=args.encoder_weights)
+    summary = run_grid(jobs, tracker, workers=args.workers or None, rerun=args.rerun, device=device,
+                       siblings=siblings)
     print(f"{summary.finished} finished, {summary.failed} failed, {summary.skipped} skipped")
     return min(summary.failed, 100)
 
@@ -366,6 +387,27 @@ def cmd_import(args: ImportArgs) -> int:
     return 0
 
 
+def cmd_rescore(args: RescoreArgs) -> int:
+    from harness.registry import SUITES
+    from harness.rescore import rescore_runs
+    from harness.tracking import Tracker
+
+    if not args.suite:
+        raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
+    SUITES.get(args.suite)
+    tracker = Tracker(args.tracking_uri or None)
+    tracker.check()
+    s = rescore_runs(tracker, args.suite, budget=args.budget or None, force=args.force)
+    if s.seconds:
+        print(f"{s.rescored} runs rescored ({min(s.seconds):.0f}-{max(s.seconds):.0f} s each), {s.skipped} already exact")
+    else:
+        print(f"0 runs rescored, {s.skipped} already exact")
+    if s.missing:
+        print(f"{len(s.missing)} runs lack their stored rollouts (imported from an export?), left as they were: "
+              + ", ".join(s.missing[:5]) + (" ..." if len(s.missing) > 5 else ""))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from harness.config import replace_checked  # noqa: F401  (keeps import errors out of the handler)
     from harness.protocol import ProtocolError
@@ -382,7 +424,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return cmd_data(argv[1:])
         ns = build_parser().parse_args(argv)
         handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run), "report": (ReportArgs, cmd_report),
-                    "export": (ExportArgs, cmd_export), "import": (ImportArgs, cmd_import)}
+                    "export": (ExportArgs, cmd_export), "import": (ImportArgs, cmd_import),
+                    "rescore": (RescoreArgs, cmd_rescore)}
         cls, handler = handlers[ns.command]
         return handler(_parse(cls, ns))
     except (CLIError, RegistryError, ProtocolError, TrackingError, ValueError) as e:  # data errors are ValueErrors

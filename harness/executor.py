@@ -2,7 +2,9 @@
 
 Jobs that share a trained model (sampling variants) run as one task: trained once,
 evaluated per job. Workers train and evaluate; the parent alone writes to the tracking store, one run at
-a time, as each job ends. A job whose id already has a FINISHED run is skipped.
+a time, as each job ends. A job whose id already has a FINISHED run is skipped; a task whose model a
+FINISHED job of the same training stored (a sampling variant added later, a suite that ``trains_with``
+another) loads that model instead of training it again.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from harness.job import job_tags, run_task, train_key, trainer_name
+from harness.job import TrainedModel, job_tags, run_task, train_key, trainer_name
 from harness.registry import METHODS
 from harness.specs import JobSpec
 from harness.tracking import JobRecord, Tracker
@@ -67,10 +69,11 @@ def _job_bar(job: JobSpec, position: int) -> tuple[tqdm, Callable[[int, int, flo
     return bar, progress
 
 
-def _worker_run(task: list[JobSpec], staging_root: Path, device: str) -> list[JobRecord]:
+def _worker_run(task: list[JobSpec], staging_root: Path, device: str,
+                trained: TrainedModel | None = None) -> list[JobRecord]:
     bar, progress = _job_bar(task[0], _slot + 1)
     try:
-        return run_task(task, staging_root, progress, device)
+        return run_task(task, staging_root, progress, device, trained)
     finally:
         bar.close()
 
@@ -93,9 +96,10 @@ Record = Callable[[JobRecord], None]
 
 def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, rerun: bool = False,
              staging_root: Path | None = None, echo: Callable[[str], None] = print,
-             device: str = "cpu") -> GridSummary:
+             device: str = "cpu", siblings: list[JobSpec] | None = None) -> GridSummary:
     """Run every job not yet FINISHED in the store on ``device`` (cpu, cuda); returns how many finished
-    and failed."""
+    and failed. A task loads the model of a FINISHED job among ``jobs`` and ``siblings`` (the jobs of the
+    suite it trains with) that trained it, where that run stored one."""
     done: set[str] = set()
     if not rerun:
         for s in sorted({j.suite for j in jobs}):
@@ -108,6 +112,11 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
     staging_root = staging_root or Path("results") / "staging"
     staging_root.mkdir(parents=True, exist_ok=True)
     tasks = group_tasks(todo)
+    models = staging_root / f"_models-{os.getpid()}"  # this grid's own: another may stage beside it
+    trained = {} if rerun else _stored_models(tasks, [*jobs, *(siblings or [])], tracker, models)
+    if trained:
+        echo(f"{len(trained)} of {len(tasks)} trainings loaded from finished runs: "
+             + ", ".join(sorted({m.job_id for m in trained.values()})))
     cores = available_cores()
     workers = max(1, min(workers or cores, len(tasks)))
     overall = tqdm(total=len(todo), position=0, desc="grid", unit="job", dynamic_ncols=True, disable=None)
@@ -123,13 +132,35 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
 
     try:
         if workers == 1:
-            _run_in_process(tasks, staging_root, cores, record, device)
+            _run_in_process(tasks, staging_root, cores, record, device, trained)
         else:
-            _run_in_pool(tasks, staging_root, workers, cores, record, device)
+            _run_in_pool(tasks, staging_root, workers, cores, record, device, trained)
     finally:
         overall.close()
+        shutil.rmtree(models, ignore_errors=True)
         _clean(staging_root, [j.id for j in todo])
     return summary
+
+
+def _stored_models(tasks: list[list[JobSpec]], candidates: list[JobSpec], tracker: Tracker,
+                   dst: Path) -> dict[int, TrainedModel]:
+    """Task index -> the stored model of a FINISHED job with the task's training key (its checkpoint
+    downloaded into ``dst``); tasks with none are trained."""
+    by_key: dict[tuple, list[JobSpec]] = {}
+    for job in candidates:
+        by_key.setdefault(train_key(job), []).append(job)
+    finished: dict[str, dict[str, str]] = {}
+    out = {}
+    for i, task in enumerate(tasks):
+        for job in by_key.get(train_key(task[0]), []):
+            if job.suite not in finished:
+                finished[job.suite] = tracker.finished_runs(job.suite)
+            run_id = finished[job.suite].get(job.id)
+            if run_id and tracker.has_artifact(run_id, "model.pt"):
+                path = tracker.download(run_id, "model.pt", dst / run_id)
+                out[i] = TrainedModel(path, job.id, run_id)
+                break
+    return out
 
 
 def _count(summary: GridSummary, rec: JobRecord, n_todo: int) -> None:
@@ -146,14 +177,14 @@ def _count(summary: GridSummary, rec: JobRecord, n_todo: int) -> None:
 
 
 def _run_in_process(tasks: list[list[JobSpec]], staging_root: Path, cores: int, record: Record,
-                    device: str = "cpu") -> None:
+                    device: str = "cpu", trained: dict[int, TrainedModel] | None = None) -> None:
     import torch
 
     torch.set_num_threads(cores)
-    for task in tasks:
+    for i, task in enumerate(tasks):
         bar, progress = _job_bar(task[0], 1)
         try:
-            recs = run_task(task, staging_root, progress, device)
+            recs = run_task(task, staging_root, progress, device, (trained or {}).get(i))
         finally:
             bar.close()
         for rec in recs:
@@ -161,7 +192,7 @@ def _run_in_process(tasks: list[list[JobSpec]], staging_root: Path, cores: int, 
 
 
 def _run_in_pool(tasks: list[list[JobSpec]], staging_root: Path, workers: int, cores: int, record: Record,
-                 device: str = "cpu") -> None:
+                 device: str = "cpu", trained: dict[int, TrainedModel] | None = None) -> None:
     """Tasks in a spawn pool of ``workers`` processes, ``cores // workers`` torch threads each; the
     parent records each task's jobs as it ends. A dead worker fails its task only."""
     ctx = mp.get_context("spawn")
@@ -173,7 +204,8 @@ def _run_in_pool(tasks: list[list[JobSpec]], staging_root: Path, workers: int, c
     threads = max(1, cores // workers)
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                              initargs=(lock, slots, threads)) as pool:
-        pending: dict[Future, list[JobSpec]] = {pool.submit(_worker_run, t, staging_root, device): t for t in tasks}
+        pending: dict[Future, list[JobSpec]] = {
+            pool.submit(_worker_run, t, staging_root, device, (trained or {}).get(i)): t for i, t in enumerate(tasks)}
         try:
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)

@@ -23,8 +23,9 @@ import numpy as np
 from harness.api import Dataset, EnergyFn, EnergyModel, Env, Policy
 from harness.config import stable_hash
 from harness.device import compute_tags, describe_device
-from harness.registry import ENVS, METHODS
+from harness.registry import ENVS, METHODS, SUITES
 from harness.specs import JobSpec, budget_of
+from harness.timing import time_sampling
 from harness.tracking import JobRecord
 
 #: fixed evaluation seed: every method and training seed meets the same evaluation conditions
@@ -32,6 +33,8 @@ EVAL_SEED = 0
 
 #: budget fields that only say how a job evaluates: the jobs of one task may differ in them
 EVALUATION_FIELDS = ("n_eval", "eval_fractions")
+#: budget fields that do not change how one seed's model trains (the seed count of a protocol, too)
+NOT_TRAINING = (*EVALUATION_FIELDS, "n_seeds")
 
 _DATASETS: dict[str, tuple[Env, Dataset, Dataset | None]] = {}
 
@@ -69,16 +72,28 @@ def trainer_name(job: JobSpec) -> str:
 
 
 def train_key(job: JobSpec) -> tuple:
-    """Jobs with the same key share one trained model (sampling variants, CFG weights)."""
+    """Jobs with the same key share one trained model (sampling variants, CFG weights; the jobs of a suite
+    that ``trains_with`` another and that suite's)."""
     # what a variant evaluates (its sample count, its learning-curve points) is not part of the training
-    training_budget = {k: v for k, v in job.budget_config.items() if k not in EVALUATION_FIELDS}
-    return (job.suite, job.env, trainer_name(job), job.arch, job.seed, job.budget,
+    training_budget = {k: v for k, v in job.budget_config.items() if k not in NOT_TRAINING}
+    suite = SUITES.get(job.suite).trains_with or job.suite if job.suite in SUITES else job.suite
+    return (suite, job.env, trainer_name(job), job.arch, job.seed, job.budget,
             stable_hash([job.method_config, training_budget, job.encoder, job.encoder_weights]))
 
 
+@dataclasses.dataclass(frozen=True)
+class TrainedModel:
+    """A task's model as a FINISHED job stored it: loaded instead of trained."""
+
+    path: Path
+    job_id: str
+    run_id: str
+
+
 def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, int, float], None] | None = None,
-             device: str = "cpu") -> list[JobRecord]:
-    """Train once, evaluate every job (sampling variant) of the task; artifacts go to ``staging_root/<job id>``.
+             device: str = "cpu", trained: TrainedModel | None = None) -> list[JobRecord]:
+    """Train once (or load ``trained``, a finished sibling's model), evaluate every job (sampling variant) of
+    the task; artifacts go to ``staging_root/<job id>``.
 
     Never raises: a failure becomes a FAILED record for each job it stopped.
     """
@@ -100,24 +115,36 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         env, data, validation = env_and_data(first.env)
         train = data.subset(budget.max_train_examples, seed=0)
         tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
-        trainer = METHODS.get(trainer_name(first))
-        cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
-        model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
-                        encoder_weights=first.encoder_weights, device=device)
         tags["device"] = describe_device(device)
         tags.update(compute_tags())
-        curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
-        fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation),
-                       "train/task_seconds": time.perf_counter() - t0}
+        if trained is not None:
+            from methods.base import load_checkpoint
+
+            # a stored model has no learning curve to add to: the task's jobs are evaluated at the end only
+            model = load_checkpoint(trained.path, device)
+            tags.update({"trained_with": trained.job_id, "model_from_run": trained.run_id})
+            fit_metrics = {"train/task_seconds": time.perf_counter() - t0, "train/reused_model": 1.0}
+        else:
+            trainer = METHODS.get(trainer_name(first))
+            cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
+            model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
+                            encoder_weights=first.encoder_weights, device=device)
+            curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
+            fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation),
+                           "train/task_seconds": time.perf_counter() - t0}
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
         return [_failed(job, e, stage[job.id], tags, t0) for job in jobs]
+    timed = SUITES.get(first.suite).time_actions if first.suite in SUITES else 0
     for job in jobs:
         t_job = time.perf_counter()
         try:
             method = model.as_variant(METHODS.get(job.method))
             method.save(stage[job.id] / "model.pt")
             n_eval = job.budget_config["n_eval"]  # a variant may evaluate on fewer samples than its task
-            metrics = env.evaluate(BoundPolicy(method, dict(job.sampler)), n_eval, EVAL_SEED, stage[job.id])
+            policy = BoundPolicy(method, dict(job.sampler))
+            metrics = env.evaluate(policy, n_eval, EVAL_SEED, stage[job.id])
+            if timed:
+                metrics.update(time_sampling(policy, (data if validation is None else validation).obs, timed, EVAL_SEED, stage[job.id]))
             metrics.update(fit_metrics)
             metrics["eval/seconds"] = time.perf_counter() - t_job
             metrics["job/seconds"] = fit_metrics["train/task_seconds"] + metrics["eval/seconds"]
@@ -158,8 +185,8 @@ class _Curves:
                 continue
             method = self.model.as_variant(METHODS.get(job.method))
             with tempfile.TemporaryDirectory(prefix="harness-curve-") as tmp:
-                metrics = self.env.evaluate(BoundPolicy(method, dict(job.sampler)), job.budget_config["n_eval"],
-                                            EVAL_SEED, Path(tmp))
+                metrics = self.env.evaluate_curve(BoundPolicy(method, dict(job.sampler)),
+                                                  job.budget_config["n_eval"], EVAL_SEED, Path(tmp))
             for key, value in metrics.items():
                 self.series[job.id].setdefault(key, []).append((samples, float(value)))
 

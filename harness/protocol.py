@@ -57,6 +57,12 @@ def check_suite(suite: Suite) -> None:
                 raise _unknown("architecture", arch, cls.archs, where)
         if suite.encoder not in cls.encoders:
             raise _unknown("encoder", suite.encoder, cls.encoders, where)
+    if suite.trains_with:
+        other = SUITES.get(suite.trains_with) if suite.trains_with in SUITES else None
+        if other is None or other.trains_with or other.env != suite.env:
+            raise ProtocolError(f"suite {suite.name}: trains_with {suite.trains_with!r} must name a suite of the "
+                                f"same env ({suite.env}) that trains its own models; suites: "
+                                f"{', '.join(n for n in SUITES.names() if not SUITES.get(n).trains_with)}")
     known = sorted({a for cls in classes.values() for a in cls.archs})
     for budget, per in suite.arch_budgets:
         suite.budget(budget)

@@ -119,6 +119,13 @@ class Suite:
     #: transformer at another learning rate and batch size); see :func:`per_arch`. A grid entry's own
     #: "budget." overrides win over these. Recorded with every run like any budget field.
     arch_budgets: tuple[tuple[str, tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]], ...] = ()
+    #: the suite whose trained models this one's jobs share: a job trains as that suite's job of the same
+    #: env, method, architecture, seed, budget and config would, and ``harness run`` loads that job's stored
+    #: model when one is FINISHED (so a suite of sampling variants evaluates a model trained elsewhere)
+    trains_with: str = ""
+    #: after each evaluation, time this many calls of the policy at batch 1 (one observation of the
+    #: held-out demonstrations, one action; harness.timing): metrics sampling_ms, max_hz. 0: not timed
+    time_actions: int = 0
 
     def budget(self, name: str) -> Budget:
         for b in self.budgets:

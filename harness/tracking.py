@@ -166,10 +166,30 @@ class Tracker:
                 return
 
     def finished_job_ids(self, suite: str) -> set[str]:
+        return set(self.finished_runs(suite))
+
+    def finished_runs(self, suite: str) -> dict[str, str]:
+        """Job id -> run id of the suite's FINISHED runs (the latest, where a job ran twice)."""
         exp = self.experiment_id(suite, create=False)
         if exp is None:
-            return set()
-        return {r.data.tags.get("job_id", "") for r in self._runs(exp, "attributes.status = 'FINISHED'")}
+            return {}
+        runs = sorted(self._runs(exp, "attributes.status = 'FINISHED'"), key=lambda r: r.info.start_time or 0)
+        return {r.data.tags["job_id"]: r.info.run_id for r in runs if "job_id" in r.data.tags}
+
+    def log_metrics(self, run_id: str, metrics: dict[str, float]) -> None:
+        """Log values to a (finished) run; each becomes the metric's latest value."""
+        from mlflow.entities import Metric
+        from mlflow.utils.time import get_current_time_millis
+
+        now = get_current_time_millis()
+        self.client.log_batch(run_id, metrics=[Metric(k, float(v), now, 0) for k, v in metrics.items()])
+
+    def set_tag(self, run_id: str, key: str, value: str) -> None:
+        self.client.set_tag(run_id, key, value)
+
+    def has_artifact(self, run_id: str, path: str) -> bool:
+        """Whether a run holds an artifact at ``path`` (runs imported from an export lack their checkpoints)."""
+        return any(f.path == path for f in self.client.list_artifacts(run_id))
 
     def log_job(self, rec: JobRecord) -> str:
         """Create one run holding everything the job produced; returns its run id."""

@@ -18,8 +18,10 @@ from torch import nn
 
 from harness.config import option
 from harness.registry import METHODS
+from methods import onnx_sampler
 from methods.base import Method
-from methods.nets import Denoiser, NetConfig, Network
+from methods.nets import Denoiser, NetConfig, Network, SieveDenoiser
+from methods.onnx_sampler import SieveGraph, Step
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,33 @@ class Schedule:
         self.eps_coef = [0.0] + [float((1 - alpha[t]) / (1 - self.alpha_bar[t]).sqrt()) for t in range(1, T + 1)]
         self.inv_sqrt_alpha = [float(1 / alpha[t].sqrt()) for t in range(T + 1)]
         self.sigma = {k: [float(x) for x in v] for k, v in self.sigmas.items()}
+        self._plans: dict[tuple[int, int, str], tuple[Step, ...]] = {}
+
+    def plan(self, steps: int, M: int, variance: str) -> tuple[Step, ...]:
+        """The denoising steps a sampler runs, in order, as (model tau, eps_coef, inv_sqrt_alpha, sigma):
+        ``steps`` of the T (all of them when 0 or T; fewer respace the schedule over taus evenly spread on
+        1..T, Nichol & Dhariwal 2021: beta'_i = 1 - alpha_bar(s_i) / alpha_bar(s_{i-1}), the model still
+        called with its own tau s_i), then M more at the first (Diffusion-X). No noise at the last step."""
+        key = (steps, M, variance)
+        if key not in self._plans:
+            n = steps or self.T
+            if not 1 <= n <= self.T:
+                raise ValueError(f"sampler steps must be 0 (all) or 1..{self.T} (the model's T), not {steps}")
+            if n == self.T:
+                taus = list(range(self.T + 1))
+                eps_coef, isa, sigma = self.eps_coef, self.inv_sqrt_alpha, self.sigma[variance]
+            else:
+                taus = [0, *sorted({round(t) for t in torch.linspace(1, self.T, n).tolist()})]
+                ab = [1.0] + [float(self.alpha_bar[t]) for t in taus[1:]]
+                beta = [0.0] + [1 - ab[i] / ab[i - 1] for i in range(1, len(taus))]
+                eps_coef = [0.0] + [beta[i] / (1 - ab[i]) ** 0.5 for i in range(1, len(taus))]
+                isa = [1.0] + [1 / (1 - beta[i]) ** 0.5 for i in range(1, len(taus))]
+                var = beta if variance == "beta" else [
+                    beta[i] * (1 - ab[i - 1]) / (1 - ab[i]) if i > 1 else beta[i] for i in range(len(taus))]
+                sigma = [v ** 0.5 for v in var]
+            order = [max(i, 1) for i in range(len(taus) - 1, -M, -1)]
+            self._plans[key] = tuple((taus[i], eps_coef[i], isa[i], sigma[i] if i > 1 else 0.0) for i in order)
+        return self._plans[key]
 
 
 @dataclass(frozen=True)
@@ -62,10 +91,15 @@ class DiffusionSampler:
     kde_bandwidth: float = option(0.4, "KDE bandwidth in the normalised action space")
     variance: str = option("beta", "sampling noise sigma_tau^2: beta (beta_tau: the official code) or posterior "
                                    "(beta~_tau, less noise in the last steps)")
+    steps: int = option(0, "denoising steps when sampling: 0 = the model's T; fewer respace the schedule "
+                           "(Nichol & Dhariwal 2021) and reuse the same trained model")
 
     def __post_init__(self) -> None:
         if self.variance not in ("beta", "posterior"):
             raise ValueError(f"variance must be beta or posterior, not {self.variance!r}")
+        if self.steps < 0 or self.M < 0 or self.kde_samples < 0:
+            raise ValueError(f"steps, M and kde_samples must be >= 0, not {self.steps}, {self.M}, "
+                             f"{self.kde_samples}")
 
 
 @METHODS.register("diffusion_bc")
@@ -115,21 +149,39 @@ class DiffusionBC(Method):
 
     def denoise(self, contexts: list[torch.Tensor], gen: torch.Generator, sampler: Any,
                 den: Denoiser | None = None) -> torch.Tensor:
-        """Algorithms 1 and 2: T steps of a_tau -> a_{tau-1} (no noise added at tau = 1), then M more at
-        tau = 1; one action per context row. The schedule's constants are plain numbers, the noise is drawn
-        into one buffer, and only the head's own operations run per step."""
+        """Algorithms 1 and 2: the plan's steps a_tau -> a_{tau-1} (no noise added at the last), then M more
+        at tau = 1; one action per context row. The schedule's constants are plain numbers, the noise is drawn
+        into one buffer, and only the head's own operations run per step; on the CPU the MLP sieve's whole
+        chain runs as one ONNX Runtime graph (methods.onnx_sampler), with the same draws."""
         den = den or self.denoiser()
-        s = self.schedule
+        plan = self.schedule.plan(sampler.steps, sampler.M, sampler.variance)
         c = contexts[0]
         a = torch.randn((len(c), self.action_dim), generator=gen, device=c.device)
+        graph = self._graph(den, plan, c)
+        if graph is not None:
+            noise = torch.empty((max(graph.n_noisy, 1), len(c), self.action_dim))
+            for j in range(graph.n_noisy):
+                torch.randn(a.shape, generator=gen, out=noise[j])
+            return graph.run(c, a, noise)
         noise = torch.empty_like(a)
-        for i in range(s.T, -sampler.M, -1):
-            tau = max(i, 1)
+        for tau, eps_coef, inv_sqrt_alpha, sigma in plan:
             eps = self.guided_eps(den, contexts, a, tau, sampler)
-            a = torch.add(a, eps, alpha=-s.eps_coef[tau]).mul_(s.inv_sqrt_alpha[tau])
-            if tau > 1:
-                a.add_(torch.randn(a.shape, generator=gen, out=noise), alpha=s.sigma[sampler.variance][tau])
+            a = torch.add(a, eps, alpha=-eps_coef).mul_(inv_sqrt_alpha)
+            if sigma > 0:
+                a.add_(torch.randn(a.shape, generator=gen, out=noise), alpha=sigma)
         return a
+
+    def _graph(self, den: Denoiser, plan: tuple[Step, ...], c: torch.Tensor) -> SieveGraph | None:
+        """The plan as one ONNX Runtime graph, where it applies: the MLP sieve's head on the CPU, the plain
+        noise prediction (not CFG's mix), at most ``onnx_sampler.MAX_ROWS`` rows, onnxruntime installed and
+        not turned off; built once per plan."""
+        if (not isinstance(den, SieveDenoiser) or c.device.type != "cpu" or len(c) > onnx_sampler.MAX_ROWS
+                or type(self).guided_eps is not DiffusionBC.guided_eps or not onnx_sampler.enabled()):
+            return None
+        graphs = den.__dict__.setdefault("_graphs", {})
+        if plan not in graphs:
+            graphs[plan] = SieveGraph(den, plan, slope=self.net.a_embed[1].negative_slope)
+        return graphs[plan]
 
     @torch.inference_mode()
     def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:

@@ -25,13 +25,14 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from envs.kitchen import dataset as kd
-from envs.kitchen.scoring import reference, rollout_states, score
+from envs.kitchen.scoring import reference, rollout_states, score, state_w_metrics
 from envs.kitchen.tasks import ACTION_DIM, EPISODE_STEPS, STATE_DIM, TASKS
 from harness.api import Dataset, Env, Policy
 from harness.registry import ENVS
@@ -52,6 +53,18 @@ OBS_MIN_STD = 1e-2
 #: kitchen-dart-v0: the deviation of the noise on every executed action (action units; 0.05 keeps 75% of
 #: attempts, 0.1 only 20%: the microwave door slips from a shaken grasp; measured on 40 and 98 attempts)
 DART_NOISE = 0.05
+
+
+def state_w_protocol() -> str:
+    """The state Wasserstein protocol of a final evaluation: ``HARNESS_STATE_W`` (exact or subsample), by
+    default the subsample protocol: the exact value at the full size (column generation) took more than 20
+    minutes here, so it is computed off the grid's path, from the stored rollouts, by ``harness rescore``."""
+    from harness.metrics.transport import PROTOCOLS
+
+    protocol = os.environ.get("HARNESS_STATE_W", "subsample")
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"HARNESS_STATE_W={protocol!r}; valid: {', '.join(PROTOCOLS)}")
+    return protocol
 
 
 def rollout_workers() -> int:
@@ -129,7 +142,10 @@ class KitchenEnv(Env):
         return self._windows(self.load_validation())
 
     # --- evaluation ---
-    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
+    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path,
+                 state_w: str | None = None) -> dict[str, float]:
+        """100 rollouts (``n_eval``) scored against every demonstration; the state Wasserstein by the protocol
+        ``state_w`` names (default: ``state_w_protocol()``)."""
         from envs.kitchen.rollout import rollout
 
         def act(obs: np.ndarray, step: int) -> np.ndarray:
@@ -143,8 +159,28 @@ class KitchenEnv(Env):
             "tasks": list(TASKS), "episode_steps": EPISODE_STEPS, "seconds": r.seconds,
             "rollouts": [{"seed": int(seed), "completed": [[t, s] for t, s in c]}
                          for seed, c in zip(r.seeds, r.completions, strict=True)]}, indent=0))
-        metrics = score(rollout_states(r.states), r.completions, reference(self.load_data()))
+        protocol = state_w or state_w_protocol()
+        metrics = score(rollout_states(r.states), r.completions, reference(self.load_data()), protocol)
         return metrics | {f"eval/{k}_seconds": v for k, v in r.seconds.items()}
+
+    def evaluate_curve(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
+        """A learning-curve point: the state Wasserstein by the subsample protocol (the curves do not draw it;
+        the exact value costs minutes per evaluation)."""
+        return self.evaluate(policy, n_eval, seed, artifact_dir, state_w="subsample")
+
+    def rescore(self, artifact_dir: Path, dataset_fingerprint: str) -> dict[str, float]:
+        """The exact state Wasserstein of a run's stored rollouts (``rollouts.npz``) against its demonstrations."""
+        data = self.load_data()
+        local = self.demonstrations().fingerprint
+        # a run's fingerprint is its training subset's: the set's, then ":<size>" when a budget capped it
+        if dataset_fingerprint and dataset_fingerprint.split(":")[0] != local.split(":")[0]:
+            raise ValueError(f"the run was scored against dataset {dataset_fingerprint}, not the local "
+                             f"{data.name} ({local}): rebuild that set to rescore it")
+        with np.load(artifact_dir / "rollouts.npz") as z:
+            states = z["states"]
+        t0 = time.perf_counter()
+        out = state_w_metrics(rollout_states(states), reference(data), "exact")
+        return out | {"metrics/state_wasserstein_seconds": time.perf_counter() - t0}
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "episode_steps": EPISODE_STEPS, "tasks": list(TASKS)}

@@ -65,8 +65,9 @@ DEFINITIONS = (
     "samples (harness/metrics/tasks.py; it matches 14 of the paper's 16 published values from their Tasks>=4, not "
     "K-Means's 5.25); the paper-vs-run table compares the paper's Tasks W with both. Time W: per N = 1..4, 1-D Wasserstein between the step at which the N-th task "
     "completed (rollouts and demonstrations that completed N), then their mean; blank where a method never completed "
-    "N tasks. State W: EMD (Euclidean) between rollout states (28,000) and demonstration states, as the mean of "
-    "5 exact EMDs between fixed-seed subsamples of 2000 states per side (README: its error against the exact EMD). "
+    "N tasks. State W: EMD (Euclidean) between rollout states (28,000) and every demonstration state; which protocol "
+    "each run used (exact at the full size, or the mean of 5 exact EMDs between fixed-seed subsamples of 2000 "
+    "states per side, biased upwards) is said under the table. "
     "Density, Coverage: Naeem et al. (2020), k = 10, real = every demonstration state, fake = the rollout states."
 )
 
@@ -125,29 +126,49 @@ def _ordered(ctx: Context) -> list[tuple[Key, list[RunRecord]]]:
     return [(k, groups[k]) for k in sorted(groups, key=order)]
 
 
+def state_w_note(runs: Sequence[RunRecord]) -> tuple[str, str]:
+    """The state-Wasserstein protocol the runs used ("exact" when every run's value is, else "subsample") and
+    the note saying so."""
+    exact = [r for r in runs if r.metrics.get("state_wasserstein_exact") == 1.0]
+    if runs and len(exact) == len(runs):
+        gap = max(r.metrics.get("state_wasserstein_gap", 0.0) for r in exact)
+        rescored = sum("rescored" in r.tags for r in exact)
+        return "exact", (f"State W is exact at the full size for every run (certified to within {gap:.1e}: "
+                         "column generation, harness/metrics/transport.py)"
+                         + (f"; {rescored} runs rescored from their stored rollouts (`harness rescore`)."
+                            if rescored else "."))
+    return "subsample", (f"State W follows the subsample protocol for {len(runs) - len(exact)} of {len(runs)} runs "
+                         "(5 exact EMDs between 2000-state subsamples, biased upwards); `harness rescore` makes "
+                         "them exact from their stored rollouts.")
+
+
 def _reference_rows(ctx: Context, columns: Sequence[Column]) -> tuple[list[Row], list[str]]:
     """The demonstrations' rows (all; sub-sampled) for ``columns``, and a note on where they come from."""
     data = _dataset(ctx)
     if data is None:
         return [], ["Reference rows left out: the runs' demonstration set is not in the local data cache."]
+    protocol, _ = state_w_note(ctx.runs)
     full = _demo_metrics(ctx, data)
     rows = [Row(("dataset", "demonstrations"), {c.key: Cell.of([full[c.key]]) for c in columns if c.key in full}
                 | {"runs": Cell(text="")}, ranked=False)]
-    subs = ctx.once(("kitchen-subsample-scores", data.fingerprint), lambda: subsample_scores(data))
+    subs = ctx.once(("kitchen-subsample-scores", data.fingerprint, protocol),
+                    lambda: subsample_scores(data, protocol=protocol))
     rows.append(Row(("dataset", "demonstrations sub-sampled"),
                     {c.key: Cell.of([s.get(c.key, math.nan) for s in subs]) for c in columns}
                     | {"runs": Cell(text=f"{len(subs)} draws")}, ranked=False))
     note = (f"Reference rows: all {len(data.lengths)} demonstrations of {data.name} ({data.fingerprint}), and "
             f"{min(SUBSAMPLE_DEMOS, len(data.lengths))} of them drawn without replacement ({SUBSAMPLE_DRAWS} "
-            "fixed-seed draws, mean ± SE over draws) scored like a method's rollouts against all of them.")
+            "fixed-seed draws, mean ± SE over draws) scored like a method's rollouts against all of them "
+            f"(State W: {protocol}).")
     return rows, [note]
 
 
 def _metric_table(ctx: Context, name: str, title: str, columns: Sequence[Column], notes: list[str],
                   reference: bool = True) -> tuple[Table, list[tuple[Key, list[RunRecord]]]]:
     ordered = _ordered(ctx)
+    sw_note = [state_w_note(ctx.runs)[1]] if any(c.key == "state_wasserstein" for c in columns) else []
     table = Table(name=name, title=title, label_columns=("Architecture", "Method"), columns=(*columns, RUNS),
-                  notes=[*notes, *overrides_note(ctx, ctx.runs)])
+                  notes=[*notes, *sw_note, *overrides_note(ctx, ctx.runs)])
     for key, rs in ordered:
         table.rows.append(Row(_label(key), {c.key: metric_cell(rs, c.key) for c in columns}
                               | {"runs": Cell(text=str(len(rs)))}))
@@ -452,3 +473,69 @@ def _dataset_card(ctx: Context) -> Item | None:
     files = [md.parent / f"{stem}.png", md, md.parent / f"{stem}.pdf"]
     return Item(f"Kitchen dataset card: {data.name}", files, ctx.suite.name, ctx.budget,
                 [f"{data.name} ({data.fingerprint})"], [])
+
+
+COST_COLS = (Column("sampling_ms", "ms per action", "lower", 2), Column("max_hz", "Max Hz", "higher", 0),
+             Column("tasks_ge_4", "Tasks>=4", "higher", 2), Column("tasks_mean", "Tasks", "higher", 2),
+             Column("state_wasserstein", "State W", "lower", 3),
+             Column("tasks_ge_4_per_ms", "Tasks>=4 per ms", "higher", 4), RUNS)
+COST_NOTE = ("ms per action: the median of the suite's timed calls at batch 1 (one observation of the held-out "
+             "demonstrations, one action, after warm-up calls; the environment excluded), on the device and "
+             "threads recorded with each run. Every diffusion row samples one trained model (`model_from_run` "
+             "names the run that trained it). steps: denoising steps of a respaced schedule (Nichol & Dhariwal "
+             "2021); M: Diffusion-X's extra steps at tau = 1; kde_samples: Diffusion-KDE's candidates per action.")
+
+
+def _cost_label(key: Key, run: RunRecord) -> str:
+    """A point's short name: T=10 (denoising steps), M=4, KDE 16, mse."""
+    opts = json.loads(key[2] or "{}")
+    if key[0] == "diffusion_x":
+        return f"M={opts.get('M', 8)}"
+    if key[0] == "diffusion_kde":
+        return f"KDE {opts.get('kde_samples', 100)}"
+    if key[0] == "diffusion_bc":
+        return f"T={opts.get('steps') or run.params.get('method_config.n_timesteps', '?')}"
+    return method_label(key)
+
+
+@REPORTS.register("kitchen_cost_quality")
+def kitchen_cost_quality(ctx: Context) -> list[Item]:
+    """Table and figure: each sampler's ms per action at batch 1 against its Tasks>=4 and State W."""
+    timed = [(k, rs) for k, rs in _ordered(ctx) if all("sampling_ms" in r.metrics for r in rs)]
+    if not timed:
+        return []
+    # within a method, its samplers from the cheapest to the costliest
+    order = {m: i for i, (m, _) in enumerate(dict.fromkeys((k[0], None) for k, _ in timed))}
+    groups = dict(sorted(timed, key=lambda kv: (order[kv[0][0]], float(np.mean([r.metrics["sampling_ms"]
+                                                                                 for r in kv[1]])))))
+    table = Table(name="kitchen_cost_quality", title="Kitchen: sampling cost against quality",
+                  label_columns=("Architecture", "Method"), columns=COST_COLS,
+                  notes=[COST_NOTE, *overrides_note(ctx, ctx.runs)])
+    for key, rs in groups.items():
+        row = {c.key: metric_cell(rs, c.key) for c in COST_COLS if c.key in ("sampling_ms", "max_hz", "tasks_ge_4",
+                                                                               "tasks_mean", "state_wasserstein")}
+        row["tasks_ge_4_per_ms"] = Cell.of([r.metrics["tasks_ge_4"] / r.metrics["sampling_ms"] for r in rs])
+        table.rows.append(Row(_label(key), row | {"runs": Cell(text=str(len(rs)))}))
+    runs = [r for rs in groups.values() for r in rs]
+    items = [write_table(ctx, table, runs)]
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    colors = {"mse": "black", "diffusion_bc": "tab:blue", "diffusion_x": "tab:orange", "diffusion_kde": "tab:green"}
+    for ax, (metric, title) in zip(axes, (("tasks_ge_4", "Tasks>=4 (higher is better)"),
+                                          ("state_wasserstein", "State W (lower is better)")), strict=True):
+        for key, rs in groups.items():
+            x = np.array([r.metrics["sampling_ms"] for r in rs])
+            y = np.array([r.metrics.get(metric, math.nan) for r in rs])
+            ax.errorbar(x.mean(), y.mean(), yerr=y.std(ddof=1) / math.sqrt(len(y)) if len(y) > 1 else None,
+                        marker="o", ms=5, color=colors.get(key[0], "tab:gray"), capsize=2)
+            ax.annotate(_cost_label(key, rs[0]), (x.mean(), y.mean()), fontsize=6, xytext=(3, 3),
+                        textcoords="offset points")
+        ax.set(xscale="log", xlabel="ms per action at batch 1 (log scale)", title=title)
+    handles = [plt.Line2D([], [], ls="", marker="o", color=c, label=m) for m, c in colors.items()
+               if any(k[0] == m for k in groups)]
+    axes[0].legend(handles=handles, fontsize=7)
+    fig.suptitle(f"Kitchen: what each sampler costs and buys (budget {ctx.budget}; mean over seeds)", fontsize=9)
+    fig.tight_layout()
+    files = save_figure(fig, ctx.out_dir / "kitchen_cost_quality")
+    items.append(figure_item(ctx, "Kitchen: sampling cost against quality", files, runs))
+    return items

@@ -93,6 +93,8 @@ class ProcessBatch:
 
 
 def make_batch(n: int, workers: int = 0) -> InProcessBatch | ProcessBatch:
+    """``n`` episodes in this process, or over ``workers`` processes (never more processes than episodes)."""
+    workers = min(workers, n)
     return ProcessBatch(n, workers) if workers > 1 else InProcessBatch(n)
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -92,8 +93,9 @@ def task_metrics(completions: Completions) -> dict[str, float]:
     return out
 
 
-def score(states: np.ndarray, completions: Completions, ref: Reference) -> dict[str, float]:
-    """Every kitchen score of one set of episodes; ``states`` holds their states (any leading shape, 30-d)."""
+def score(states: np.ndarray, completions: Completions, ref: Reference, protocol: str = "exact") -> dict[str, float]:
+    """Every kitchen score of one set of episodes; ``states`` holds their states (any leading shape, 30-d); the
+    state Wasserstein under ``protocol`` (``harness.metrics.transport``: exact, or subsample)."""
     t0 = time.perf_counter()
     seqs = [tuple(t for t, _ in c) for c in completions]
     out = task_metrics(completions)
@@ -103,14 +105,21 @@ def score(states: np.ndarray, completions: Completions, ref: Reference) -> dict[
     out.update({("time_wasserstein" if k == "mean" else f"time_wasserstein/{k}"): v for k, v in times.items()})
     t1 = time.perf_counter()
     fake = np.asarray(states, dtype=np.float64).reshape(-1, STATE_DIM)
-    sw = state_wasserstein(fake, ref.states)
-    out["state_wasserstein"], out["state_wasserstein_sd"] = sw.value, sw.sd
+    out.update(state_w_metrics(fake, ref, protocol))
     t2 = time.perf_counter()
     out["density"], out["coverage"] = density_coverage(ref.states, fake, K, radii=ref.radii)
     t3 = time.perf_counter()
     out.update({"metrics/tasks_seconds": t1 - t0, "metrics/state_wasserstein_seconds": t2 - t1,
                 "metrics/density_coverage_seconds": t3 - t2, "metrics/seconds": t3 - t0})
     return out
+
+
+def state_w_metrics(states: np.ndarray, ref: Reference, protocol: str = "exact") -> dict[str, float]:
+    """The state Wasserstein of rollout states against every demonstration state: its value, spread (the
+    subsample protocol's), certified error bound (``gap``; 0 for a dense exact solve) and whether it is exact."""
+    sw = state_wasserstein(np.asarray(states, dtype=np.float64).reshape(-1, STATE_DIM), ref.states, protocol=protocol)
+    return {"state_wasserstein": sw.value, "state_wasserstein_sd": sw.sd, "state_wasserstein_gap": sw.gap,
+            "state_wasserstein_exact": float(sw.exact)}
 
 
 def rollout_states(states: np.ndarray) -> np.ndarray:
@@ -124,11 +133,14 @@ def demo_completions(data: KitchenData, idx: np.ndarray) -> list[list[tuple[str,
 
 
 def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = SUBSAMPLE_DRAWS, seed: int = 0,
-                     cache: bool = True) -> list[dict[str, float]]:
+                     cache: bool = True, protocol: str = "subsample") -> list[dict[str, float]]:
     """The reference row: ``draws`` fixed-seed draws of ``n`` demonstrations (without replacement),
     each scored against the whole set like a method's rollouts; cached beside the dataset."""
     key = {"version": SCORES_VERSION, "fingerprint": data.fingerprint, "n": n, "draws": draws, "seed": seed}
-    path = data_dir() / data.name / "reference_scores.json"
+    if protocol != "subsample":  # (the subsample protocol's caches predate the field)
+        key["state_w"] = protocol
+    path = data_dir() / data.name / ("reference_scores.json" if protocol == "subsample"
+                                     else f"reference_scores_{protocol}.json")
     if cache and path.is_file():
         try:
             saved = json.loads(path.read_text())
@@ -138,11 +150,14 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
             pass  # a damaged cache is recomputed
     ref = reference(data)
     n = min(n, len(data.lengths))
+    if protocol == "exact" and len(data.states) * SUBSAMPLE_DEMOS * 250 > 16_000_000:
+        print(f"scoring the reference row of {data.name} with the exact state Wasserstein ({draws} draws of {n} "
+              "demonstrations against all; minutes, once per dataset: cached beside it)", file=sys.stderr, flush=True)
     scores = []
     for d in range(draws):
         idx = np.sort(np.random.default_rng([seed, d]).choice(len(data.lengths), n, replace=False))
         states = np.concatenate([data.episode(int(i))[0] for i in idx])
-        scores.append(score(states, demo_completions(data, idx), ref))
+        scores.append(score(states, demo_completions(data, idx), ref, protocol))
     if cache and path.parent.is_dir():
         tmp = path.with_suffix(f".tmp{os.getpid()}")
         tmp.write_text(json.dumps({"key": key, "scores": scores}, indent=1))

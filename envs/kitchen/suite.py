@@ -8,6 +8,9 @@ State observations (30-d) with a history of 2, 9-d joint-velocity actions, 100 r
 kmeans, kmeans_residual on the MLP sieve and the transformer, ebm_dfo on the sieve.
 ``kitchen-cfg`` trains diffusion with observation dropout 0.1 and samples it at w = 0, 1, 4, 8;
 ``kitchen-dart`` trains mse and diffusion on DART demonstrations (``kitchen-dart-v0``).
+``kitchen-cost`` samples the ``kitchen`` suite's trained diffusion model (MLP sieve) every cheaper or
+costlier way, T in {10, 20, 50}, Diffusion-X M in {4, 8, 16}, Diffusion-KDE with {4, 16, 100} samples,
+mse beside them, and times each at batch 1: the cost-against-quality figure.
 
 The quick budget is sized so the whole ``kitchen`` grid runs on a 2-core machine in under two
 hours (README, "Kitchen"): the same 4000 optimiser steps for every method, except the energy
@@ -78,6 +81,34 @@ KITCHEN = SUITES.add("kitchen", Suite(
     arch_budgets=TRANSFORMER_PAPER,
     feeds=("kitchen_main", "kitchen_tasks", "kitchen_time", "kitchen_time_figure", "kitchen_actions_figure",
            "kitchen_paper", "kitchen_learning_curves"),
+))
+
+#: the cost-against-quality samplers of one trained diffusion model: (method, sampler options)
+COST_SAMPLERS = (("diffusion_bc", ({"steps": 10}, {"steps": 20}, {})),
+                 ("diffusion_x", ({"M": 4}, {"M": 8}, {"M": 16})),
+                 ("diffusion_kde", ({"kde_samples": 4}, {"kde_samples": 16}, {"kde_samples": 100})))
+
+
+def _cost_budgets() -> tuple[Budget, ...]:
+    """The kitchen's budgets (the same training, so the same models) with one seed and no learning curves;
+    one rollout at smoke (100 samples per action cost 100 diffusion rollouts)."""
+    import dataclasses
+
+    return tuple(dataclasses.replace(b, n_seeds=1, eval_fractions=(), n_eval=1 if b.name == "smoke" else b.n_eval)
+                 for b in _budgets())
+
+
+KITCHEN_COST = SUITES.add("kitchen-cost", Suite(
+    name="kitchen-cost",
+    env="kitchen-v0",
+    description="Franka kitchen: what each sampler of one trained diffusion model (MLP sieve) costs per action and "
+                "buys; the kitchen suite's stored models are loaded, not trained again",
+    grid=(GridEntry.of("mse", SIEVE),
+          *(GridEntry.of(method, SIEVE, samplers=list(samplers)) for method, samplers in COST_SAMPLERS)),
+    budgets=_cost_budgets(),
+    trains_with="kitchen",
+    time_actions=100,
+    feeds=("kitchen_cost_quality",),
 ))
 
 KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(

@@ -6,26 +6,40 @@ before optimality from about 4000 x 4000 points (result code 3, a warning only, 
 so the cap here grows with the problem, an unconverged run is retried with a 10x larger cap,
 and a second failure raises.
 
-An exact solve needs the full cost matrix: 8000 x 8000 points took about 60 s and 3 GB here,
-so the paper's sizes (28,000 rollout states against 130,000 demonstration states) are out of
-reach. ``state_wasserstein`` then follows a fixed protocol: exact EMD between fixed-seed
-subsamples of ``sample_size`` points drawn without replacement from each side, ``repeats``
-times, reporting the mean and the standard deviation over repeats. A subsample's EMD is
-biased upwards against the full sets' (an empirical measure of n points sits further from any
-other measure than the measure itself; in 30-d the bias shrinks slowly with n), so values are
-comparable only at the same protocol. Its error against the exact value at the largest exact
-size is measured by ``benchmarks/test_metrics_speed.py`` and stated in the README.
+A dense solve needs the full cost matrix: 8000 x 8000 points took about 60 s and 3 GB here, so the
+paper's sizes (28,000 rollout states against 130,000 demonstration states: 3.7e9 pairs) need another
+route. ``emd_column_generation`` solves them exactly without the matrix: POT's sparse network simplex
+on a set of candidate pairs (the pairs nearly tight under the dual potentials of a coarse problem
+between k-means centres, and a north-west-corner coupling along the first principal axis that makes
+the restricted problem feasible), then one pass over every pair prices them with the duals and
+adds the violated ones, warm-starting the next solve from the last potentials, until the restricted
+optimum is certified: the c-transform of the duals (u_i = min_j c_ij - v_j over all pairs) is a feasible
+dual whose objective is a lower bound, and the restricted optimum an upper bound, so the value is
+exact to their gap (plus the float64 rounding of the distances, bounded and added).
+
+``state_wasserstein`` is exact by default (dense where the matrix fits, column generation above);
+``protocol="subsample"`` keeps the earlier protocol: exact EMD between fixed-seed subsamples of
+``sample_size`` points drawn without replacement from each side, ``repeats`` times, the mean and
+the standard deviation over repeats. A subsample's EMD is biased upwards against the full sets'
+(measured: +25% at 1,000 points, +7% at 4,000 on trajectory-like 30-d data), so its values are
+comparable only at the same protocol.
 """
 
 from __future__ import annotations
 
+import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-#: the protocol's defaults (README, "Kitchen metrics")
+#: the subsample protocol's defaults (README, "Kitchen metrics")
 SAMPLE_SIZE = 2000
 REPEATS = 5
+#: the largest problem solved with a dense cost matrix (4000 x 4000 points: 128 MB, seconds)
+DENSE_PAIRS = 16_000_000
+PROTOCOLS = ("exact", "subsample")
 
 
 class SolverError(RuntimeError):
@@ -57,26 +71,175 @@ def wasserstein_points(x: np.ndarray, y: np.ndarray) -> float:
 
 
 @dataclass(frozen=True)
+class Certificate:
+    """How a column-generation value was proved: ``upper`` is the restricted optimum (the value), ``lower``
+    the c-transform dual bound less the distances' rounding bound, so the exact value lies in between."""
+
+    upper: float
+    lower: float
+    rounds: int
+    pairs: int
+    seconds: float
+
+    @property
+    def gap(self) -> float:
+        return self.upper - self.lower
+
+
+def emd_column_generation(x: np.ndarray, y: np.ndarray, rtol: float = 1e-6, max_rounds: int = 60,
+                          progress: Callable[[int, float, float], None] | None = None) -> Certificate:
+    """Exact W1 between point clouds ``x`` (n, d) and ``y`` (m, d) with uniform weights and Euclidean cost,
+    never building the n x m matrix (module docstring); stops once the certified gap is at most ``rtol``
+    times the value. ``progress(round, upper, lower)`` after each pricing pass."""
+    import ot
+    import scipy.sparse as sp
+    import torch
+
+    t0 = time.perf_counter()
+    mu = y.mean(0)
+    x, y = np.ascontiguousarray(x - mu), np.ascontiguousarray(y - mu)  # smaller norms: less rounding
+    n, m = len(x), len(y)
+    a, b = np.full(n, 1.0 / n), np.full(m, 1.0 / m)
+    pricer = _Pricer(torch.from_numpy(x), torch.from_numpy(y))
+    u, v = _coarse_duals(x, y)
+    _, pool = pricer.run(u, v, keep_all=True)
+    pairs = np.union1d(pool, _north_west(x, y))
+    potentials, upper, lower = None, math.inf, -math.inf
+    for rnd in range(1, max_rounds + 1):
+        rows, cols = pairs // m, pairs % m
+        cost = sp.coo_matrix((np.linalg.norm(x[rows] - y[cols], axis=1), (rows, cols)), shape=(n, m))
+        _, log = ot.emd(a, b, cost, numItermax=10**10, log=True, potentials_init=potentials)
+        if log.get("result_code") != 1:
+            raise SolverError(f"sparse EMD on {len(pairs)} pairs stopped: {log.get('warning')}")
+        u, v = log["u"], log["v"]
+        potentials, upper = (u, v), float(log["cost"])
+        row_min, new = pricer.run(u, v)
+        # exact costs of each row's best pair: the c-transform's minimum up to the pricer's rounding bound
+        lower = max(lower, float(a @ row_min + b @ v) - pricer.error)
+        if progress is not None:
+            progress(rnd, upper, lower)
+        new = np.setdiff1d(new, pairs, assume_unique=False)
+        if upper - lower <= rtol * abs(upper) or len(new) == 0:
+            return Certificate(upper, min(lower, upper), rnd, len(pairs), time.perf_counter() - t0)
+        pairs = np.union1d(pairs, new)
+    raise SolverError(f"column generation did not certify its value in {max_rounds} rounds "
+                      f"(upper {upper:.9g}, lower {lower:.9g})")
+
+
+class _Pricer:
+    """One pass over every pair in (rows x 8192) tiles, float64: per row the minimum of c_ij - v_j (the
+    c-transform) and its ``k_row`` best pairs, per column the ``k_col`` best of c_ij - u_i; the pairs whose
+    reduced cost c_ij - u_i - v_j is negative become candidates (all of the best ones with ``keep_all``)."""
+
+    ROWS, COLS = 256, 8192
+
+    def __init__(self, x, y, k_row: int = 8, k_col: int = 2) -> None:
+        import torch
+
+        self.torch = torch
+        self.x, self.y, self.yt = x, y, y.T.contiguous()
+        self.xn, self.yn = (x * x).sum(1), (y * y).sum(1)
+        self.k_row, self.k_col = k_row, min(k_col, len(x))
+        # |fl(d^2) - d^2| <= gamma (|x| + |y|)^2 for d^2 = |x|^2 + |y|^2 - 2 x.y (d + 3 roundings), so
+        # |fl(d) - d| <= sqrt of it: the bound on every distance the pass compares
+        bound = (float(self.xn.max().sqrt()) + float(self.yn.max().sqrt())) ** 2
+        self.error = math.sqrt((x.shape[1] + 3) * 2.0**-53 * bound)
+
+    def run(self, u: np.ndarray, v: np.ndarray, keep_all: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        torch = self.torch
+        n, m = len(self.x), len(self.y)
+        U, V = torch.from_numpy(np.asarray(u, np.float64)), torch.from_numpy(np.asarray(v, np.float64))
+        kr, kc = min(self.k_row, m), self.k_col
+        row_min = torch.empty(n, dtype=torch.float64)
+        col_val = torch.full((kc, m), math.inf, dtype=torch.float64)
+        col_idx = torch.zeros((kc, m), dtype=torch.long)
+        keys = []
+        for s in range(0, n, self.ROWS):
+            xb, us = self.x[s : s + self.ROWS], U[s : s + self.ROWS, None]
+            vals, idx = [], []
+            for c in range(0, m, self.COLS):
+                d = torch.addmm(self.yn[None, c : c + self.COLS], xb, self.yt[:, c : c + self.COLS], alpha=-2)
+                d.add_(self.xn[s : s + self.ROWS, None]).clamp_(min=0).sqrt_().sub_(V[None, c : c + self.COLS])
+                tv, ti = d.topk(min(kr, d.shape[1]), dim=1, largest=False)
+                vals.append(tv)
+                idx.append(ti + c)
+                d.sub_(us)  # now the reduced cost: the columns' best rows
+                cv, ci = d.topk(min(kc, len(d)), dim=0, largest=False)
+                both_v, both_i = torch.cat([col_val[:, c : c + self.COLS], cv]), torch.cat([col_idx[:, c : c + self.COLS], ci + s])
+                order = both_v.argsort(0)[:kc]
+                col_val[:, c : c + self.COLS], col_idx[:, c : c + self.COLS] = both_v.gather(0, order), both_i.gather(0, order)
+            tv, order = torch.cat(vals, 1).topk(kr, dim=1, largest=False)
+            ti = torch.cat(idx, 1).gather(1, order)
+            row_min[s : s + len(xb)] = tv[:, 0]
+            take = torch.ones_like(tv, dtype=torch.bool) if keep_all else (tv - us) < 0
+            rows = torch.arange(s, s + len(xb))[:, None].expand_as(ti)
+            keys.append(rows[take].numpy().astype(np.int64) * m + ti[take].numpy())
+        take = torch.ones_like(col_val, dtype=torch.bool) if keep_all else col_val < 0
+        cols = torch.arange(m)[None, :].expand_as(col_idx)
+        keys.append(col_idx[take].numpy().astype(np.int64) * m + cols[take].numpy())
+        return row_min.numpy(), np.unique(np.concatenate(keys))
+
+
+def _coarse_duals(x: np.ndarray, y: np.ndarray, per_cluster: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """Dual potentials of the transport between k-means centres (about ``per_cluster`` points each, weighted
+    by their shares), given to every point of a cluster: where the first candidate pairs are looked for."""
+    import ot
+    from sklearn.cluster import MiniBatchKMeans
+
+    fits = [MiniBatchKMeans(max(1, min(len(p), len(p) // per_cluster)), n_init=1, random_state=0,
+                            batch_size=4096).fit(p) for p in (x, y)]
+    weights = [np.bincount(f.labels_, minlength=len(f.cluster_centers_)) / len(f.labels_) for f in fits]
+    _, log = ot.emd(*weights, ot.dist(fits[0].cluster_centers_, fits[1].cluster_centers_, metric="euclidean"),
+                    numItermax=10**9, log=True)
+    return log["u"][fits[0].labels_], log["v"][fits[1].labels_]
+
+
+def _north_west(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """A feasible coupling's pairs (n + m - 1 of them): the north-west corner rule on both sets sorted along
+    the first principal axis of ``y``, as keys i * m + j."""
+    n, m = len(x), len(y)
+    sample = y[np.random.default_rng(0).choice(m, min(m, 5000), replace=False)]
+    axis = np.linalg.svd(sample - sample.mean(0), full_matrices=False)[2][0]
+    ox, oy = np.argsort(x @ axis, kind="stable"), np.argsort(y @ axis, kind="stable")
+    # with masses 1/n and 1/m, row i's mass ends at (i + 1) m and column j's at (j + 1) n (in units 1/(n m))
+    ends = np.union1d(np.arange(1, n + 1) * m, np.arange(1, m + 1) * n)
+    starts = np.r_[0, ends[:-1]]
+    i, j = starts // m, starts // n
+    return ox[i].astype(np.int64) * m + oy[j]
+
+
+@dataclass(frozen=True)
 class Estimate:
-    """A Wasserstein value: exact (``sd`` 0, one repeat) or the subsample protocol's mean and spread."""
+    """A Wasserstein value: exact (``sd`` 0, one repeat; ``gap`` the certified bound on its error, 0 for a dense
+    solve) or the subsample protocol's mean and spread."""
 
     value: float
     sd: float
     exact: bool
     sample_size: int
     repeats: int
+    gap: float = 0.0
+    protocol: str = "exact"
 
 
 def state_wasserstein(x: np.ndarray, y: np.ndarray, sample_size: int = SAMPLE_SIZE, repeats: int = REPEATS,
-                      seed: int = 0) -> Estimate:
-    """EMD between point sets ``x`` and ``y`` (rows are points): exact when both have at most
-    ``sample_size`` points, else the subsample protocol (module docstring)."""
+                      seed: int = 0, protocol: str = "exact") -> Estimate:
+    """EMD between point sets ``x`` and ``y`` (rows are points): ``exact`` (dense where the cost matrix fits,
+    column generation above) or the ``subsample`` protocol (module docstring; exact when both sets have at
+    most ``sample_size`` points)."""
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown state Wasserstein protocol {protocol!r}; valid: {', '.join(PROTOCOLS)}")
     x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
     y = np.asarray(y, dtype=np.float64).reshape(len(y), -1)
     if len(x) == 0 or len(y) == 0:
         raise ValueError("state_wasserstein needs at least one point on each side")
+    if protocol == "exact":
+        if len(x) * len(y) <= DENSE_PAIRS:
+            return Estimate(wasserstein_points(x, y), 0.0, True, max(len(x), len(y)), 1)
+        cert = emd_column_generation(x, y)
+        return Estimate(cert.upper, 0.0, True, max(len(x), len(y)), 1, gap=cert.gap)
     if len(x) <= sample_size and len(y) <= sample_size:
-        return Estimate(wasserstein_points(x, y), 0.0, True, max(len(x), len(y)), 1)
+        return Estimate(wasserstein_points(x, y), 0.0, True, max(len(x), len(y)), 1, protocol="subsample")
     values = []
     for r in range(repeats):
         rng = np.random.default_rng([seed, r])
@@ -84,7 +247,8 @@ def state_wasserstein(x: np.ndarray, y: np.ndarray, sample_size: int = SAMPLE_SI
         ys = y[rng.choice(len(y), min(sample_size, len(y)), replace=False)]
         values.append(wasserstein_points(xs, ys))
     v = np.asarray(values)
-    return Estimate(float(v.mean()), float(v.std(ddof=1)) if repeats > 1 else 0.0, False, sample_size, repeats)
+    return Estimate(float(v.mean()), float(v.std(ddof=1)) if repeats > 1 else 0.0, False, sample_size, repeats,
+                    protocol="subsample")
 
 
 def windows(episodes: list[np.ndarray] | np.ndarray, window: int) -> np.ndarray:

@@ -39,8 +39,7 @@ class Context:
 
     def has_artifact(self, run: RunRecord, path: str) -> bool:
         """Whether a run holds an artifact (runs imported from an export lack their checkpoints)."""
-        return (self.scratch / run.run_id / path).exists() or any(
-            f.path == path for f in self.tracker.client.list_artifacts(run.run_id))
+        return (self.scratch / run.run_id / path).exists() or self.tracker.has_artifact(run.run_id, path)
 
     def once(self, key: Any, compute: Callable[[], V]) -> V:
         """``compute()`` the first time ``key`` is asked for in this report, the memo after."""

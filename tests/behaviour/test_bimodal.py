@@ -61,10 +61,11 @@ def sample_a(method, n: int = 400, **sampler) -> np.ndarray:
 pytestmark = pytest.mark.filterwarnings("ignore")
 
 
-@pytest.mark.parametrize("variant", ["diffusion_bc", "diffusion_x", "diffusion_kde"])
-def test_diffusion_samplers_recover_both_modes(variant):
+@pytest.mark.parametrize(("variant", "sampler"), [
+    ("diffusion_bc", {}), ("diffusion_x", {}), ("diffusion_kde", {}), ("diffusion_bc", {"steps": 10})])
+def test_diffusion_samplers_recover_both_modes(variant, sampler):
     model = trained("diffusion_bc").as_variant(METHODS.get(variant))
-    shared, own, elsewhere = shares(sample_a(model, n=200 if variant == "diffusion_kde" else 400))
+    shared, own, elsewhere = shares(sample_a(model, n=200 if variant == "diffusion_kde" else 400, **sampler))
     assert 0.3 <= shared <= 0.7 and 0.3 <= own <= 0.7, (shared, own)
     assert elsewhere < 0.1
 
@@ -126,4 +127,5 @@ def test_cfg_at_w0_equals_the_plain_conditional_sampler():
     m = trained("diffusion_cfg", kind="shared")
     guided = m.sample(OBS_A, n=50, seed=3, sampler={"w": 0.0})
     plain = m.as_variant(DiffusionBC).sample(OBS_A, n=50, seed=3)
-    np.testing.assert_array_equal(guided, plain)
+    # the same draws; the plain sampler runs as one ONNX Runtime graph, CFG's eagerly: float rounding apart
+    np.testing.assert_allclose(guided, plain, atol=1e-5, rtol=0)

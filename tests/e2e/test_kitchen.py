@@ -143,7 +143,7 @@ def test_data_command_imports_real_layouts(tmp_path):
     assert missing.returncode == 2 and "nope.hdf5" in missing.stderr
 
 
-def test_kitchen_smoke_suites_run_score_and_report(tmp_path):
+def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     run = harness("run", "--suite", "kitchen", "--budget", "smoke", "--workers", "2", cwd=tmp_path,
                   HARNESS_KITCHEN_DEMOS="3")
     assert run.returncode == 0, run.stderr[-3000:]
@@ -156,6 +156,18 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path):
                    HARNESS_KITCHEN_DEMOS="3")
     assert dart.returncode == 0, dart.stderr[-3000:]
     assert "3 finished, 0 failed" in dart.stdout
+    # at smoke both sides are small, so every state W is already exact; forced, rescoring recomputes it from
+    # the stored rollouts (the values are checked below against a direct exact solve)
+    again = harness("rescore", "--suite", "kitchen-dart", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
+    assert "0 runs rescored, 3 already exact" in again.stdout
+    rescore = harness("rescore", "--suite", "kitchen-dart", "--force", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
+    assert rescore.returncode == 0, rescore.stderr[-3000:]
+    assert "3 runs rescored" in rescore.stdout
+    # the cost-against-quality samplers evaluate the models the kitchen suite stored, timed at batch 1
+    cost = harness("run", "--suite", "kitchen-cost", "--budget", "smoke", "--methods", "mse,diffusion_bc,diffusion_x",
+                   "--workers", "2", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
+    assert cost.returncode == 0, cost.stderr[-3000:]
+    assert "2 of 2 trainings loaded from finished runs" in cost.stdout and "7 finished, 0 failed" in cost.stdout
     from harness.tracking import Tracker
 
     runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("kitchen")
@@ -201,10 +213,25 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path):
         assert r.metrics["train/val_loss"] > 0
     dart_runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("kitchen-dart")
     assert {r.tags["dataset"] for r in dart_runs} == {"kitchen-scripted-n3-s0-dart0.05"}
+    from harness.metrics import wasserstein_points
+    from harness.registry import ENVS
+
+    monkeypatch.setenv("HARNESS_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.setenv("HARNESS_KITCHEN_DEMOS", "3")
+    demo_states = ENVS.get("kitchen-dart-v0")().load_data().states  # the set the runs built (cached)
+    for r in dart_runs:
+        assert r.metrics["state_wasserstein_exact"] == 1.0 and "rescored" in r.tags
+        with np.load(next((art.parent / "kitchen-dart").rglob(f"{r.run_id}/artifacts/rollouts.npz"))) as z:
+            exact = wasserstein_points(z["states"][:, :280].reshape(-1, 30), demo_states)
+        assert r.metrics["state_wasserstein"] == pytest.approx(exact, rel=1e-9)
     assert (tmp_path / "reports" / "kitchen-dart" / "smoke" / "kitchen_main.md").is_file()
     index = (tmp_path / "reports" / "index.md").read_text()
     assert "Kitchen dataset card" in index and "Kitchen: time to complete 1-4 tasks" in index
     assert "Kitchen: learning curves" in index
+    cost_table = (tmp_path / "reports" / "kitchen-cost" / "smoke" / "kitchen_cost_quality.md").read_text()
+    for text in ("| mlp_sieve | diffusion_bc (steps=10) |", "| mlp_sieve | diffusion_x (M=16) |", "ms per action"):
+        assert text in cost_table, text
+    assert (tmp_path / "reports" / "kitchen-cost" / "smoke" / "kitchen_cost_quality.png").stat().st_size > 10_000
 
 
 def test_task_orders_follow_the_human_first_task_shares():

@@ -29,6 +29,9 @@ def trained_like(name, arch, seed=0):
     ("diffusion_bc", "mlp_sieve", {}),
     ("diffusion_bc", "mlp_sieve", {"variance": "posterior"}),
     ("diffusion_x", "mlp_sieve", {"M": 8}),
+    ("diffusion_bc", "mlp_sieve", {"steps": 10}),
+    ("diffusion_x", "mlp_sieve", {"steps": 20, "M": 4, "variance": "posterior"}),
+    ("diffusion_bc", "transformer", {"steps": 7}),
     ("diffusion_cfg", "mlp_sieve", {"w": 4.0}),
     ("diffusion_bc", "basic_mlp", {}),
     ("diffusion_bc", "transformer", {}),
@@ -52,3 +55,35 @@ def test_the_folded_head_is_rebuilt_when_the_weights_change():
     after = m.sample(obs, seed=0)
     np.testing.assert_allclose(after, reference_sample(m, obs, seed=0), atol=2e-5, rtol=0)
     assert np.abs(after - before).max() > 0.1
+
+
+@pytest.mark.parametrize("sampler", [{}, {"M": 8}, {"steps": 10, "variance": "posterior"}])
+def test_the_onnx_runtime_graph_gives_the_eager_loops_samples(sampler, monkeypatch):
+    """The MLP sieve's chain as one ONNX Runtime graph (the default on the CPU) against the eager loop."""
+    m = trained_like("diffusion_bc", "mlp_sieve")
+    obs = np.random.default_rng(2).normal(size=(4, 2, 30)).astype(np.float32)
+    fast = m.sample(obs, n=5, seed=3, sampler=sampler)
+    assert m.denoiser().__dict__.get("_graphs"), "the ONNX Runtime path was not taken"
+    monkeypatch.setenv("HARNESS_ONNX", "0")
+    eager = m.sample(obs, n=5, seed=3, sampler=sampler)
+    np.testing.assert_allclose(fast, eager, atol=2e-5, rtol=0)
+    assert np.abs(fast).max() > 0.1
+
+
+def test_respaced_steps_keep_the_models_schedule_at_the_kept_taus():
+    from methods.diffusion import DiffusionConfig, Schedule
+
+    s = Schedule(DiffusionConfig())
+    assert s.plan(0, 0, "beta") == s.plan(50, 0, "beta")
+    plan = s.plan(10, 2, "beta")
+    assert [step[0] for step in plan] == [50, 45, 39, 34, 28, 23, 17, 12, 6, 1, 1, 1]
+    assert plan[-1][3] == plan[-3][3] == 0.0 and all(step[3] > 0 for step in plan[:-3])
+    # the respaced chain's alpha_bar at each kept tau is the model's
+    prod, kept = 1.0, {}
+    for tau, eps_coef, inv_sqrt_alpha, _ in reversed(plan[:10]):
+        prod /= inv_sqrt_alpha ** 2
+        kept[tau] = prod
+    for tau, value in kept.items():
+        assert value == pytest.approx(float(s.alpha_bar[tau]), rel=1e-5)
+    with pytest.raises(ValueError, match="1..50"):
+        s.plan(51, 0, "beta")

@@ -88,9 +88,9 @@ def test_state_wasserstein_is_exact_emd_up_to_the_sample_size():
 def test_state_wasserstein_beyond_the_sample_size_follows_the_seeded_protocol():
     rng = np.random.default_rng(5)
     x, y = rng.normal(size=(600, 3)), rng.normal(0.5, 1.0, size=(900, 3))
-    est = state_wasserstein(x, y, sample_size=200, repeats=4, seed=7)
-    assert not est.exact and est.repeats == 4 and est.sd > 0
-    assert est == state_wasserstein(x, y, sample_size=200, repeats=4, seed=7)  # seeded
+    est = state_wasserstein(x, y, sample_size=200, repeats=4, seed=7, protocol="subsample")
+    assert not est.exact and est.repeats == 4 and est.sd > 0 and est.protocol == "subsample"
+    assert est == state_wasserstein(x, y, sample_size=200, repeats=4, seed=7, protocol="subsample")  # seeded
     manual = []
     for r in range(4):
         g = np.random.default_rng([7, r])
@@ -181,3 +181,37 @@ def test_tasks_wasserstein_counts_is_zero_when_no_episode_completes_the_tasks():
     from harness.metrics import tasks_wasserstein_counts
 
     assert tasks_wasserstein_counts([("a",)] * 10, [("a", "b")] * 5) == 0.0
+
+
+def trajectories(n_traj: int, length: int, d: int, seed: int, shift: float = 0.0) -> np.ndarray:
+    """Points along smooth random walks (like rollout states): strongly clustered, not Gaussian."""
+    rng = np.random.default_rng(seed)
+    steps = rng.normal(0, 0.05, size=(n_traj, length, d)).cumsum(1) + rng.normal(shift, 1.0, size=(n_traj, 1, d))
+    return steps.reshape(-1, d)
+
+
+@pytest.mark.parametrize(("shift", "sizes"), [(0.0, (600, 2500)), (1.5, (900, 2100)), (0.3, (1000, 1000))])
+def test_column_generation_equals_the_dense_exact_emd(shift, sizes):
+    from harness.metrics.transport import emd_column_generation
+
+    x = trajectories(sizes[0] // 100, 100, 30, seed=1, shift=shift)
+    y = trajectories(sizes[1] // 100, 100, 30, seed=2)
+    dense = wasserstein_points(x, y)
+    cert = emd_column_generation(x, y)
+    # the restricted optimum is the full one, and the certificate brackets it
+    assert cert.upper == pytest.approx(dense, rel=1e-9, abs=1e-12)
+    assert cert.lower <= dense + 1e-12 and cert.gap <= 1e-6 * dense + 1e-12
+    assert cert.pairs < len(x) * len(y) / 3  # a sparse problem, not the dense one in disguise
+
+
+def test_state_wasserstein_is_exact_above_the_dense_size(monkeypatch):
+    from harness.metrics import transport
+
+    x, y = trajectories(8, 100, 30, seed=3, shift=0.2), trajectories(30, 100, 30, seed=4)
+    dense = transport.state_wasserstein(x, y)
+    assert dense.exact and dense.gap == 0 and dense.protocol == "exact"
+    monkeypatch.setattr(transport, "DENSE_PAIRS", 1000)  # as if the cost matrix did not fit
+    large = transport.state_wasserstein(x, y)
+    assert large.exact and large.value == pytest.approx(dense.value, rel=1e-9) and 0 <= large.gap <= 1e-6 * large.value
+    with pytest.raises(ValueError, match="valid: exact, subsample"):
+        transport.state_wasserstein(x, y, protocol="approx")
