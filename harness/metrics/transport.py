@@ -8,8 +8,8 @@ and a second failure raises.
 
 A dense solve needs the full cost matrix: 8000 x 8000 points took about 60 s and 3 GB here, so the
 paper's sizes (28,000 rollout states against 130,000 demonstration states: 3.7e9 pairs) need another
-route. ``emd_column_generation`` solves them exactly without the matrix: POT's sparse network simplex
-on a set of candidate pairs (the pairs nearly tight under the dual potentials of a coarse problem
+route. ``emd_column_generation`` solves them exactly without the matrix: a min-cost flow (OR-tools' cost
+scaling; POT's sparse network simplex where OR-tools is absent) on a set of candidate pairs (the pairs nearly tight under the dual potentials of a coarse problem
 between k-means centres, and a north-west-corner coupling along the first principal axis that makes
 the restricted problem feasible), then one pass over every pair prices them with the duals and
 adds the violated ones, warm-starting the next solve from the last potentials, until the restricted
@@ -91,8 +91,6 @@ def emd_column_generation(x: np.ndarray, y: np.ndarray, rtol: float = 1e-6, max_
     """Exact W1 between point clouds ``x`` (n, d) and ``y`` (m, d) with uniform weights and Euclidean cost,
     never building the n x m matrix (module docstring); stops once the certified gap is at most ``rtol``
     times the value. ``progress(round, upper, lower)`` after each pricing pass."""
-    import ot
-    import scipy.sparse as sp
     import torch
 
     t0 = time.perf_counter()
@@ -107,12 +105,8 @@ def emd_column_generation(x: np.ndarray, y: np.ndarray, rtol: float = 1e-6, max_
     potentials, upper, lower = None, math.inf, -math.inf
     for rnd in range(1, max_rounds + 1):
         rows, cols = pairs // m, pairs % m
-        cost = sp.coo_matrix((np.linalg.norm(x[rows] - y[cols], axis=1), (rows, cols)), shape=(n, m))
-        _, log = ot.emd(a, b, cost, numItermax=10**10, log=True, potentials_init=potentials)
-        if log.get("result_code") != 1:
-            raise SolverError(f"sparse EMD on {len(pairs)} pairs stopped: {log.get('warning')}")
-        u, v = log["u"], log["v"]
-        potentials, upper = (u, v), float(log["cost"])
+        upper, u, v = _solve_restricted(n, m, rows, cols, np.linalg.norm(x[rows] - y[cols], axis=1), potentials)
+        potentials = (u, v)
         row_min, new = pricer.run(u, v)
         # exact costs of each row's best pair: the c-transform's minimum up to the pricer's rounding bound
         lower = max(lower, float(a @ row_min + b @ v) - pricer.error)
@@ -124,6 +118,91 @@ def emd_column_generation(x: np.ndarray, y: np.ndarray, rtol: float = 1e-6, max_
         pairs = np.union1d(pairs, new)
     raise SolverError(f"column generation did not certify its value in {max_rounds} rounds "
                       f"(upper {upper:.9g}, lower {lower:.9g})")
+
+
+def _solve_restricted(n: int, m: int, rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
+                      potentials: tuple[np.ndarray, np.ndarray] | None) -> tuple[float, np.ndarray, np.ndarray]:
+    """The transport problem restricted to the pairs (rows, cols): its optimal cost and dual potentials (u, v).
+
+    OR-tools' min-cost flow (cost scaling) where installed: integer supplies m/g per point of x and demands n/g
+    per point of y (g = gcd(n, m)), costs rounded to integers at 1e9 / max cost; the value is the plan's exact
+    float cost, and the potentials come from the plan's support tree (u_i + v_j = c_ij on it). Else POT's
+    sparse network simplex, warm-started from ``potentials``."""
+    try:
+        from ortools.graph.python import min_cost_flow
+    except ImportError:
+        min_cost_flow = None
+    if min_cost_flow is None:
+        import ot
+        import scipy.sparse as sp
+
+        matrix = sp.coo_matrix((cost, (rows, cols)), shape=(n, m))
+        _, log = ot.emd(np.full(n, 1.0 / n), np.full(m, 1.0 / m), matrix, numItermax=10**10, log=True,
+                        potentials_init=potentials)
+        if log.get("result_code") != 1:
+            raise SolverError(f"sparse EMD on {len(rows)} pairs stopped: {log.get('warning')}")
+        return float(log["cost"]), log["u"], log["v"]
+    g = math.gcd(n, m)
+    supply, demand = m // g, n // g
+    scale = 1e9 / max(float(cost.max()), 1e-300)
+    flow = min_cost_flow.SimpleMinCostFlow()
+    arcs = flow.add_arcs_with_capacity_and_unit_cost(
+        rows.astype(np.int32), (cols + n).astype(np.int32), np.full(len(rows), min(supply, demand), np.int64),
+        np.round(cost * scale).astype(np.int64))
+    flow.set_nodes_supplies(np.arange(n + m, dtype=np.int32),
+                            np.r_[np.full(n, supply), np.full(m, -demand)].astype(np.int64))
+    status = flow.solve()
+    if status != flow.OPTIMAL:
+        raise SolverError(f"min-cost flow on {len(rows)} pairs: {status}")
+    f = flow.flows(arcs)
+    used = f > 0
+    value = float(f[used] @ cost[used]) / (n * supply)
+    u, v = _tree_potentials(n, m, rows, cols, cost, used)
+    return value, u, v
+
+
+def _tree_potentials(n: int, m: int, rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
+                     support: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Dual potentials of an optimal plan on the restricted pairs: u_i + v_j = c_ij along the plan's support
+    (``support``: a mask of the pairs; a forest over the n + m points, one root per component at 0), then one
+    offset per component (+ on its x points, - on its y points) so that no restricted pair has a negative
+    reduced cost: difference constraints between components, solved as shortest paths."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+    nodes = n + m
+    sr, sc, scost = rows[support], cols[support], cost[support]
+    graph = sp.coo_matrix((np.ones(2 * len(sr)), (np.r_[sr, sc + n], np.r_[sc + n, sr])), shape=(nodes, nodes)).tocsr()
+    keys = sr.astype(np.int64) * m + sc
+    order_keys = np.argsort(keys)
+    keys, by_key = keys[order_keys], scost[order_keys]
+    p = [0.0] * nodes
+    n_comp, labels = connected_components(graph, directed=False)
+    for root in np.unique(labels, return_index=True)[1]:
+        order, pred = breadth_first_order(graph, int(root), directed=False, return_predecessors=True)
+        child, parent = order[1:], pred[order[1:]]
+        i, j = np.where(child < n, child, parent), np.where(child < n, parent, child) - n
+        edge_cost = by_key[np.searchsorted(keys, i.astype(np.int64) * m + j)]
+        for node, par, c in zip(child.tolist(), parent.tolist(), edge_cost.tolist(), strict=True):
+            p[node] = c - p[par]
+    pot = np.asarray(p)
+    u, v = pot[:n], pot[n:]
+    if n_comp > 1:
+        # delta_A - delta_B <= c_ij - u_i - v_j for every restricted pair (i in A, j in B): difference
+        # constraints, solved by Bellman-Ford from 0 (optimality of the plan excludes negative cycles)
+        a_comp, b_comp = labels[rows], labels[cols + n]
+        cross = a_comp != b_comp
+        src, dst = b_comp[cross], a_comp[cross]
+        weight = cost[cross] - u[rows[cross]] - v[cols[cross]]
+        delta = np.zeros(n_comp)
+        for _ in range(n_comp):
+            relaxed = delta.copy()
+            np.minimum.at(relaxed, dst, delta[src] + weight)
+            if np.array_equal(relaxed, delta):
+                break
+            delta = relaxed
+        u, v = u + delta[labels[:n]], v - delta[labels[n:]]
+    return u, v
 
 
 class _Pricer:

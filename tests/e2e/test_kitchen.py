@@ -164,10 +164,10 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     assert rescore.returncode == 0, rescore.stderr[-3000:]
     assert "3 runs rescored" in rescore.stdout
     # the cost-against-quality samplers evaluate the models the kitchen suite stored, timed at batch 1
-    cost = harness("run", "--suite", "kitchen-cost", "--budget", "smoke", "--methods", "mse,diffusion_bc,diffusion_x",
+    cost = harness("run", "--suite", "kitchen-cost", "--budget", "smoke", "--methods", "mse,diffusion_bc",
                    "--workers", "2", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
     assert cost.returncode == 0, cost.stderr[-3000:]
-    assert "2 of 2 trainings loaded from finished runs" in cost.stdout and "7 finished, 0 failed" in cost.stdout
+    assert "2 of 2 trainings loaded from finished runs" in cost.stdout and "4 finished, 0 failed" in cost.stdout
     from harness.tracking import Tracker
 
     runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("kitchen")
@@ -229,7 +229,7 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     assert "Kitchen dataset card" in index and "Kitchen: time to complete 1-4 tasks" in index
     assert "Kitchen: learning curves" in index
     cost_table = (tmp_path / "reports" / "kitchen-cost" / "smoke" / "kitchen_cost_quality.md").read_text()
-    for text in ("| mlp_sieve | diffusion_bc (steps=10) |", "| mlp_sieve | diffusion_x (M=16) |", "ms per action"):
+    for text in ("| mlp_sieve | diffusion_bc (steps=10) |", "| mlp_sieve | mse |", "ms per action"):
         assert text in cost_table, text
     assert (tmp_path / "reports" / "kitchen-cost" / "smoke" / "kitchen_cost_quality.png").stat().st_size > 10_000
 

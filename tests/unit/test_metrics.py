@@ -198,9 +198,9 @@ def test_column_generation_equals_the_dense_exact_emd(shift, sizes):
     y = trajectories(sizes[1] // 100, 100, 30, seed=2)
     dense = wasserstein_points(x, y)
     cert = emd_column_generation(x, y)
-    # the restricted optimum is the full one, and the certificate brackets it
-    assert cert.upper == pytest.approx(dense, rel=1e-9, abs=1e-12)
-    assert cert.lower <= dense + 1e-12 and cert.gap <= 1e-6 * dense + 1e-12
+    # the certificate brackets the dense optimum, and is tight
+    assert cert.lower - 1e-12 <= dense <= cert.upper + 1e-12
+    assert cert.gap <= 1e-6 * dense + 1e-12
     assert cert.pairs < len(x) * len(y) / 3  # a sparse problem, not the dense one in disguise
 
 
@@ -212,6 +212,21 @@ def test_state_wasserstein_is_exact_above_the_dense_size(monkeypatch):
     assert dense.exact and dense.gap == 0 and dense.protocol == "exact"
     monkeypatch.setattr(transport, "DENSE_PAIRS", 1000)  # as if the cost matrix did not fit
     large = transport.state_wasserstein(x, y)
-    assert large.exact and large.value == pytest.approx(dense.value, rel=1e-9) and 0 <= large.gap <= 1e-6 * large.value
+    assert large.exact and 0 <= large.gap <= 1e-6 * large.value
+    assert large.value - large.gap - 1e-12 <= dense.value <= large.value + 1e-12
     with pytest.raises(ValueError, match="valid: exact, subsample"):
         transport.state_wasserstein(x, y, protocol="approx")
+
+
+def test_column_generation_without_ortools_uses_pots_sparse_simplex(monkeypatch):
+    import sys
+
+    from harness.metrics.transport import emd_column_generation
+
+    x, y = trajectories(6, 100, 30, seed=5, shift=0.5), trajectories(20, 100, 30, seed=6)
+    with_ortools = emd_column_generation(x, y)
+    monkeypatch.setitem(sys.modules, "ortools.graph.python", None)  # as if it were not installed
+    without = emd_column_generation(x, y)
+    dense = wasserstein_points(x, y)
+    for cert in (with_ortools, without):
+        assert cert.lower - 1e-12 <= dense <= cert.upper + 1e-12 and cert.gap <= 1e-6 * dense
