@@ -158,7 +158,7 @@ def _stored_models(tasks: list[list[JobSpec]], candidates: list[JobSpec], tracke
             run_id = finished[job.suite].get(job.id)
             if run_id and tracker.has_artifact(run_id, "model.pt"):
                 path = tracker.download(run_id, "model.pt", dst / run_id)
-                out[i] = TrainedModel(path, job.id, run_id)
+                out[i] = TrainedModel(path, job.method, job.id, run_id)
                 break
     return out
 

@@ -76,16 +76,23 @@ def train_key(job: JobSpec) -> tuple:
     that ``trains_with`` another and that suite's)."""
     # what a variant evaluates (its sample count, its learning-curve points) is not part of the training
     training_budget = {k: v for k, v in job.budget_config.items() if k not in NOT_TRAINING}
-    suite = SUITES.get(job.suite).trains_with or job.suite if job.suite in SUITES else job.suite
-    return (suite, job.env, trainer_name(job), job.arch, job.seed, job.budget,
+    suite = _suite(job)
+    return ((suite.trains_with or job.suite) if suite else job.suite, job.env, trainer_name(job), job.arch, job.seed, job.budget,
             stable_hash([job.method_config, training_budget, job.encoder, job.encoder_weights]))
+
+
+def _suite(job: JobSpec) -> Any:
+    """The job's registered suite (None for a job made outside the registry, as some tests do)."""
+    return SUITES.get(job.suite) if job.suite in SUITES else None
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainedModel:
-    """A task's model as a FINISHED job stored it: loaded instead of trained."""
+    """A task's model as a FINISHED job stored it (its checkpoint, that job's method, id and run): loaded
+    instead of trained."""
 
     path: Path
+    method: str
     job_id: str
     run_id: str
 
@@ -118,10 +125,8 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         tags["device"] = describe_device(device)
         tags.update(compute_tags())
         if trained is not None:
-            from methods.base import load_checkpoint
-
             # a stored model has no learning curve to add to: the task's jobs are evaluated at the end only
-            model = load_checkpoint(trained.path, device)
+            model = METHODS.get(trained.method).load(trained.path, device)
             tags.update({"trained_with": trained.job_id, "model_from_run": trained.run_id})
             fit_metrics = {"train/task_seconds": time.perf_counter() - t0, "train/reused_model": 1.0}
         else:
@@ -134,7 +139,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
                            "train/task_seconds": time.perf_counter() - t0}
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
         return [_failed(job, e, stage[job.id], tags, t0) for job in jobs]
-    timed = SUITES.get(first.suite).time_actions if first.suite in SUITES else 0
+    timed = suite.time_actions if (suite := _suite(first)) else 0
     for job in jobs:
         t_job = time.perf_counter()
         try:

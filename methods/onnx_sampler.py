@@ -118,7 +118,7 @@ class SieveGraph:
         options.inter_op_num_threads = 1
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         self.session = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
-        self.n_noisy, self.action_dim = n_noisy, d
+        self.n_noisy = n_noisy
 
     def run(self, c: torch.Tensor, a: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         feeds = {"c": c.detach().cpu().numpy(), "a0": a.cpu().numpy(), "noise": noise.cpu().numpy()}

@@ -505,15 +505,14 @@ def kitchen_cost_quality(ctx: Context) -> list[Item]:
     if not timed:
         return []
     # within a method, its samplers from the cheapest to the costliest
-    order = {m: i for i, (m, _) in enumerate(dict.fromkeys((k[0], None) for k, _ in timed))}
+    order = {m: i for i, m in enumerate(dict.fromkeys(k[0] for k, _ in timed))}
     groups = dict(sorted(timed, key=lambda kv: (order[kv[0][0]], float(np.mean([r.metrics["sampling_ms"]
                                                                                  for r in kv[1]])))))
     table = Table(name="kitchen_cost_quality", title="Kitchen: sampling cost against quality",
                   label_columns=("Architecture", "Method"), columns=COST_COLS,
                   notes=[COST_NOTE, *overrides_note(ctx, ctx.runs)])
     for key, rs in groups.items():
-        row = {c.key: metric_cell(rs, c.key) for c in COST_COLS if c.key in ("sampling_ms", "max_hz", "tasks_ge_4",
-                                                                               "tasks_mean", "state_wasserstein")}
+        row = {c.key: metric_cell(rs, c.key) for c in COST_COLS[:-2]}  # the logged metrics; then derived, count
         row["tasks_ge_4_per_ms"] = Cell.of([r.metrics["tasks_ge_4"] / r.metrics["sampling_ms"] for r in rs])
         table.rows.append(Row(_label(key), row | {"runs": Cell(text=str(len(rs)))}))
     runs = [r for rs in groups.values() for r in rs]

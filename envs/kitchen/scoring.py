@@ -36,6 +36,7 @@ from harness.metrics import (
     tasks_wasserstein_counts,
     time_wasserstein,
 )
+from harness.metrics.transport import DENSE_PAIRS
 
 #: bump when a score's definition changes (invalidates cached reference scores)
 SCORES_VERSION = "kitchen-scores-2"  # 2: tasks_wasserstein_counts
@@ -150,7 +151,8 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
             pass  # a damaged cache is recomputed
     ref = reference(data)
     n = min(n, len(data.lengths))
-    if protocol == "exact" and len(data.states) * SUBSAMPLE_DEMOS * 250 > 16_000_000:
+    draw_states = len(data.states) * n // len(data.lengths)  # about: a draw's demonstrations' states
+    if protocol == "exact" and draw_states * len(data.states) > DENSE_PAIRS:  # column generation: minutes
         print(f"scoring the reference row of {data.name} with the exact state Wasserstein ({draws} draws of {n} "
               "demonstrations against all; minutes, once per dataset: cached beside it)", file=sys.stderr, flush=True)
     scores = []
