@@ -16,12 +16,49 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 
+class FrameWindows:
+    """Observations that are each the last ``history`` frames of an episode, with every frame stored once.
+
+    Row ``i`` is ``frames[starts[i] : starts[i] + history]``: an episode's frames are stored after
+    ``history - 1`` copies of its first (as a reset shows them), so a window never crosses episodes.
+    Pixel datasets use it: 45,000 windows of 4 frames of 96 x 54 RGB are 2.8 GB stacked, 0.7 GB as frames.
+    Indexing with an int, a slice or an index array gives the stacked NumPy rows; ``take`` a subset
+    that stays windowed.
+    """
+
+    def __init__(self, frames: np.ndarray, starts: np.ndarray, history: int) -> None:
+        self.frames = frames
+        self.starts = np.asarray(starts, dtype=np.int64)
+        self.history = history
+        if len(self.starts) and (self.starts.min() < 0 or self.starts.max() + history > len(frames)):
+            raise ValueError(f"frame windows run past the {len(frames)} stored frames")
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return (len(self.starts), self.history, *self.frames.shape[1:])
+
+    @property
+    def dtype(self) -> np.dtype:
+        return self.frames.dtype
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def __getitem__(self, idx: Any) -> np.ndarray:
+        starts = self.starts[idx]
+        return self.frames[np.asarray(starts)[..., None] + np.arange(self.history)]
+
+    def take(self, idx: np.ndarray) -> FrameWindows:
+        return FrameWindows(self.frames, self.starts[idx], self.history)
+
+
 @dataclass(frozen=True)
 class Dataset:
     """Demonstrations as (observation, action) pairs, with a content fingerprint."""
 
     name: str
-    obs: np.ndarray
+    #: (N, *obs_shape), or the same as frame windows (pixel histories stored once per frame)
+    obs: np.ndarray | FrameWindows
     actions: np.ndarray
     fingerprint: str
     #: vector-observation features whose deviation is below this (in the observation's own units) are
@@ -41,8 +78,8 @@ class Dataset:
         if n <= 0 or n >= len(self):
             return self
         idx = np.sort(np.random.default_rng(seed).choice(len(self), n, replace=False))
-        return Dataset(f"{self.name}[{n}]", self.obs[idx], self.actions[idx], f"{self.fingerprint}:{n}",
-                       self.obs_min_std)
+        obs = self.obs.take(idx) if isinstance(self.obs, FrameWindows) else self.obs[idx]
+        return Dataset(f"{self.name}[{n}]", obs, self.actions[idx], f"{self.fingerprint}:{n}", self.obs_min_std)
 
 
 def fingerprint(*arrays: np.ndarray, salt: str = "") -> str:
@@ -124,6 +161,9 @@ class DataResult:
     text: str
 
 
+ACTION_KINDS = ("continuous", "binary")
+
+
 class DataBuilder(ABC):
     """Builds, verifies or imports an env's demonstration dataset: ``harness data <name>``.
 
@@ -152,6 +192,9 @@ class Env(ABC):
     action_high: np.ndarray
     #: the builder behind ``harness data`` for this env's datasets (None: its data is made in memory)
     data_builder: ClassVar[type[DataBuilder] | None] = None
+    #: what each action dimension is: ``continuous``, or ``binary`` (0 or 1, as a click: a method may model
+    #: it as a class, as mse does by cross-entropy); empty: all continuous
+    action_kinds: ClassVar[tuple[str, ...]] = ()
 
     @abstractmethod
     def demonstrations(self) -> Dataset:
@@ -184,4 +227,5 @@ class Env(ABC):
     def describe(self) -> dict[str, Any]:
         """The env's fixed settings, as ``harness run --dry-run --json`` shows them."""
         return {"obs_shape": list(self.obs_shape), "action_dim": self.action_dim,
+                **({"action_kinds": list(self.action_kinds)} if self.action_kinds else {}),
                 "action_low": np.asarray(self.action_low).tolist(), "action_high": np.asarray(self.action_high).tolist()}

@@ -24,6 +24,7 @@ from harness.api import Dataset, EnergyFn, EnergyModel, Env, Policy
 from harness.config import stable_hash
 from harness.device import compute_tags, describe_device
 from harness.registry import ENVS, METHODS, SUITES
+from harness.resume import ResumeFile
 from harness.specs import JobSpec, budget_of
 from harness.timing import time_sampling
 from harness.tracking import JobRecord
@@ -115,6 +116,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
     tags = {"arch": first.arch, "seed": str(first.seed), "budget": first.budget, "env": first.env,
             "trained_with": first.id, "device": device}
     series: dict[str, dict[str, list[tuple[int, float]]]] = {job.id: {} for job in jobs}
+    resume = None
     try:
         # the model stops at every learning-curve point any of its jobs asks for
         fractions = sorted({float(f) for job in jobs for f in job.budget_config.get("eval_fractions", ())})
@@ -133,10 +135,14 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
             trainer = METHODS.get(trainer_name(first))
             cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
             model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
-                            encoder_weights=first.encoder_weights, device=device)
+                            encoder_weights=first.encoder_weights, device=device, action_kinds=env.action_kinds)
             curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
-            fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation),
+            resume = ResumeFile(resume_path(staging_root, first), extra=series)
+            fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation,
+                                       resume),
                            "train/task_seconds": time.perf_counter() - t0}
+            if resume.resumed_step:
+                fit_metrics["train/resumed_at_step"] = float(resume.resumed_step)
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
         return [_failed(job, e, stage[job.id], tags, t0) for job in jobs]
     timed = suite.time_actions if (suite := _suite(first)) else 0
@@ -161,7 +167,15 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
                                      {**tags, **job_tags(job)}, stage[job.id], series[job.id]))
         except Exception as e:  # noqa: BLE001
             records.append(_failed(job, e, stage[job.id], tags, t_job))
+    if resume is not None and all(r.status == "FINISHED" for r in records):
+        resume.remove()
     return records
+
+
+def resume_path(staging_root: Path, job: JobSpec) -> Path:
+    """The resume file of the training of the task ``job`` leads: kept beside the staging directories
+    until the task's jobs all finish, so a grid killed mid-training goes on from it when run again."""
+    return staging_root / "_resume" / f"{job.id}.pt"
 
 
 class _Curves:

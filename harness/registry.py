@@ -179,10 +179,13 @@ def _check_method(name: str, obj: Any) -> None:
 def _check_env(name: str, obj: Any) -> None:
     import dataclasses
 
-    from harness.api import DataBuilder, Env
+    from harness.api import ACTION_KINDS, DataBuilder, Env
 
     if not (isinstance(obj, type) and issubclass(obj, Env)):
         raise RegistryError(f"env {name!r} ({_where(obj)}) is not a subclass of harness.api.Env")
+    bad = [k for k in obj.action_kinds if k not in ACTION_KINDS]
+    if bad:
+        raise RegistryError(f"env {name!r}: action_kinds {bad} unknown; valid kinds: {', '.join(ACTION_KINDS)}")
     builder = obj.data_builder
     if builder is None:
         return

@@ -21,9 +21,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from harness.api import Dataset
+from harness.api import Dataset, FrameWindows
 from harness.config import replace_checked, to_dict
 from harness.device import resolve_device
+from harness.resume import ResumeFile
 from harness.specs import Budget
 from methods.nets import ARCHS, ENCODERS, PRETRAINED_ENCODERS, net_config, split_history
 
@@ -60,8 +61,13 @@ class Method(ABC):
     pretrained_encoders: ClassVar[tuple[str, ...]] = PRETRAINED_ENCODERS
 
     def __init__(self, config: Any, obs_shape: tuple[int, ...], action_dim: int, arch: str, seed: int = 0,
-                 encoder: str = "auto", encoder_weights: str = "", device: str = "cpu") -> None:
+                 encoder: str = "auto", encoder_weights: str = "", device: str = "cpu",
+                 action_kinds: tuple[str, ...] = ()) -> None:
         self.config = config
+        #: each action dimension's kind (``harness.api.Env.action_kinds``): continuous or binary
+        self.action_kinds = tuple(action_kinds) or ("continuous",) * action_dim
+        if len(self.action_kinds) != action_dim:
+            raise ValueError(f"{len(self.action_kinds)} action kinds for {action_dim} action dimensions")
         #: where the network, its training and its sampling run (``resolve_device``); arrays in and out are NumPy
         self.device = torch.device(resolve_device(device))
         self.obs_shape = tuple(obs_shape)
@@ -100,89 +106,121 @@ class Method(ABC):
     # --- shared behaviour --------------------------------------------------------------------
     def fit(self, dataset: Dataset, budget: Budget, progress: Progress | None = None,
             at_fraction: Callable[[float, int], None] | None = None, validation: Dataset | None = None,
-            on_validation: Callable[[int, float], None] | None = None) -> dict[str, float]:
+            on_validation: Callable[[int, float], None] | None = None,
+            resume: ResumeFile | None = None) -> dict[str, float]:
         """Train under ``budget``; returns training summaries (final loss, seconds, steps, and the final
         validation loss when ``validation`` demonstrations are given).
 
         ``at_fraction(fraction, samples_seen)`` is called with the network in eval mode after each of
         the budget's ``eval_fractions`` of the steps (learning curves); ``on_validation(samples_seen,
         loss)`` with the validation loss ``VALIDATION_POINTS`` times. Neither counts as training time.
+        With ``resume``, training starts from its file where one is there (a run killed part way) and
+        writes it after a step every ``resume.every_s`` seconds: the resumed run ends with the same
+        weights, to the bit, as one never stopped.
         """
         with self.on_device():
-            return self._fit(dataset, budget, progress, at_fraction, validation, on_validation)
+            return self._fit(dataset, budget, progress, at_fraction, validation, on_validation, resume)
 
     def _fit(self, dataset: Dataset, budget: Budget, progress: Progress | None,
              at_fraction: Callable[[float, int], None] | None, validation: Dataset | None,
-             on_validation: Callable[[int, float], None] | None) -> dict[str, float]:
+             on_validation: Callable[[int, float], None] | None, resume: ResumeFile | None) -> dict[str, float]:
         dev = self.device
-        acts = np.asarray(dataset.actions, dtype=np.float32)
-        self.act_mean = torch.from_numpy(acts.mean(0))
-        self.act_std = torch.from_numpy(acts.std(0) + 1e-6)
-        self.fit_obs_scaling(np.asarray(dataset.obs), dataset.obs_min_std)
-        self._to_device()
-        obs_t, act_t = self._normalised(dataset)
-        self.prepare(act_t.cpu().numpy())
-        self._to_device()
-        val = self._normalised(validation) if validation is not None and len(validation) else None
-        val_loss = float("nan")
-        gen = torch.Generator(device=dev).manual_seed(self.seed)
         n = len(dataset)
         bs = min(budget.batch_size, n)
         steps_per_epoch = math.ceil(n / bs)
         total = budget.epochs * steps_per_epoch
         if budget.max_steps:
             total = min(total, budget.max_steps)
+        shape = {"n": n, "batch": bs, "total": total}
+        saved = resume.load(shape) if resume is not None else None
+        if saved is None:
+            acts = np.asarray(dataset.actions, dtype=np.float32)
+            self.act_mean = torch.from_numpy(acts.mean(0))
+            self.act_std = torch.from_numpy(acts.std(0) + 1e-6)
+            self.fit_obs_scaling(dataset.obs, dataset.obs_min_std)
+        else:  # the fitted statistics and prepared state (cluster centres) as they were
+            self.act_mean, self.act_std = saved["act_mean"], saved["act_std"]
+            self.obs_mean, self.obs_std = saved["obs_mean"], saved["obs_std"]
+            self.extra_state = saved["extra_state"]
+        self._to_device()
+        obs_t, act_t = self._normalised(dataset)
+        if saved is None:
+            self.prepare(act_t.cpu().numpy())
+            self._to_device()
+        val = self._normalised(validation) if validation is not None and len(validation) else None
+        val_loss = float("nan")
+        gen = torch.Generator(device=dev).manual_seed(self.seed)
         # fused: one kernel for all parameters (4.1 -> 0.8 ms per mlp_sieve step on one core, measured)
         opt = torch.optim.Adam(self.net.parameters(), lr=budget.lr, fused=True)
         sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1))
                  if budget.lr_schedule == "cosine" else None)
         curve_steps = {max(1, round(f * total)): f for f in budget.eval_fractions} if at_fraction else {}
         val_every = max(1, total // VALIDATION_POINTS)
+        step, last, smooth, trained_s = 0, float("nan"), None, 0.0
+        if saved is not None:
+            self.net.load_state_dict(saved["net"])
+            opt.load_state_dict(saved["opt"])
+            if sched is not None:
+                sched.load_state_dict(saved["sched"])
+            gen.set_state(saved["gen"])
+            step, last, smooth, val_loss, trained_s = (saved["step"], saved["last"], saved["smooth"],
+                                                       saved["val_loss"], saved["seconds"])
         self.net.train()
         # the steady-state rate leaves out the first steps (allocator, kernel selection): the timing table's
-        warm = min(10, total // 5)
+        warm = min(step + 10, step + (total - step) // 5)
         t_warm = paused_warm = None
-        t0 = time.perf_counter()
+        t0 = time.perf_counter() - trained_s
         paused = 0.0
-        step, last, smooth = 0, float("nan"), None
+        last_save = time.perf_counter()
+        perm, pos = (saved["perm"], saved["pos"]) if saved is not None else (None, n)
         while step < total:
-            perm = torch.randperm(n, generator=gen)
-            for i in range(0, n, bs):
-                idx = perm[i : i + bs]
-                if len(idx) < 2 < n:  # a last batch of one example: BatchNorm cannot train on it
-                    continue
-                # bfloat16 around the forward pass and loss only: with the optimiser step inside, an MLP
-                # stopped learning (loss stuck at 1.0, measured)
-                with autocast(budget.precision, dev.type):
-                    loss = self.loss(obs_t[idx], act_t[idx], gen)
-                if not torch.isfinite(loss):
-                    raise NonFiniteLoss(f"non-finite training loss {loss.item()} at step {step + 1} of {total}")
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                if sched is not None:
-                    sched.step()
-                step += 1
-                last = loss.item()
-                if step == warm:
-                    t_warm, paused_warm = time.perf_counter(), paused
-                smooth = last if smooth is None else 0.98 * smooth + 0.02 * last
-                if progress is not None:
-                    progress(step, total, smooth)
-                if val is not None and (step % val_every == 0 or step == total):
-                    t_eval = time.perf_counter()
-                    val_loss = self.validation_loss(*val, bs, budget.precision)
-                    if on_validation is not None:
-                        on_validation(step * bs, val_loss)
-                    paused += time.perf_counter() - t_eval
-                if step in curve_steps and step < total:
-                    t_eval = time.perf_counter()
-                    self.net.eval()
-                    at_fraction(curve_steps[step], step * bs)
-                    self.net.train()
-                    paused += time.perf_counter() - t_eval
-                if step >= total:
-                    break
+            if pos >= n:  # a new epoch
+                perm, pos = torch.randperm(n, generator=gen), 0
+            idx = perm[pos : pos + bs]
+            pos += bs
+            if len(idx) < 2 < n:  # a last batch of one example: BatchNorm cannot train on it
+                continue
+            # bfloat16 around the forward pass and loss only: with the optimiser step inside, an MLP
+            # stopped learning (loss stuck at 1.0, measured)
+            with autocast(budget.precision, dev.type):
+                loss = self.loss(obs_t[idx], act_t[idx], gen)
+            if not torch.isfinite(loss):
+                raise NonFiniteLoss(f"non-finite training loss {loss.item()} at step {step + 1} of {total}")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            if sched is not None:
+                sched.step()
+            step += 1
+            last = loss.item()
+            if step == warm:
+                t_warm, paused_warm = time.perf_counter(), paused
+            smooth = last if smooth is None else 0.98 * smooth + 0.02 * last
+            if progress is not None:
+                progress(step, total, smooth)
+            if val is not None and (step % val_every == 0 or step == total):
+                t_eval = time.perf_counter()
+                val_loss = self.validation_loss(*val, bs, budget.precision)
+                if on_validation is not None:
+                    on_validation(step * bs, val_loss)
+                paused += time.perf_counter() - t_eval
+            if step in curve_steps and step < total:
+                t_eval = time.perf_counter()
+                self.net.eval()
+                at_fraction(curve_steps[step], step * bs)
+                self.net.train()
+                paused += time.perf_counter() - t_eval
+            if resume is not None and step < total and time.perf_counter() - last_save >= resume.every_s:
+                t_save = time.perf_counter()
+                resume.save(shape, {
+                    "net": self.net.state_dict(), "opt": opt.state_dict(),
+                    "sched": sched.state_dict() if sched is not None else {}, "gen": gen.get_state(),
+                    "perm": perm, "pos": pos, "step": step, "last": last, "smooth": smooth,
+                    "val_loss": val_loss, "seconds": t_save - t0 - paused, "act_mean": self.act_mean,
+                    "act_std": self.act_std, "obs_mean": self.obs_mean, "obs_std": self.obs_std,
+                    "extra_state": self.extra_state})
+                last_save = time.perf_counter()
+                paused += last_save - t_save
         self.net.eval()
         t_end = time.perf_counter()
         seconds = t_end - t0 - paused
@@ -194,9 +232,13 @@ class Method(ABC):
             out["train/steady_seconds_per_epoch"] = steady * steps_per_epoch
         return out | ({"train/val_loss": val_loss} if val is not None else {})
 
-    def _normalised(self, data: Dataset) -> tuple[torch.Tensor, torch.Tensor]:
-        """Observations and actions of ``data`` scaled with the training set's statistics."""
-        obs = self.scale_obs(torch.from_numpy(np.ascontiguousarray(data.obs)).to(self.device))
+    def _normalised(self, data: Dataset) -> tuple[torch.Tensor | _Windows, torch.Tensor]:
+        """Observations and actions of ``data`` scaled with the training set's statistics (frame windows
+        stay windows: a batch's rows are gathered when indexed)."""
+        if isinstance(data.obs, FrameWindows):
+            obs: torch.Tensor | _Windows = _Windows(data.obs, self.device)
+        else:
+            obs = self.scale_obs(torch.from_numpy(np.ascontiguousarray(data.obs)).to(self.device))
         acts = (torch.from_numpy(np.asarray(data.actions, dtype=np.float32)).to(self.device) - self.act_mean)
         return obs, acts / self.act_std
 
@@ -241,7 +283,7 @@ class Method(ABC):
         variant.__dict__.update(self.__dict__)
         return variant
 
-    def fit_obs_scaling(self, obs: np.ndarray, min_std: float = 1e-3) -> None:
+    def fit_obs_scaling(self, obs: np.ndarray | FrameWindows, min_std: float = 1e-3) -> None:
         """Standardise vector observations per feature (over every step of a history); images keep
         their pixel scaling. Near-constant features (deviation below ``min_std``, the dataset's
         ``obs_min_std``: a joint that only carries sensor noise) are centred but not scaled, so a
@@ -249,7 +291,7 @@ class Method(ABC):
         _, step_shape = split_history(self.obs_shape)
         if len(step_shape) != 1:
             return
-        flat = obs.reshape(-1, step_shape[0]).astype(np.float64)
+        flat = np.asarray(obs).reshape(-1, step_shape[0]).astype(np.float64)
         std = flat.std(0)
         self.obs_mean = torch.from_numpy(flat.mean(0).astype(np.float32))
         self.obs_std = torch.from_numpy(np.where(std < min_std, 1.0, std).astype(np.float32))
@@ -278,7 +320,7 @@ class Method(ABC):
         torch.save({
             "method": self.registry_name, "config": to_dict(self.config), "obs_shape": self.obs_shape,
             "action_dim": self.action_dim, "arch": self.arch, "seed": self.seed,
-            "encoder": self.encoder_options["encoder"],
+            "encoder": self.encoder_options["encoder"], "action_kinds": list(self.action_kinds),
             "state_dict": self.net.state_dict(), "act_mean": self.act_mean, "act_std": self.act_std,
             "obs_mean": self.obs_mean, "obs_std": self.obs_std, "extra_state": self.extra_state,
         }, path)
@@ -292,7 +334,7 @@ class Method(ABC):
         cfg = replace_checked(cls.Config(), {k: _untuple(v) for k, v in ckpt["config"].items()}, str(path))
         # the weights file was only the starting point: the checkpoint holds the trained encoder
         m = cls(cfg, tuple(ckpt["obs_shape"]), ckpt["action_dim"], ckpt["arch"], ckpt["seed"],
-                encoder=ckpt.get("encoder", "auto"), device=device)
+                encoder=ckpt.get("encoder", "auto"), device=device, action_kinds=tuple(ckpt.get("action_kinds", ())))
         m.net.load_state_dict(ckpt["state_dict"])
         m.act_mean, m.act_std = ckpt["act_mean"], ckpt["act_std"]
         m.obs_mean, m.obs_std = ckpt.get("obs_mean"), ckpt.get("obs_std")
@@ -300,6 +342,21 @@ class Method(ABC):
         m._to_device()
         m.net.eval()
         return m
+
+
+class _Windows:
+    """``FrameWindows`` as tensors on the model's device: the frames once, a batch's rows gathered when indexed."""
+
+    def __init__(self, windows: FrameWindows, device: torch.device) -> None:
+        self.frames = torch.from_numpy(windows.frames).to(device)
+        self.starts = torch.from_numpy(windows.starts).to(device)
+        self.offsets = torch.arange(windows.history, device=device)
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def __getitem__(self, idx: torch.Tensor | slice) -> torch.Tensor:
+        return self.frames[self.starts[idx].unsqueeze(-1) + self.offsets]
 
 
 def autocast(precision: str, device_type: str = "cpu") -> contextlib.AbstractContextManager:

@@ -1,0 +1,91 @@
+"""A training run killed part way goes on from its resume file and ends exactly where an unbroken run ends."""
+
+import numpy as np
+import pytest
+import torch
+
+from harness.api import Dataset
+from harness.job import resume_path, run_task
+from harness.registry import METHODS
+from harness.resume import ResumeFile
+from harness.specs import Budget
+from tests.unit.test_learning_curves import gridworld_jobs
+
+
+class Killed(Exception):
+    """Stands for the process dying: raised from the progress callback."""
+
+
+def kill_at(at: int, seen: list | None = None):
+    def progress(step, total, loss):
+        if seen is not None:
+            seen.append(step)
+        if step == at:
+            raise Killed(f"killed at step {step}")
+    return progress
+
+
+def toy() -> Dataset:
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(96, 2, 5)).astype(np.float32)
+    acts = np.tanh(obs.reshape(96, -1)[:, :3]) + 0.1 * rng.normal(size=(96, 3))
+    return Dataset("toy", obs, acts.astype(np.float32), "toy")
+
+
+@pytest.mark.parametrize("method", ["mse", "diffusion_bc", "kmeans_residual"])
+def test_a_killed_fit_resumes_to_the_same_weights(tmp_path, method):
+    """6 steps an epoch, 42 steps; a resume file after every step; killed at step 27 mid-epoch, before its
+    file was written (the last file at step 26). The resumed model's weights, fitted state and final loss equal an unbroken run's to the
+    bit, and a resume file written for another budget is ignored."""
+    cls = METHODS.get(method)
+    budget = Budget(name="smoke", epochs=7, batch_size=16, lr=1e-3, lr_schedule="cosine")
+    whole = cls(cls.Config(), (2, 5), 3, "mlp_sieve", seed=3)
+    expected = whole.fit(toy(), budget)
+
+    curve: list[int] = []  # the caller's record of the run, saved with the resume file
+    resume = ResumeFile(tmp_path / "r.pt", extra={"curve": curve}, every_s=0)
+    first = cls(cls.Config(), (2, 5), 3, "mlp_sieve", seed=3)
+    with pytest.raises(Killed):
+        first.fit(toy(), budget, progress=kill_at(27, curve), resume=resume)
+    assert resume.path.exists() and resume.resumed_step == 0
+
+    extra: dict = {"curve": []}
+    again = ResumeFile(tmp_path / "r.pt", extra=extra, every_s=0)
+    second = cls(cls.Config(), (2, 5), 3, "mlp_sieve", seed=3)
+    out = second.fit(toy(), budget, progress=lambda s, t, loss: extra["curve"].append(s), resume=again)
+    assert again.resumed_step == 26
+    assert extra["curve"] == list(range(1, 43))  # steps 1-26 from the file, 27-42 after it
+    assert out["train/final_loss"] == expected["train/final_loss"]
+    assert out["train/steps"] == expected["train/steps"]
+    for (k, a), (_, b) in zip(whole.net.state_dict().items(), second.net.state_dict().items(), strict=True):
+        assert torch.equal(a, b), k
+    for k, v in whole.extra_state.items():
+        assert torch.equal(v, second.extra_state[k]) if isinstance(v, torch.Tensor) else v == second.extra_state[k]
+
+    other = ResumeFile(tmp_path / "r.pt", every_s=0)
+    third = cls(cls.Config(), (2, 5), 3, "mlp_sieve", seed=3)
+    third.fit(toy(), Budget(name="smoke", epochs=5, batch_size=16, lr=1e-3), resume=other)
+    assert other.resumed_step == 0  # another budget's file: trained from the start
+
+
+def test_a_task_killed_mid_training_resumes_with_its_whole_curve(tmp_path, monkeypatch):
+    """run_task keeps the resume file of a task that did not finish (the kill fails its jobs) and goes on
+    from it the next time: the same final metrics and the same learning curve as an unbroken task, the
+    step it went on from logged, and the file removed once every job finished."""
+    monkeypatch.setenv("HARNESS_RESUME_EVERY_S", "0")
+    jobs = gridworld_jobs((0.25, 0.5))
+    plain = run_task(jobs, tmp_path / "plain")
+    stage = tmp_path / "stage"
+    killed = run_task(jobs, stage, progress=kill_at(30))
+    assert [r.status for r in killed] == ["FAILED", "FAILED"]
+    assert "killed at step 30" in killed[0].tags["failure_reason"]
+    assert resume_path(stage, jobs[0]).exists()
+
+    resumed = run_task(jobs, stage)
+    assert [r.status for r in resumed] == ["FINISHED", "FINISHED"]
+    assert not resume_path(stage, jobs[0]).exists()
+    for a, b in zip(plain, resumed, strict=True):
+        assert b.metrics["train/resumed_at_step"] > 20  # after both curve points
+        assert a.metrics["learnt_p_right_o1"] == b.metrics["learnt_p_right_o1"]
+        assert a.metrics["train/final_loss"] == b.metrics["train/final_loss"]
+        assert a.series == b.series
