@@ -92,6 +92,15 @@ def fingerprint(*arrays: np.ndarray, salt: str = "") -> str:
     return h.hexdigest()[:12]
 
 
+def file_sha256(path: Path) -> str:
+    """The sha256 of a file's bytes (datasets check their stored arrays against their manifests with it)."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 #: E(o, a): energies of shape (batch, n) for observations (batch, *obs_shape) and actions (batch, n, action_dim)
 EnergyFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -162,6 +171,9 @@ class DataResult:
 
 
 ACTION_KINDS = ("continuous", "binary")
+#: set (to 1) by ``harness run --realtime``: an env that plays at a fixed rate charges each decision its
+#: wall-clock time instead of a latency calibrated at the start of its evaluation
+REALTIME_ENV = "HARNESS_REALTIME"
 
 
 class DataBuilder(ABC):

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from harness.api import REALTIME_ENV
 from harness.config import option
 
 
@@ -43,6 +44,9 @@ class RunArgs:
                                  "else cpu); recorded with every run, not part of its id")
     dry_run: bool = option(False, "expand the grid and print each job id; train nothing, touch no store")
     json: bool = option(False, "with --dry-run: one JSON object per job with its fully resolved config")
+    realtime: bool = option(False, "envs that play at a fixed rate (aim) charge each decision its wall-clock time "
+                                   "instead of the latency calibrated at the start (recorded as the metric "
+                                   "realtime; add --rerun to replace calibrated runs)")
 
 
 @dataclass(frozen=True)
@@ -197,6 +201,8 @@ def cmd_run(args: RunArgs) -> int:
         raise CLIError(f"--device: {e}") from None
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
+    if args.realtime:
+        os.environ[REALTIME_ENV] = "1"  # read by the envs' evaluations, in this process and its workers
     _prepare_envs(sorted({job.env for job in jobs}))
     print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} jobs on {device}; tracking {tracker.uri}")
     # the jobs whose stored models this grid may load: its own suite's whole grid, and the suite it trains with

@@ -123,6 +123,8 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         budget = dataclasses.replace(budget_of(first.budget_config), eval_fractions=tuple(fractions))
         env, data, validation = env_and_data(first.env)
         train = data.subset(budget.max_train_examples, seed=0)
+        if validation is not None:  # a budget that caps the training set caps the held-out one too
+            validation = validation.subset(budget.max_train_examples, seed=0)
         tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
         tags["device"] = describe_device(device)
         tags.update(compute_tags())

@@ -55,8 +55,9 @@ def check_suite(suite: Suite) -> None:
         for arch in entry.archs:
             if arch not in cls.archs:
                 raise _unknown("architecture", arch, cls.archs, where)
-        if suite.encoder not in cls.encoders:
-            raise _unknown("encoder", suite.encoder, cls.encoders, where)
+        encoder = entry.encoder or suite.encoder
+        if encoder not in cls.encoders:
+            raise _unknown("encoder", encoder, cls.encoders, where)
     if suite.trains_with:
         other = SUITES.get(suite.trains_with) if suite.trains_with in SUITES else None
         if other is None or other.trains_with or other.env != suite.env:
@@ -88,8 +89,11 @@ def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] 
         if archs and arch not in archs:
             continue
         # a "budget.n_seeds" override sets an entry's own seed count unless --seeds is given
+        encoder = entry.encoder or suite.encoder
+        # a weights file goes to the encoders that load one (another entry's CNN keeps its job id)
+        weights = encoder_weights if encoder in METHODS.get(entry.method).pretrained_encoders else ""
         jobs += [JobSpec(suite.name, suite.env, entry.method, arch, sampler, seed, b.name, method_config=cfg,
-                         budget_config=budget, encoder=suite.encoder, encoder_weights=encoder_weights)
+                         budget_config=budget, encoder=encoder, encoder_weights=weights)
                  for sampler in samplers for seed in range(budget["n_seeds"] if seeds is None else seeds)]
     return jobs
 
@@ -119,11 +123,13 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
 
 
 def _check_encoder_weights(suite: Suite, path: str) -> None:
-    for entry in suite.grid:
-        cls = METHODS.get(entry.method)
-        if suite.encoder not in cls.pretrained_encoders:
-            raise ProtocolError(f"--encoder-weights: suite {suite.name} uses the {suite.encoder} encoder, which "
-                                f"loads no weights; encoders that do: {', '.join(cls.pretrained_encoders) or 'none'}")
+    """Some entry's encoder loads weights (those that do not are given none)."""
+    loads = [e for e in suite.grid if (e.encoder or suite.encoder) in METHODS.get(e.method).pretrained_encoders]
+    if not loads:
+        used = sorted({e.encoder or suite.encoder for e in suite.grid})
+        pretrained = sorted({p for e in suite.grid for p in METHODS.get(e.method).pretrained_encoders})
+        raise ProtocolError(f"--encoder-weights: suite {suite.name} uses the {', '.join(used)} encoder, which "
+                            f"loads no weights; encoders that do: {', '.join(pretrained) or 'none'}")
     if not Path(path).is_file():
         raise ProtocolError(f"--encoder-weights: no such file {path}")
 

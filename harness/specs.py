@@ -75,13 +75,16 @@ class GridEntry:
     #: sampler variant, so they show in the job id and the table label). Recorded with every run;
     #: reports list them under their tables.
     budget_overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
+    #: this entry's observation encoder ("": the suite's ``encoder``); a suite may grid over encoders
+    encoder: str = ""
 
     @staticmethod
     def of(method: str, archs: tuple[str, ...] | list[str], overrides: dict | None = None,
-           samplers: list[dict] | None = None, budget_overrides: dict[str, dict] | None = None) -> GridEntry:
+           samplers: list[dict] | None = None, budget_overrides: dict[str, dict] | None = None,
+           encoder: str = "") -> GridEntry:
         return GridEntry(method, tuple(archs), _freeze(overrides),
                          tuple(_freeze(s) for s in (samplers or [{}])),
-                         tuple(sorted((b, _freeze(o)) for b, o in (budget_overrides or {}).items())))
+                         tuple(sorted((b, _freeze(o)) for b, o in (budget_overrides or {}).items())), encoder)
 
     def overrides_for(self, budget: str) -> tuple[tuple[tuple[str, Any], ...], dict[str, Any]]:
         """(method-config overrides, budget-field changes) under ``budget``."""

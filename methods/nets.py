@@ -7,9 +7,11 @@ context: this keeps diffusion sampling (T head calls) and energy-based inference
 (thousands of candidate actions) cheap.
 
 Observation shapes: ``(d,)`` a vector, ``(k, d)`` a history of k vectors, ``(c, h, w)``
-an image, ``(k, c, h, w)`` a history of k images. Each step of a history goes through
+an image, ``(k, c, h, w)`` a history of k images. Each step of a vector history goes through
 the same encoder; MLP Sieve concatenates the embeddings, the transformer makes one
-token of each.
+token of each. A pixel history goes through its encoder whole (the paper's CSGO encoders:
+the frames stacked into one CNN, or ResNet-18 per frame joined by two convolutions) and
+gives one embedding.
 """
 
 from __future__ import annotations
@@ -91,48 +93,107 @@ def _pixels(obs: torch.Tensor) -> torch.Tensor:
     return obs.float() / 255.0 - 0.5 if obs.dtype == torch.uint8 else obs.float()
 
 
-class SmallCNN(nn.Module):
-    """Small pixel encoder: two strided convolutions and a linear layer (uint8 images in)."""
+class StackedCNN(nn.Module):
+    """The paper's lightweight 6-layer CNN over the frames of a history stacked as channels (uint8 in):
+    (B, k, c, h, w) -> (B, out_dim). Three strided and three plain 3x3 convolutions, then a linear layer
+    over the flattened map, which keeps where things are in the view (an aim point's offset from the
+    crosshair); about 0.1 GFLOP a window at 96 x 54."""
 
-    def __init__(self, image_shape: tuple[int, ...], out_dim: int) -> None:
+    def __init__(self, history: int, image_shape: tuple[int, ...], out_dim: int) -> None:
         super().__init__()
         c, h, w = image_shape
-        # Patchify first (4x4, stride 4), then one strided 3x3 convolution: cheap enough that the
-        # encoder costs less than the denoiser on a CPU.
-        self.conv = nn.Sequential(
-            nn.Conv2d(c, 32, 4, stride=4), nn.GELU(),
-            nn.Conv2d(32, 32, 3, stride=2, padding=1), nn.GELU(),
-            nn.Flatten(),
-        )
+        layers: list[nn.Module] = []
+        width = history * c
+        for out, stride in ((32, 2), (32, 1), (64, 2), (64, 1), (128, 2), (128, 1)):
+            layers += [nn.Conv2d(width, out, 3, stride=stride, padding=1), nn.GELU()]
+            width = out
+        self.conv = nn.Sequential(*layers, nn.Flatten())
         with torch.no_grad():
-            n = self.conv(torch.zeros(1, c, h, w)).shape[-1]
+            n = self.conv(torch.zeros(1, history * c, h, w)).shape[-1]
         self.fc = nn.Linear(n, out_dim)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.fc(self.conv(_pixels(obs)))
+        return self.fc(self.conv(_pixels(obs).flatten(1, 2)))
+
+
+class BasicBlock(nn.Module):
+    """ResNet's basic block, with torchvision's parameter names (conv1, bn1, conv2, bn2, downsample)."""
+
+    def __init__(self, inplanes: int, planes: int, stride: int = 1) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(inplanes, planes, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(planes)
+        self.conv2 = nn.Conv2d(planes, planes, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(planes)
+        self.downsample = (nn.Sequential(nn.Conv2d(inplanes, planes, 1, stride, bias=False), nn.BatchNorm2d(planes))
+                           if stride != 1 or inplanes != planes else None)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = F.relu(self.bn1(self.conv1(x)))
+        out = self.bn2(self.conv2(out))
+        return F.relu(out + (x if self.downsample is None else self.downsample(x)))
+
+
+class ResNet18Trunk(nn.Module):
+    """ResNet-18 up to its last block (no pooling, no classifier), built here with torchvision's module
+    and parameter names, so that a local torchvision ImageNet state dict loads into it (its ``fc.*``
+    left out). torchvision itself is not used: its wheels here are CUDA builds whose operators fail to
+    load beside the CPU torch."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(3, 64, 7, 2, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(64)
+        self.maxpool = nn.MaxPool2d(3, 2, 1)
+        widths, inplanes = (64, 128, 256, 512), 64
+        for i, planes in enumerate(widths, 1):
+            stride = 1 if i == 1 else 2
+            setattr(self, f"layer{i}", nn.Sequential(BasicBlock(inplanes, planes, stride), BasicBlock(planes, planes)))
+            inplanes = planes
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.maxpool(F.relu(self.bn1(self.conv1(x))))
+        return self.layer4(self.layer3(self.layer2(self.layer1(x))))
+
+    def load_weights(self, path: Path) -> None:
+        """Load a torchvision ``resnet18`` state dict from a local file (nothing is downloaded)."""
+        if not path.is_file():
+            raise FileNotFoundError(f"--encoder-weights: no such file {path}")
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        state = {k: v for k, v in state.items() if not k.startswith("fc.")}
+        missing, unexpected = self.load_state_dict(state, strict=False)
+        if missing or unexpected:
+            raise ValueError(f"--encoder-weights {path}: not a torchvision resnet18 state dict "
+                             f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
+
+
+#: ImageNet's channel statistics, the input scaling of pretrained ResNet weights
+IMAGENET_MEAN, IMAGENET_STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
 
 
 class ResNet18(nn.Module):
-    """torchvision's ResNet-18, built without downloading weights; optionally loaded from a local file."""
+    """The paper's ResNet encoder: ResNet-18 on each frame of the history independently, the k feature
+    maps concatenated, two plain 3x3 convolutions, average pooling, a ``out_dim`` embedding:
+    (B, k, 3, h, w) -> (B, out_dim). ImageNet weights load from a local file (``--encoder-weights``);
+    without one the trunk starts from random weights."""
 
-    def __init__(self, image_shape: tuple[int, ...], out_dim: int, weights: str = "") -> None:
+    def __init__(self, history: int, image_shape: tuple[int, ...], out_dim: int, weights: str = "") -> None:
         super().__init__()
-        try:
-            from torchvision.models import resnet18
-        except Exception as e:  # noqa: BLE001  (torchvision missing or built for another torch)
-            raise RuntimeError(f"the resnet18 encoder needs torchvision matching this torch: {e}") from None
-        net = resnet18(weights=None)
+        if image_shape[0] != 3:
+            raise ValueError(f"the resnet18 encoder needs RGB frames (3, h, w), not {image_shape}")
+        self.trunk = ResNet18Trunk()
         if weights:
-            path = Path(weights)
-            if not path.is_file():
-                raise FileNotFoundError(f"--encoder-weights: no such file {path}")
-            state = torch.load(path, map_location="cpu", weights_only=True)
-            net.load_state_dict({k: v for k, v in state.items() if not k.startswith("fc.")}, strict=False)
-        net.fc = nn.Linear(net.fc.in_features, out_dim)
-        self.net = net
+            self.trunk.load_weights(Path(weights))
+        self.head = nn.Sequential(nn.Conv2d(512 * history, 256, 3, padding=1), nn.ReLU(),
+                                  nn.Conv2d(256, out_dim, 3, padding=1), nn.AdaptiveAvgPool2d(1), nn.Flatten())
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).reshape(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).reshape(1, 3, 1, 1), persistent=False)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(_pixels(obs))
+        b, k = obs.shape[:2]
+        x = (_pixels(obs).flatten(0, 1) + 0.5 - self.mean) / self.std  # (B k, 3, h, w) in ImageNet units
+        maps = self.trunk(x)
+        return self.head(maps.reshape(b, k * maps.shape[1], *maps.shape[2:]))
 
 
 class VectorEmbed(nn.Module):
@@ -157,16 +218,29 @@ def is_image(step_shape: tuple[int, ...]) -> bool:
     return len(step_shape) == 3
 
 
-def make_encoder(kind: str, step_shape: tuple[int, ...], out_dim: int, weights: str = "") -> nn.Module:
+def make_encoder(kind: str, step_shape: tuple[int, ...], out_dim: int, weights: str = "",
+                 history: int = 1) -> nn.Module:
+    """An encoder of one step (``mlp``: (B, *step_shape) in) or of a whole pixel history (``cnn``,
+    ``resnet18``: (B, history, c, h, w) in); both give (B, out_dim)."""
     if kind not in ENCODERS:
         raise ValueError(f"unknown encoder {kind!r}; valid encoders: {', '.join(ENCODERS)}")
-    if kind == "auto":
-        kind = "cnn" if is_image(step_shape) else "mlp"
+    kind = resolve_encoder(kind, step_shape)
     if kind == "mlp":
         return VectorEmbed(math.prod(step_shape), out_dim)
     if not is_image(step_shape):
         raise ValueError(f"encoder {kind} needs image observations (c, h, w), not {step_shape}")
-    return SmallCNN(step_shape, out_dim) if kind == "cnn" else ResNet18(step_shape, out_dim, weights)
+    return StackedCNN(history, step_shape, out_dim) if kind == "cnn" else ResNet18(history, step_shape, out_dim, weights)
+
+
+def resolve_encoder(kind: str, step_shape: tuple[int, ...]) -> str:
+    """``auto``: the CNN for images, the MLP for vectors."""
+    if kind == "auto":
+        return "cnn" if is_image(step_shape) else "mlp"
+    return kind
+
+
+#: encoders that take a whole history of frames at once and give one embedding of it
+HISTORY_ENCODERS = ("cnn", "resnet18")
 
 
 class Sin(nn.Module):
@@ -234,20 +308,23 @@ class Network(nn.Module):
         self.n_timesteps = max(n_timesteps, 1)
         self.history, step_shape = split_history(tuple(obs_shape))
         self.step_shape = step_shape
-        k = self.history
+        # a pixel history is encoded whole, into one embedding (one token)
+        self.whole_history = is_image(step_shape) and resolve_encoder(encoder, step_shape) in HISTORY_ENCODERS
+        #: observation embeddings the trunk gets: one per step of a vector history, one for a pixel history
+        self.tokens = k = 1 if self.whole_history else self.history
         raw = action_dim + (1 if self.timestep else 0)  # raw inputs beside the context
         if arch == "basic_mlp":
             # Concatenate the inputs as they are: pixels need an encoder, vectors go in raw.
             raw_vectors = not is_image(step_shape) and encoder == "auto"
             self.obs_encoder = nn.Flatten() if raw_vectors else make_encoder(encoder, step_shape, EMBED,
-                                                                               encoder_weights)
+                                                                               encoder_weights, self.history)
             ctx_dim = k * (math.prod(step_shape) if raw_vectors else EMBED)
             self.mlp = nn.Sequential(
                 nn.Linear(ctx_dim + raw, HIDDEN), nn.GELU(), nn.Linear(HIDDEN, HIDDEN), nn.GELU(),
                 nn.Linear(HIDDEN, HIDDEN), nn.GELU(), nn.Linear(HIDDEN, out_dim),
             )
             return
-        self.obs_encoder = make_encoder(encoder, step_shape, EMBED, encoder_weights)
+        self.obs_encoder = make_encoder(encoder, step_shape, EMBED, encoder_weights, self.history)
         if self.timestep:
             self.t_embed = (nn.Sequential(nn.Linear(1, EMBED, bias=False), Sin(), nn.Linear(EMBED, EMBED))
                             if net.t_encoder == "sin_mlp" else
@@ -280,8 +357,11 @@ class Network(nn.Module):
     def encode(self, obs: torch.Tensor) -> torch.Tensor:
         """The observation context, computed once per observation: (B, k, e) or (B, e) for basic_mlp."""
         b = obs.shape[0]
-        steps = obs.reshape(b * self.history, *self.step_shape)
-        emb = self.obs_encoder(steps).reshape(b, self.history, -1)
+        if self.whole_history:
+            emb = self.obs_encoder(obs.reshape(b, self.history, *self.step_shape)).unsqueeze(1)
+        else:
+            steps = obs.reshape(b * self.history, *self.step_shape)
+            emb = self.obs_encoder(steps).reshape(b, self.history, -1)
         return emb.flatten(1) if self.arch == "basic_mlp" else emb
 
     def head(self, ctx: torch.Tensor, action: torch.Tensor | None = None,
@@ -368,7 +448,7 @@ class SieveDenoiser(Denoiser):
     def __init__(self, net: Network) -> None:
         super().__init__(net)
         with torch.no_grad():
-            h, k, e = HIDDEN, net.history, EMBED
+            h, k, e = HIDDEN, net.tokens, EMBED
             (w1, b1), (w2, b2), (w3, b3) = (_fold(lin, norm) for lin, norm in zip(
                 (net.l1, net.l2, net.l3), net.norms, strict=True))
             taus = torch.arange(net.n_timesteps + 1, device=w1.device)

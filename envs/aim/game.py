@@ -45,6 +45,8 @@ class Enemy:
     speed: float  # approach speed (m/s)
     drift: float  # sideways angular speed (deg/s)
     health: int = 2
+    #: the enemy's number within its episode (a scripted player keeps its target by it)
+    uid: int = 0
 
     def angles(self) -> dict[str, float]:
         """The enemy's angular extent seen from the player: half widths and elevations (deg)."""
@@ -100,6 +102,7 @@ class AimGame(gym.Env):
         self.yaw = self.pitch = 0.0
         self.enemies: list[Enemy] = []
         self.t = 0
+        self.spawned = 0
         self.frames: list[np.ndarray] = []
         self.stats: dict[str, int] = {}
 
@@ -109,6 +112,7 @@ class AimGame(gym.Env):
         self.yaw = self.pitch = 0.0
         self.t = 0
         self.enemies = []
+        self.spawned = 0
         self.stats = {"kills": 0, "hurts": 0, "shots": 0, "head_hits": 0, "body_hits": 0}
         self._spawn()
         frame = self._render_frame()
@@ -140,9 +144,10 @@ class AimGame(gym.Env):
 
     def _spawn(self) -> None:
         c, rng = self.cfg, self.np_random
+        self.spawned += 1
         self.enemies.append(Enemy(bearing=float(wrap(self.yaw + rng.uniform(-c.spawn_bearing, c.spawn_bearing))),
                                   distance=float(rng.uniform(*c.spawn_distance)), speed=float(rng.uniform(*c.speed)),
-                                  drift=float(rng.uniform(-c.drift, c.drift))))
+                                  drift=float(rng.uniform(-c.drift, c.drift)), uid=self.spawned))
 
     def target(self, yaw: float | None = None, pitch: float | None = None) -> tuple[Enemy | None, str]:
         """The enemy the crosshair ray (at the current view, or the one given) meets first, and where:

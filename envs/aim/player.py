@@ -49,7 +49,7 @@ class ScriptedPlayer:
     def reset(self, rng: np.random.Generator) -> None:
         self.rng = rng
         self.preference = PREFERENCES[int(rng.integers(len(PREFERENCES)))]
-        self._target = None  # id() of the target enemy
+        self._target = None  # the target enemy's uid (an object's id() can be reused once it is gone)
         self._wait = 0
         self._saccade = False
         self._aim_head = True
@@ -69,10 +69,10 @@ class ScriptedPlayer:
         if not game.enemies:
             self._target = None
             return np.zeros(3, np.float32)
-        target = next((e for e in game.enemies if id(e) == self._target), None)
+        target = next((e for e in game.enemies if e.uid == self._target), None)
         if target is None:  # a new target: react, then saccade
             target = self._choose(game)
-            self._target = id(target)
+            self._target = target.uid
             self._wait = round(rng.uniform(*c.reaction_ms) / STEP_MS)
             self._saccade = True
             self._aim_head = bool(rng.random() < c.p_head)

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from envs.kitchen.tasks import EPISODE_STEPS, TASKS
-from harness.api import DataBuilder, DataResult
+from harness.api import DataBuilder, DataResult, file_sha256
 from harness.config import option
 
 DEFAULT_DEMOS = 566  # the paper's human demonstration count
@@ -85,21 +85,13 @@ class KitchenData:
 # ---------------------------------------------------------------------------- storage
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def write(directory: Path, arrays: dict[str, np.ndarray], manifest: dict[str, Any]) -> KitchenData:
     """Write a dataset atomically: a temporary directory beside it, renamed into place when complete."""
     directory.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", dir=directory.parent))
     try:
         np.savez(tmp / "demos.npz", **{k: arrays[k] for k in ARRAYS})
-        digest = _sha256(tmp / "demos.npz")
+        digest = file_sha256(tmp / "demos.npz")
         manifest = {**manifest, "name": directory.name, "sha256": digest,
                     "fingerprint": hashlib.sha256(f"{manifest.get('generator', '')}:{digest}".encode()).hexdigest()[:12],
                     "demos": len(arrays["lengths"]), "steps_total": int(arrays["lengths"].sum())}
@@ -125,7 +117,7 @@ def load(directory: Path) -> KitchenData:
         raise DatasetError(f"{manifest_path}: unreadable ({e})") from None
     if not npz_path.is_file():
         raise DatasetError(f"{npz_path}: missing")
-    digest = _sha256(npz_path)
+    digest = file_sha256(npz_path)
     if digest != manifest.get("sha256"):
         raise DatasetError(f"{npz_path}: content does not match its manifest (sha256 {digest[:12]}, expected "
                            f"{str(manifest.get('sha256'))[:12]}): the file is truncated or edited; rebuild it "

@@ -345,9 +345,11 @@ def windows(episodes: list[np.ndarray] | np.ndarray, window: int) -> np.ndarray:
 
 def action_window_wasserstein(actions: list[np.ndarray] | np.ndarray, reference: list[np.ndarray] | np.ndarray,
                               window: int, sample_size: int = SAMPLE_SIZE, repeats: int = REPEATS,
-                              seed: int = 0) -> Estimate:
+                              seed: int = 0, protocol: str = "exact") -> Estimate:
     """EMD between the ``window``-step action windows of two sets of episodes (the aim suite's
-    1x / 16x / 32x metric): each window is its actions concatenated in order."""
+    1x / 16x / 32x metric): each window is its actions concatenated in order; ``protocol`` as for
+    ``state_wasserstein``."""
     if window < 1:
         raise ValueError(f"window must be at least 1, not {window}")
-    return state_wasserstein(windows(actions, window), windows(reference, window), sample_size, repeats, seed)
+    return state_wasserstein(windows(actions, window), windows(reference, window), sample_size, repeats, seed,
+                             protocol)

@@ -91,16 +91,28 @@ def test_history_observations_are_encoded_per_step():
                                   net(obs, torch.zeros(5, 9), torch.ones(5, dtype=torch.long)))
 
 
-def test_resnet18_encoder_is_built_without_downloads_or_fails_clearly():
-    from methods.nets import make_encoder
-
-    try:
-        import torchvision  # noqa: F401
-    except Exception:  # noqa: BLE001
-        with pytest.raises(RuntimeError, match="needs torchvision"):
-            make_encoder("resnet18", (3, 32, 32), 128)
-        return
-    enc = make_encoder("resnet18", (3, 32, 32), 128)
+def test_resnet18_encoder_is_built_without_downloads_and_loads_torchvision_weights(tmp_path):
+    """The in-project ResNet-18 has torchvision's parameter names: a state dict in torchvision's layout (with
+    its classifier) loads into it; a file of another layout is refused naming it."""
     import torch
 
-    assert enc(torch.zeros(2, 3, 32, 32, dtype=torch.uint8)).shape == (2, 128)
+    from methods.nets import ResNet18Trunk, make_encoder
+
+    enc = make_encoder("resnet18", (3, 32, 48), 128, history=4)
+    assert enc(torch.zeros(2, 4, 3, 32, 48, dtype=torch.uint8)).shape == (2, 128)
+    names = set(ResNet18Trunk().state_dict())
+    for key in ("conv1.weight", "bn1.running_mean", "layer1.0.conv1.weight", "layer2.0.downsample.0.weight",
+                "layer2.0.downsample.1.weight", "layer4.1.bn2.bias"):
+        assert key in names
+    assert sum(v.numel() for k, v in ResNet18Trunk().state_dict().items() if "num_batches" not in k
+               and "running" not in k) == 11_176_512  # torchvision resnet18's 11,689,512 less its fc (513,000)
+    state = {k: torch.full_like(v, 0.5) if v.is_floating_point() else v for k, v in ResNet18Trunk().state_dict().items()}
+    state |= {"fc.weight": torch.zeros(1000, 512), "fc.bias": torch.zeros(1000)}
+    torch.save(state, tmp_path / "r18.pt")
+    loaded = make_encoder("resnet18", (3, 32, 48), 128, weights=str(tmp_path / "r18.pt"), history=4)
+    assert torch.all(loaded.trunk.conv1.weight == 0.5)
+    torch.save({"other.weight": torch.zeros(3)}, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="not a torchvision resnet18 state dict"):
+        make_encoder("resnet18", (3, 32, 48), 128, weights=str(tmp_path / "bad.pt"), history=4)
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        make_encoder("resnet18", (3, 32, 48), 128, weights=str(tmp_path / "none.pt"), history=4)

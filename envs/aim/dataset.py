@@ -1,0 +1,279 @@
+"""The aim game's demonstrations: the scripted human-like player's episodes, cached and fingerprinted.
+
+On disk (one directory per dataset under ``$HARNESS_DATA_DIR``, default ``results/data``):
+``demos.npz`` with ``frames`` (every frame once, each episode's first frame repeated ``HISTORY - 1``
+times before it, as a reset shows it; uint8 (F, 3, h, w)), ``starts`` (each tuple's first frame),
+``actions`` (N, 3: mouse dx, dy in degrees, click 0/1), ``lengths`` (tuples per episode) and
+per-episode ``seeds``, ``kills``, ``shots``, ``head_hits``, ``body_hits``, ``hurts``, ``preference``; and
+``manifest.json`` (the generator's settings, the arrays' sha256, the fingerprint). The directory is
+written under a temporary name and moved into place, so a killed build leaves nothing half-written.
+
+The default set: 45,000 tuples (the paper's count) from episodes of 30 game seconds (480 steps); the
+last episode is cut to make the count exact. Held-out episodes (another generator seed) give the
+validation loss and the table's human row.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from envs.aim.game import AimGame
+from envs.aim.player import PREFERENCES, ScriptedPlayer
+from harness.api import DataBuilder, DataResult, file_sha256, fingerprint
+from harness.config import option
+
+HISTORY = 4
+DEFAULT_TUPLES = 45_000
+DEFAULT_SEED = 0
+#: held-out episodes: their generator seed and count (4,800 tuples at 480 a episode)
+VALIDATION_SEED, VALIDATION_EPISODES = 1, 10
+EPISODE_SECONDS = 30.0
+GENERATOR_VERSION = "aim-scripted-1"
+ARRAYS = ("frames", "starts", "actions", "lengths", "seeds", "kills", "shots", "head_hits", "body_hits", "hurts",
+          "preference")
+
+
+def data_dir() -> Path:
+    return Path(os.environ.get("HARNESS_DATA_DIR", "results/data"))
+
+
+class DatasetError(ValueError):
+    """A stored aim dataset is missing, changed or of another layout."""
+
+
+@dataclass(frozen=True)
+class AimData:
+    name: str
+    frames: np.ndarray
+    starts: np.ndarray
+    actions: np.ndarray
+    lengths: np.ndarray
+    episodes: dict[str, np.ndarray]
+    manifest: dict[str, Any]
+
+    @property
+    def fingerprint(self) -> str:
+        return self.manifest["fingerprint"]
+
+    def episode_actions(self) -> list[np.ndarray]:
+        bounds = np.concatenate([[0], np.cumsum(self.lengths)])
+        return [self.actions[a:b] for a, b in itertools.pairwise(bounds)]
+
+    @property
+    def game_minutes(self) -> float:
+        return float(self.lengths.sum()) / 16 / 60
+
+
+def generate(n_tuples: int = DEFAULT_TUPLES, seed: int = DEFAULT_SEED, width: int = 96, height: int = 54,
+             progress: Callable[[int, int], None] | None = None, n_episodes: int | None = None) -> dict[str, np.ndarray]:
+    """Play episodes with the scripted player until ``n_tuples`` (or ``n_episodes`` whole episodes)."""
+    game = AimGame(width=width, height=height, history=HISTORY, episode_seconds=EPISODE_SECONDS)
+    per_episode = game.cfg.steps
+    if n_episodes is None:
+        n_episodes = -(-n_tuples // per_episode)
+    else:
+        n_tuples = n_episodes * per_episode
+    player = ScriptedPlayer()
+    frames, starts, actions, lengths = [], [], [], []
+    stats: dict[str, list[int]] = {k: [] for k in ("seeds", "kills", "shots", "head_hits", "body_hits", "hurts",
+                                                     "preference")}
+    n_frames = 0
+    for e in range(n_episodes):
+        ep_seed = seed * 100_003 + e
+        game.reset(seed=ep_seed)
+        player.reset(np.random.default_rng([ep_seed, 1]))
+        keep = min(per_episode, n_tuples - sum(lengths))
+        ep_frames = [game.frames[-1]] * HISTORY  # the reset's window: its first frame, history times
+        for t in range(keep):
+            a = player.act(game)
+            starts.append(n_frames + t)
+            actions.append(a)
+            game.step(a)
+            if t < keep - 1:
+                ep_frames.append(game.frames[-1])
+        frames.extend(ep_frames)
+        n_frames += len(ep_frames)
+        lengths.append(keep)
+        for key, value in (("seeds", ep_seed), ("kills", game.stats["kills"]), ("shots", game.stats["shots"]),
+                           ("head_hits", game.stats["head_hits"]), ("body_hits", game.stats["body_hits"]),
+                           ("hurts", game.stats["hurts"]), ("preference", PREFERENCES.index(player.preference))):
+            stats[key].append(value)
+        if progress is not None:
+            progress(e + 1, n_episodes)
+    out = {"frames": np.stack(frames).astype(np.uint8), "starts": np.asarray(starts, np.int64),
+           "actions": np.asarray(actions, np.float32), "lengths": np.asarray(lengths, np.int64)}
+    return out | {k: np.asarray(v, np.int64) for k, v in stats.items()}
+
+
+def write(directory: Path, arrays: dict[str, np.ndarray], settings: dict[str, Any]) -> AimData:
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}-", dir=directory.parent))
+    try:
+        np.savez_compressed(tmp / "demos.npz", **{k: arrays[k] for k in ARRAYS})
+        fp = fingerprint(arrays["frames"], arrays["starts"], arrays["actions"], salt=GENERATOR_VERSION)
+        manifest = {**settings, "generator": GENERATOR_VERSION, "n_tuples": len(arrays["actions"]),
+                    "n_episodes": len(arrays["lengths"]), "fingerprint": fp,
+                    "sha256": file_sha256(tmp / "demos.npz")}
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
+        shutil.rmtree(directory, ignore_errors=True)
+        os.replace(tmp, directory)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return load(directory)
+
+
+def load(directory: Path) -> AimData:
+    manifest_path, npz_path = directory / "manifest.json", directory / "demos.npz"
+    if not manifest_path.is_file() or not npz_path.is_file():
+        raise DatasetError(f"{directory}: no aim dataset here (manifest.json and demos.npz); build it with "
+                           "`harness data aim`")
+    manifest = json.loads(manifest_path.read_text())
+    if file_sha256(npz_path) != manifest.get("sha256"):
+        raise DatasetError(f"{npz_path}: its sha256 differs from {manifest_path}'s; rebuild it with "
+                           "`harness data aim --rebuild`")
+    with np.load(npz_path) as z:
+        missing = [k for k in ARRAYS if k not in z.files]
+        if missing:
+            raise DatasetError(f"{npz_path}: missing arrays {', '.join(missing)}")
+        arrays = {k: z[k] for k in ARRAYS}
+    return AimData(directory.name, arrays["frames"], arrays["starts"], arrays["actions"], arrays["lengths"],
+                   {k: arrays[k] for k in ARRAYS[4:]}, manifest)
+
+
+def scripted_name(n_tuples: int, seed: int, width: int, height: int) -> str:
+    size = "" if (width, height) == (96, 54) else f"-{width}x{height}"
+    return f"aim-scripted{size}" + ("" if (n_tuples, seed) == (DEFAULT_TUPLES, DEFAULT_SEED) else f"-{n_tuples}-s{seed}")
+
+
+def scripted(n_tuples: int = DEFAULT_TUPLES, seed: int = DEFAULT_SEED, width: int = 96, height: int = 54,
+             rebuild: bool = False, quiet: bool = True, desc: str = "aim demonstrations",
+             n_episodes: int | None = None) -> tuple[AimData, bool]:
+    """The scripted set (built and cached on first use); returns (data, built now)."""
+    name = (scripted_name(n_tuples, seed, width, height) if n_episodes is None
+            else f"aim-scripted-{width}x{height}-{n_episodes}ep-s{seed}")
+    directory = data_dir() / name
+    settings = {"n_tuples_asked": n_tuples, "seed": seed, "width": width, "height": height,
+                "episode_seconds": EPISODE_SECONDS, "history": HISTORY, "episodes_asked": n_episodes}
+    if not rebuild and (directory / "manifest.json").is_file():
+        data = load(directory)
+        if {k: data.manifest.get(k) for k in settings} == settings and data.manifest["generator"] == GENERATOR_VERSION:
+            return data, False
+    from tqdm import tqdm
+
+    with tqdm(desc=desc, unit="episode", disable=quiet or None) as bar:
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+
+        arrays = generate(n_tuples, seed, width, height, progress, n_episodes)
+    return write(directory, arrays, settings), True
+
+
+def summary(data: AimData) -> dict[str, Any]:
+    ep = data.episodes
+    minutes = data.lengths / 16 / 60
+    acts = data.actions
+    hits = ep["head_hits"].sum() + ep["body_hits"].sum()
+    prefs = Counter(PREFERENCES[i] for i in ep["preference"] if i >= 0)  # -1: not known (imported)
+    return {"name": data.name, "fingerprint": data.fingerprint, "tuples": len(acts),
+            "episodes": len(data.lengths), "game_minutes": round(float(minutes.sum()), 2),
+            "frame_shape": list(data.frames.shape[1:]), "history": HISTORY,
+            "kills_per_minute": round(float(ep["kills"].sum() / minutes.sum()), 2),
+            "accuracy": round(float(hits / max(ep["shots"].sum(), 1)), 3),
+            "head_share_of_hits": round(float(ep["head_hits"].sum() / max(hits, 1)), 3),
+            "hurts_per_minute": round(float(ep["hurts"].sum() / minutes.sum()), 2),
+            "click_share": round(float((acts[:, 2] > 0.5).mean()), 3),
+            "still_share": round(float((np.abs(acts[:, :2]).max(1) < 1e-6).mean()), 3),
+            "mouse_abs_mean_deg": [round(float(v), 3) for v in np.abs(acts[:, :2]).mean(0)],
+            "mouse_abs_p99_deg": [round(float(v), 2) for v in np.percentile(np.abs(acts[:, :2]), 99, axis=0)],
+            "target_preference": {p: int(prefs.get(p, 0)) for p in PREFERENCES}}
+
+
+def summary_text(s: dict[str, Any]) -> str:
+    return "\n".join([
+        (f"{s['name']} ({s['fingerprint']}): {s['tuples']:,} tuples, {s['episodes']} episodes, "
+        f"{s['game_minutes']} game minutes, frames {tuple(s['frame_shape'])} x history {s['history']}"),
+        (f"kills per minute {s['kills_per_minute']}, accuracy {s['accuracy']}, head share of hits "
+        f"{s['head_share_of_hits']}, hurts per minute {s['hurts_per_minute']}"),
+        (f"clicks in {s['click_share']:.1%} of steps, still in {s['still_share']:.1%}; mean |mouse| "
+        f"{s['mouse_abs_mean_deg']} deg, 99th percentile {s['mouse_abs_p99_deg']} deg"),
+        "target preference by episode: " + ", ".join(f"{k} {v}" for k, v in s["target_preference"].items()),
+    ])
+
+
+def write_card(data: AimData, out_dir: Path) -> Path:
+    """A dataset card (Markdown) beside the data: what it is, how it was made, its summary."""
+    s = summary(data)
+    path = out_dir / "README.md"
+    if "source" in data.manifest:  # imported
+        m = data.manifest
+        path.write_text("\n".join([
+            f"# {s['name']}", "",
+            (f"The CSGO aim-train expert data of Pearce & Zhu (2022), imported from `{m['source']}` ({len(m['files'])} "
+             f"files of the {m['layout']} layout; envs/aim/importers.py). Actions: {m['action_units']}."), "",
+            "## Summary", "", "```", summary_text(s), "```", ""]))
+        return path
+    path.write_text("\n".join([
+        f"# {s['name']}", "",
+        ("Demonstrations of the aim game (`aim-v0`) by the scripted human-like player (`envs/aim/player.py`), "
+        "which sees the true game state: a target chosen by a preference drawn per episode, a reaction delay "
+        "of 150-250 ms, overshooting saccades and corrections, signal-dependent motor noise, the head or the "
+        "body as the aim point, clicks in bursts."), "",
+        f"- generator `{data.manifest['generator']}`, seed {data.manifest['seed']}, fingerprint `{s['fingerprint']}`",
+        (f"- {s['tuples']:,} (observation, action) tuples in {s['episodes']} episodes of up to "
+        f"{EPISODE_SECONDS:.0f} game seconds (16 steps a second: 8 Hz at half speed)"),
+        (f"- observation: the last {HISTORY} frames, RGB {tuple(s['frame_shape'])}; action: mouse dx, dy "
+        "(degrees a step, within +-30) and click (0/1)"), "",
+        "## Summary", "", "```", summary_text(s), "```", ""]))
+    return path
+
+
+@dataclass(frozen=True)
+class AimDataOptions:
+    tuples: int = option(DEFAULT_TUPLES, "(observation, action) tuples to record (the paper: 45,000)")
+    seed: int = option(DEFAULT_SEED, "generator seed of the episodes")
+    width: int = option(96, "frame width in pixels (the paper: 280)")
+    height: int = option(54, "frame height in pixels (the paper: 150)")
+    rebuild: bool = option(False, "build again even if a matching set is cached")
+    import_: str = option("", "read the CSGO aim-train expert data of Pearce & Zhu (a directory of "
+                              "hdf5_aim_july2021_expert_<n>.hdf5 files, or one) instead")
+    name: str = option("aim-imported", "dataset name for --import")
+
+    def __post_init__(self) -> None:
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", self.name):
+            raise ValueError(f"--name {self.name!r}: use letters, digits, '.', '_' and '-' (it names a directory)")
+        if self.tuples < HISTORY:
+            raise ValueError(f"--tuples must be at least {HISTORY}, not {self.tuples}")
+        if self.width < 16 or self.height < 9:
+            raise ValueError(f"--width/--height must be at least 16 x 9, not {self.width} x {self.height}")
+
+
+class AimDataBuilder(DataBuilder):
+    """``harness data aim``: build (or verify) the scripted aim set, print its summary, write its card."""
+
+    name = "aim"
+    Config = AimDataOptions
+
+    def build(self, config: AimDataOptions, quiet: bool = False) -> DataResult:
+        if config.import_:
+            from envs.aim.importers import import_csgo
+
+            data, built = import_csgo(Path(config.import_), config.name), True
+        else:
+            data, built = scripted(config.tuples, config.seed, config.width, config.height, config.rebuild, quiet)
+        card = write_card(data, data_dir() / data.name)
+        s = summary(data) | {"built": built, "directory": str(data_dir() / data.name), "card": str(card)}
+        return DataResult(s, summary_text(s) + f"\n{'built' if built else 'verified'} {s['directory']}; card {card}")
