@@ -51,6 +51,13 @@ class FrameWindows:
     def take(self, idx: np.ndarray) -> FrameWindows:
         return FrameWindows(self.frames, self.starts[idx], self.history)
 
+    def __array__(self, *args: Any, **kwargs: Any) -> np.ndarray:
+        raise TypeError(f"frame windows are not stacked whole ({self.shape} would be "
+                        f"{np.prod(self.shape) * self.frames.itemsize / 1e9:.1f} GB): index them, or take() a subset")
+
+    def __iter__(self) -> Any:
+        raise TypeError("frame windows are not iterated row by row: index them with an array of rows")
+
 
 @dataclass(frozen=True)
 class Dataset:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from harness.job import TrainedModel, job_tags, run_task, train_key, trainer_name
+from harness.job import TrainedModel, job_tags, resume_path, run_task, train_key, trainer_name
 from harness.registry import METHODS
 from harness.specs import JobSpec
 from harness.tracking import JobRecord, Tracker
@@ -112,6 +112,9 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
     staging_root = staging_root or Path("results") / "staging"
     staging_root.mkdir(parents=True, exist_ok=True)
     tasks = group_tasks(todo)
+    if rerun:  # train again from the start: a resume file of an earlier attempt is not used
+        for task in tasks:
+            resume_path(staging_root, task[0]).unlink(missing_ok=True)
     models = staging_root / f"_models-{os.getpid()}"  # this grid's own: another may stage beside it
     trained = {} if rerun else _stored_models(tasks, [*jobs, *(siblings or [])], tracker, models)
     if trained:

@@ -106,6 +106,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
     Never raises: a failure becomes a FAILED record for each job it stopped.
     """
     t0 = time.perf_counter()
+    start_ms = int(time.time() * 1000)  # the run's start time in the store: its task's start
     first = jobs[0]
     records: list[JobRecord] = []
     stage = {}
@@ -146,7 +147,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
             if resume.resumed_step:
                 fit_metrics["train/resumed_at_step"] = float(resume.resumed_step)
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
-        return [_failed(job, e, stage[job.id], tags, t0) for job in jobs]
+        return [_failed(job, e, stage[job.id], tags, t0, start_ms) for job in jobs]
     timed = suite.time_actions if (suite := _suite(first)) else 0
     for job in jobs:
         t_job = time.perf_counter()
@@ -166,9 +167,10 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
                 raise FloatingPointError(f"non-finite metric(s): {', '.join(bad)}")
             (stage[job.id] / "summary.json").write_text(json.dumps({"job_id": job.id, "metrics": metrics}, indent=1))
             records.append(JobRecord(job.id, job.suite, "FINISHED", job.resolved(), metrics,
-                                     {**tags, **job_tags(job)}, stage[job.id], series[job.id]))
+                                     {**tags, **job_tags(job)}, stage[job.id], series[job.id],
+                                     start_ms, int(time.time() * 1000)))
         except Exception as e:  # noqa: BLE001
-            records.append(_failed(job, e, stage[job.id], tags, t_job))
+            records.append(_failed(job, e, stage[job.id], tags, t_job, start_ms))
     if resume is not None and all(r.status == "FINISHED" for r in records):
         resume.remove()
     return records
@@ -217,8 +219,9 @@ def job_tags(job: JobSpec) -> dict[str, str]:
     return {"method": job.method, "sampler": json.dumps(dict(job.sampler))}
 
 
-def _failed(job: JobSpec, e: Exception, staging: Path, tags: dict[str, str], t0: float) -> JobRecord:
+def _failed(job: JobSpec, e: Exception, staging: Path, tags: dict[str, str], t0: float, start_ms: int) -> JobRecord:
     reason = f"{type(e).__name__}: {e}"
     (staging / "traceback.txt").write_text(traceback.format_exc())
     return JobRecord(job.id, job.suite, "FAILED", job.resolved(), {"job/seconds": time.perf_counter() - t0},
-                     {**tags, **job_tags(job), "failure_reason": reason[:5000]}, staging)
+                     {**tags, **job_tags(job), "failure_reason": reason[:5000]}, staging,
+                     start_ms=start_ms, end_ms=int(time.time() * 1000))

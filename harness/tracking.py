@@ -66,6 +66,9 @@ class JobRecord:
     artifact_dir: Path | None = None
     #: stepped metrics (learning curves): name -> [(training samples seen, value)], logged as ``curve/<name>``
     series: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
+    #: wall-clock start (its task's) and end of the job, ms since the epoch (0: when it is logged)
+    start_ms: int = 0
+    end_ms: int = 0
 
 
 def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, str]:
@@ -84,7 +87,7 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, str]:
 def environment_tags() -> dict[str, str]:
     """git sha and the versions a number depends on."""
     tags = {}
-    for pkg in ("torch", "numpy", "mujoco", "mlflow", "pot", "scikit-learn"):
+    for pkg in ("torch", "numpy", "scipy", "mujoco", "gymnasium", "gymnasium-robotics", "mlflow", "pot", "scikit-learn"):
         try:
             tags[f"version.{pkg}"] = version(pkg)
         except PackageNotFoundError:
@@ -99,6 +102,38 @@ def environment_tags() -> dict[str, str]:
     except (OSError, subprocess.SubprocessError):
         tags["git_sha"] = "unknown"
     return tags
+
+
+def source_tags(git_sha: str) -> dict[str, str]:
+    """MLflow's standard source tags: the commit (without ``-dirty``), the entry point, the user."""
+    import getpass
+
+    from mlflow.utils.mlflow_tags import (
+        MLFLOW_GIT_COMMIT,
+        MLFLOW_SOURCE_NAME,
+        MLFLOW_SOURCE_TYPE,
+        MLFLOW_USER,
+    )
+
+    tags = {MLFLOW_SOURCE_NAME: "harness", MLFLOW_SOURCE_TYPE: "LOCAL"}
+    try:
+        tags[MLFLOW_USER] = getpass.getuser()
+    except (KeyError, OSError):  # no user name in this environment
+        pass
+    if git_sha and git_sha != "unknown":
+        tags[MLFLOW_GIT_COMMIT] = git_sha.removesuffix("-dirty")
+    return tags
+
+
+def dataset_input(name: str, fingerprint: str) -> Any:
+    """The training set as an MLflow run input (``mlflow.data``): its name, digest = its fingerprint."""
+    import json
+
+    from mlflow.entities import Dataset, DatasetInput, InputTag
+
+    return DatasetInput(Dataset(name=name, digest=fingerprint, source_type="local",
+                                source=json.dumps({"dataset": name, "fingerprint": fingerprint})),
+                        tags=[InputTag("mlflow.data.context", "training")])
 
 
 class Tracker:
@@ -197,23 +232,28 @@ class Tracker:
         from mlflow.utils.time import get_current_time_millis
 
         exp = self.experiment_id(rec.suite)
-        tags = {"job_id": rec.job_id, "suite": rec.suite, **environment_tags(), **rec.tags}
-        run = self.client.create_run(exp, run_name=rec.job_id, tags=tags)
+        env_tags = environment_tags()
+        tags = {"job_id": rec.job_id, "suite": rec.suite, **env_tags, **source_tags(env_tags["git_sha"]), **rec.tags}
+        now = get_current_time_millis()
+        end = rec.end_ms or now
+        run = self.client.create_run(exp, run_name=rec.job_id, tags=tags, start_time=rec.start_ms or end)
         rid = run.info.run_id
         try:
-            now = get_current_time_millis()
             params = [Param(k, v[:6000]) for k, v in flatten(rec.params).items()]
-            metrics = [Metric(k, float(v), now, 0) for k, v in rec.metrics.items()]
-            metrics += [Metric(f"{CURVE}{k}", float(v), now, int(step)) for k, pts in rec.series.items()
+            metrics = [Metric(k, float(v), end, 0) for k, v in rec.metrics.items()]
+            metrics += [Metric(f"{CURVE}{k}", float(v), end, int(step)) for k, pts in rec.series.items()
                         for step, v in pts]
             for i in range(0, max(len(params), len(metrics)), 100):
                 self.client.log_batch(rid, metrics=metrics[i : i + 100], params=params[i : i + 100])
+            if rec.tags.get("dataset_fingerprint"):
+                self.client.log_inputs(rid, datasets=[dataset_input(rec.tags.get("dataset", "?"),
+                                                                    rec.tags["dataset_fingerprint"])])
             if rec.artifact_dir is not None and rec.artifact_dir.exists():
                 self.client.log_artifacts(rid, str(rec.artifact_dir))
         except BaseException:
             self.client.set_terminated(rid, status="FAILED")
             raise
-        self.client.set_terminated(rid, status=rec.status)
+        self.client.set_terminated(rid, status=rec.status, end_time=end)
         return rid
 
     def log_run(self, suite: str, tags: dict[str, str], params: dict[str, str],
@@ -231,6 +271,8 @@ class Tracker:
             ms = [Metric(k, float(v), int(ts), int(step)) for k, pts in metrics.items() for step, v, ts in pts]
             for i in range(0, max(len(ps), len(ms), 1), 100):
                 self.client.log_batch(rid, metrics=ms[i : i + 100], params=ps[i : i + 100])
+            if tags.get("dataset_fingerprint"):
+                self.client.log_inputs(rid, datasets=[dataset_input(tags.get("dataset", "?"), tags["dataset_fingerprint"])])
             if artifact_dir is not None:
                 self.client.log_artifacts(rid, str(artifact_dir))
         except BaseException:

@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from harness.api import Dataset, FrameWindows
-from harness.config import replace_checked, to_dict
+from harness.config import replace_checked, stable_hash, to_dict
 from harness.device import resolve_device
 from harness.resume import ResumeFile
 from harness.specs import Budget
@@ -131,7 +131,10 @@ class Method(ABC):
         total = budget.epochs * steps_per_epoch
         if budget.max_steps:
             total = min(total, budget.max_steps)
-        shape = {"n": n, "batch": bs, "total": total}
+        # what a resume file must match: the data, the budget's steps, the model and where it trains
+        shape = {"n": n, "batch": bs, "total": total, "data": dataset.fingerprint, "device": dev.type,
+                 "model": stable_hash([self.registry_name, to_dict(self.config), self.arch, self.seed,
+                                       list(self.obs_shape), self.action_dim, list(self.action_kinds)])}
         saved = resume.load(shape) if resume is not None else None
         if saved is None:
             acts = np.asarray(dataset.actions, dtype=np.float32)
@@ -158,11 +161,15 @@ class Method(ABC):
         val_every = max(1, total // VALIDATION_POINTS)
         step, last, smooth, trained_s = 0, float("nan"), None, 0.0
         if saved is not None:
-            self.net.load_state_dict(saved["net"])
-            opt.load_state_dict(saved["opt"])
-            if sched is not None:
-                sched.load_state_dict(saved["sched"])
-            gen.set_state(saved["gen"])
+            try:
+                self.net.load_state_dict(saved["net"])
+                opt.load_state_dict(saved["opt"])
+                if sched is not None:
+                    sched.load_state_dict(saved["sched"])
+                gen.set_state(saved["gen"])
+            except Exception:  # a file this run cannot go on from: gone, so that the next attempt starts afresh
+                resume.remove()
+                raise
             step, last, smooth, val_loss, trained_s = (saved["step"], saved["last"], saved["smooth"],
                                                        saved["val_loss"], saved["seconds"])
         self.net.train()

@@ -37,7 +37,7 @@ from harness.config import option
 HISTORY = 4
 DEFAULT_TUPLES = 45_000
 DEFAULT_SEED = 0
-#: held-out episodes: their generator seed and count (4,800 tuples at 480 a episode)
+#: held-out episodes: their generator seed and count (4,800 tuples at 480 an episode; a tenth of a smaller set's)
 VALIDATION_SEED, VALIDATION_EPISODES = 1, 10
 EPISODE_SECONDS = 30.0
 GENERATOR_VERSION = "aim-scripted-1"
@@ -157,12 +157,16 @@ def scripted_name(n_tuples: int, seed: int, width: int, height: int) -> str:
     return f"aim-scripted{size}" + ("" if (n_tuples, seed) == (DEFAULT_TUPLES, DEFAULT_SEED) else f"-{n_tuples}-s{seed}")
 
 
+def episodes_name(n_episodes: int, seed: int, width: int, height: int) -> str:
+    return f"aim-scripted-{width}x{height}-{n_episodes}ep-s{seed}"
+
+
 def scripted(n_tuples: int = DEFAULT_TUPLES, seed: int = DEFAULT_SEED, width: int = 96, height: int = 54,
              rebuild: bool = False, quiet: bool = True, desc: str = "aim demonstrations",
              n_episodes: int | None = None) -> tuple[AimData, bool]:
     """The scripted set (built and cached on first use); returns (data, built now)."""
     name = (scripted_name(n_tuples, seed, width, height) if n_episodes is None
-            else f"aim-scripted-{width}x{height}-{n_episodes}ep-s{seed}")
+            else episodes_name(n_episodes, seed, width, height))
     directory = data_dir() / name
     settings = {"n_tuples_asked": n_tuples, "seed": seed, "width": width, "height": height,
                 "episode_seconds": EPISODE_SECONDS, "history": HISTORY, "episodes_asked": n_episodes}

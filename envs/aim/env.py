@@ -191,10 +191,23 @@ class AimEnv(Env):
     def load_validation(self, show_progress: bool = False) -> ad.AimData:
         """Held-out episodes (another generator seed): a tenth of the training set's, at least 2."""
         if self._validation is None:
-            episodes = max(2, min(ad.VALIDATION_EPISODES, round(self.n_tuples() / 480 / 10)))
+            episodes = self.validation_episodes()
             self._validation, _ = ad.scripted(0, ad.VALIDATION_SEED, self.width, self.height, quiet=not show_progress,
                                               desc="aim validation demonstrations", n_episodes=episodes)
         return self._validation
+
+    def validation_episodes(self) -> int:
+        return max(2, min(ad.VALIDATION_EPISODES, math.ceil(self.n_tuples() / 480 / 10)))
+
+    def cached(self) -> tuple[ad.AimData, ad.AimData] | None:
+        """The demonstrations and held-out episodes if they are on this machine (nothing is built)."""
+        try:
+            data = ad.load(ad.data_dir() / ad.scripted_name(self.n_tuples(), ad.DEFAULT_SEED, self.width, self.height))
+            held = ad.load(ad.data_dir() / ad.episodes_name(self.validation_episodes(), ad.VALIDATION_SEED,
+                                                            self.width, self.height))
+        except ad.DatasetError:
+            return None
+        return data, held
 
     def prepare(self) -> None:
         self.load_data(show_progress=True)

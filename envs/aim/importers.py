@@ -59,6 +59,9 @@ def read_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                                    "clicks, 23 mouse-x and 15 mouse-y bins)")
             mx = y[N_KEYS + 2 : N_KEYS + 2 + len(MOUSE_X)]
             my = y[N_KEYS + 2 + len(MOUSE_X) :]
+            if not (np.isclose(mx.sum(), 1) and np.isclose(my.sum(), 1)):
+                raise DatasetError(f"{path}: frame_{i}_y's mouse-x and mouse-y blocks must each be one-hot "
+                                   f"(sums {mx.sum():g} and {my.sum():g})")
             actions.append((MOUSE_X[int(np.argmax(mx))], MOUSE_Y[int(np.argmax(my))], float(y[N_KEYS] > 0.5)))
             frames.append(x.astype(np.uint8).transpose(2, 0, 1))
             key = f"frame_{i}_helperarr"

@@ -40,11 +40,10 @@ def human_row(ctx: Context) -> dict[str, float] | None:
     """The scripted player's held-out episodes: their kills per minute and their action windows against the
     training set's (the same protocol as a policy's rollouts); None when the local data is not there."""
     def compute() -> dict[str, float] | None:
-        env = AimEnv()
-        try:
-            data, held = env.load_data(), env.load_validation()
-        except Exception:  # noqa: BLE001  (no local data: the row is left out, and said so)
+        found = AimEnv().cached()  # never built here: no local data leaves the row out, and says so
+        if found is None:
             return None
+        data, held = found
         minutes = held.lengths.sum() / 16 / 60
         out = {"kills_per_minute": float(held.episodes["kills"].sum() / minutes),
                "fingerprint": data.fingerprint, "episodes": float(len(held.lengths))}
@@ -55,6 +54,15 @@ def human_row(ctx: Context) -> dict[str, float] | None:
 def _paper() -> dict[tuple[str, str], dict[str, str]]:
     with PAPER.open() as f:
         return {(r["encoder"], r["method"]): r for r in csv.DictReader(f)}
+
+
+def encoder_overrides(ctx: Context) -> list[str]:
+    """What cells ran with beyond the budget, per encoder (the shared note groups cells without it)."""
+    by_encoder: dict[str, list[RunRecord]] = defaultdict(list)
+    for r in ctx.runs:
+        by_encoder[r.params.get("encoder.name", "auto")].append(r)
+    return [f"{ENCODER_LABEL.get(enc, enc)}: {note}" for enc, runs in sorted(by_encoder.items())
+            for note in overrides_note(ctx, runs)]
 
 
 @REPORTS.register("aim_main")
@@ -90,7 +98,7 @@ def aim_main(ctx: Context) -> list[Item]:
         ("human: the scripted human-like player (envs/aim/player.py) on held-out episodes, scored the same way; "
          "± there is the subsample protocol's deviation." if human is not None else
          "human: left out, the demonstrations are not on this machine (`harness data aim`)."),
-        *overrides_note(ctx, ctx.runs),
+        *encoder_overrides(ctx),
     ]
     return [write_table(ctx, table, ctx.runs)]
 

@@ -28,6 +28,8 @@ def test_dataset_rows_are_the_observations_the_player_acted_on(tmp_path, monkeyp
     # a subset stays windowed and gives the same rows
     d = Dataset("x", windows, data.actions, data.fingerprint).subset(50, seed=1)
     assert isinstance(d.obs, FrameWindows) and d.obs.shape == (50, 4, 3, 18, 32)
+    with pytest.raises(TypeError, match="not stacked whole"):
+        np.asarray(windows)  # 2.8 GB at the default size: never by accident
     s = ad.summary(data)
     assert s["tuples"] == 600 and s["kills_per_minute"] > 10 and sum(s["target_preference"].values()) == 2
     (tmp_path / data.name / "demos.npz").write_bytes(b"changed")
@@ -142,4 +144,7 @@ def test_the_csgo_aim_layout_imports_into_the_same_arrays(tmp_path, monkeypatch)
     bad = tmp_path / "bad.hdf5"
     write_csgo_file(bad, frames[:1], [np.zeros(40)], [np.zeros(2)])
     with pytest.raises(ad.DatasetError, match="40 values, expected 51"):
+        import_csgo(bad, "bad")
+    write_csgo_file(bad, frames[:1], [np.zeros(51)], [np.zeros(2)])  # no mouse bin set
+    with pytest.raises(ad.DatasetError, match="must each be one-hot"):
         import_csgo(bad, "bad")

@@ -68,6 +68,20 @@ def test_a_killed_fit_resumes_to_the_same_weights(tmp_path, method):
     assert other.resumed_step == 0  # another budget's file: trained from the start
 
 
+def test_a_resume_file_of_other_data_or_another_model_is_not_used(tmp_path):
+    cls = METHODS.get("mse")
+    budget = Budget(name="smoke", epochs=7, batch_size=16, lr=1e-3)
+    with pytest.raises(Killed):
+        cls(cls.Config(), (2, 5), 3, "mlp_sieve", seed=3).fit(toy(), budget, progress=kill_at(27),
+                                                                resume=ResumeFile(tmp_path / "r.pt", every_s=0))
+    data = toy()
+    rebuilt = Dataset(data.name, data.obs, data.actions, "another-fingerprint")  # same size, other content
+    for dataset, seed in ((rebuilt, 3), (data, 4)):
+        resume = ResumeFile(tmp_path / "r.pt", every_s=1e9)
+        cls(cls.Config(), (2, 5), 3, "mlp_sieve", seed=seed).fit(dataset, budget, resume=resume)
+        assert resume.resumed_step == 0
+
+
 def test_a_task_killed_mid_training_resumes_with_its_whole_curve(tmp_path, monkeypatch):
     """run_task keeps the resume file of a task that did not finish (the kill fails its jobs) and goes on
     from it the next time: the same final metrics and the same learning curve as an unbroken task, the

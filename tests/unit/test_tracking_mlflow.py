@@ -1,0 +1,31 @@
+"""A job's run uses MLflow fully: real start and end times, MLflow's source tags, the dataset as a run input,
+the library versions, and its learning curve as a stepped metric, all found through mlflow's own API."""
+
+import mlflow
+from mlflow import MlflowClient
+
+from harness.tracking import CURVE, JobRecord, Tracker
+
+
+def test_a_logged_job_carries_times_sources_dataset_and_curves(tmp_path):
+    uri = "sqlite:///" + str(tmp_path / "mlflow.db")
+    rec = JobRecord("claw__claw-v0__mse__mlp_sieve__default__s0__smoke__abcdef12", "claw", "FINISHED",
+                    {"method": "mse"}, {"score": 0.5},
+                    {"dataset": "claw-toys", "dataset_fingerprint": "0123456789ab", "method": "mse"},
+                    series={"train/loss": [(32, 1.0), (64, 0.5), (96, 0.25)]},
+                    start_ms=1_700_000_000_000, end_ms=1_700_000_090_000)
+    run_id = Tracker(uri).log_job(rec)
+    mlflow.set_tracking_uri(uri)
+    df = mlflow.search_runs(experiment_names=["claw"], output_format="pandas")
+    row = df[df.run_id == run_id].iloc[0]
+    assert row["start_time"].value // 1_000_000 == rec.start_ms and row["end_time"].value // 1_000_000 == rec.end_ms
+    assert row["tags.mlflow.source.name"] == "harness" and row["tags.mlflow.user"]
+    assert len(row["tags.mlflow.source.git.commit"]) == 40  # this checkout's commit
+    for pkg in ("gymnasium", "gymnasium-robotics", "scipy", "torch"):
+        assert row[f"tags.version.{pkg}"]
+    client = MlflowClient(uri)
+    inputs = client.get_run(run_id).inputs.dataset_inputs
+    assert [(i.dataset.name, i.dataset.digest) for i in inputs] == [("claw-toys", "0123456789ab")]
+    assert inputs[0].tags[0].key == "mlflow.data.context" and inputs[0].tags[0].value == "training"
+    history = client.get_metric_history(run_id, f"{CURVE}train/loss")
+    assert [(m.step, m.value) for m in history] == [(32, 1.0), (64, 0.5), (96, 0.25)]
