@@ -243,6 +243,15 @@ class Env(ABC):
         """Build what every job of this env shares (a cached dataset), once, in the ``harness run``
         process before any worker starts, with progress shown. Default: nothing to build."""
 
+    def eval_protocol(self) -> str:
+        """What an evaluation's numbers depend on beyond the env, its data and the seed (a metric's protocol, a
+        timing rule), recorded with every run; runs that differ in it are not put side by side. Default: ""."""
+        return ""
+
+    def rescored_protocol(self) -> str:
+        """The ``eval_protocol`` of a run after ``rescore`` (default: unchanged)."""
+        return self.eval_protocol()
+
     def describe(self) -> dict[str, Any]:
         """The env's fixed settings, as ``harness run --dry-run --json`` shows them."""
         return {"obs_shape": list(self.obs_shape), "action_dim": self.action_dim,

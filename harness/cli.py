@@ -56,6 +56,8 @@ class ReportArgs:
     suite: str = option("", "only this suite (default: every suite with runs)")
     out: str = option("reports", "output directory")
     tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
+    allow_mixed: str = option("", "comma-separated evaluation-manifest fields (dataset_fingerprint, device, "
+                                  "version.torch, ...) on which a table's runs may differ; said under each table")
     from_: str = option("", "build from this run export (`harness export`, e.g. results/reference) instead of a "
                             "tracking store: its runs are read into a temporary store; nothing else is read")
 
@@ -321,10 +323,15 @@ def cmd_report(args: ReportArgs) -> int:
 
     from harness.registry import SUITES
     from harness.report.build import build_reports
+    from harness.report.manifest import check_fields
     from harness.tracking import Tracker
 
     if args.suite:
         SUITES.get(args.suite)
+    try:
+        allow = check_fields(_csv(args.allow_mixed))
+    except ValueError as e:
+        raise CLIError(str(e)) from None
     if args.from_ and args.tracking_uri:
         raise CLIError("--from and --tracking-uri name two sources of runs; give one")
     out = Path(args.out)
@@ -338,11 +345,12 @@ def cmd_report(args: ReportArgs) -> int:
             tracker.check()
             n = import_runs(tracker, Path(args.from_)).imported
             print(f"{n} runs read from the export {args.from_}")
-            index = build_reports(tracker, out, suite=args.suite or None, source=f"the export `{args.from_}`")
+            index = build_reports(tracker, out, suite=args.suite or None, source=f"the export `{args.from_}`",
+                                  allow_mixed=allow)
     else:
         tracker = Tracker(args.tracking_uri or None)
         tracker.check()
-        index = build_reports(tracker, out, suite=args.suite or None)
+        index = build_reports(tracker, out, suite=args.suite or None, allow_mixed=allow)
     print(f"report: {index}")
     return 0
 

@@ -115,7 +115,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         shutil.rmtree(stage[job.id], ignore_errors=True)
         stage[job.id].mkdir(parents=True)
     tags = {"arch": first.arch, "seed": str(first.seed), "budget": first.budget, "env": first.env,
-            "trained_with": first.id, "device": device}
+            "trained_with": first.id, "device": device, "eval_seed": str(EVAL_SEED)}
     series: dict[str, dict[str, list[tuple[int, float]]]] = {job.id: {} for job in jobs}
     resume = None
     try:
@@ -123,6 +123,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         fractions = sorted({float(f) for job in jobs for f in job.budget_config.get("eval_fractions", ())})
         budget = dataclasses.replace(budget_of(first.budget_config), eval_fractions=tuple(fractions))
         env, data, validation = env_and_data(first.env)
+        tags["eval_protocol"] = env.eval_protocol()
         train = data.subset(budget.max_train_examples, seed=0)
         if validation is not None:  # a budget that caps the training set caps the held-out one too
             validation = validation.subset(budget.max_train_examples, seed=0)

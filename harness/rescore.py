@@ -51,6 +51,7 @@ def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force:
                   and not k.startswith("metrics/") and k != EXACT_FLAG and run.metrics[k] != new[k]}
         tracker.log_metrics(run.run_id, {**new, **before})
         tracker.set_tag(run.run_id, "rescored", f"{time.strftime('%Y-%m-%d')}: {', '.join(sorted(new))}")
+        tracker.set_tag(run.run_id, "eval_protocol", env.rescored_protocol())
         out.rescored += 1
         out.seconds.append(time.perf_counter() - t0)
         shown = ", ".join(f"{k} {v:.6g}" for k, v in new.items() if not k.startswith("metrics/"))

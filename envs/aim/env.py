@@ -272,6 +272,10 @@ class AimEnv(Env):
         return metrics | {"eval/calibration_seconds": t_play - t0, "eval/play_seconds": t_metrics - t_play,
                           "metrics/seconds": t_end - t_metrics}
 
+    def eval_protocol(self) -> str:
+        realtime = os.environ.get(REALTIME_ENV, "") not in ("", "0")
+        return f"fixed rate {FRAME_MS:g} ms, {'wall-clock' if realtime else 'calibrated'} latency, action W subsample"
+
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "frame_ms": FRAME_MS, "eval_episode_seconds": self.eval_seconds(),
                 "windows": list(WINDOWS)}

@@ -182,6 +182,12 @@ class KitchenEnv(Env):
         out = state_w_metrics(rollout_states(states), reference(data), "exact")
         return out | {"metrics/state_wasserstein_seconds": time.perf_counter() - t0}
 
+    def eval_protocol(self) -> str:
+        return f"state_w={state_w_protocol()}"
+
+    def rescored_protocol(self) -> str:
+        return "state_w=exact"
+
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "episode_steps": EPISODE_STEPS, "tasks": list(TASKS)}
 

@@ -12,12 +12,13 @@ import shutil
 import sys
 import tempfile
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from harness.registry import REPORTS, SUITES, RegistryError
 from harness.report.context import Context, Item
+from harness.report.manifest import mixed_fields
 from harness.tracking import RunRecord, Tracker
 
 
@@ -46,14 +47,18 @@ def _warn(msg: str) -> None:
 
 
 def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results: Path = Path("results"),
-                  warn: Callable[[str], None] = _warn, source: str | None = None) -> Path:
-    """``source`` names where the runs come from on the index page (default: the tracking URI)."""
+                  warn: Callable[[str], None] = _warn, source: str | None = None,
+                  allow_mixed: Sequence[str] = ()) -> Path:
+    """``source`` names where the runs come from on the index page (default: the tracking URI). A suite's
+    runs under one budget whose evaluation manifests differ (``harness.report.manifest``) get no tables,
+    with a warning and a line on the index naming the field, unless ``allow_mixed`` names it."""
     runs = tracker.runs(suite)
     export_runs(runs, results / "runs.csv")
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in runs:
         groups[(r.tags.get("suite", r.experiment), r.tags.get("budget", "?"))].append(r)
     items: list[Item] = []
+    refused: list[str] = []
     memo: dict[Any, Any] = {}
     scratch = Path(tempfile.mkdtemp(prefix="harness-report-"))
     try:
@@ -63,17 +68,27 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results
             except RegistryError as e:
                 warn(f"{len(group)} runs of suite {suite_name!r} (budget {budget}) skipped: {e.args[0]}")
                 continue
-            ctx = Context(s, budget, group, tracker, out / suite_name / budget, scratch, memo)
+            mixed = mixed_fields(group)
+            blocked = [m for m in mixed if m.field not in allow_mixed]
+            if blocked:
+                why = "; ".join(m.describe() for m in blocked)
+                refused.append(f"suite `{suite_name}`, budget `{budget}`: no tables, its {len(group)} runs are not "
+                               f"comparable ({why}); `--allow-mixed {blocked[0].field}` puts them side by side")
+                warn(refused[-1].replace("`", ""))
+                continue
+            ctx = Context(s, budget, group, tracker, out / suite_name / budget, scratch, memo,
+                          [m.describe() for m in mixed])
             for feed in s.feeds:
                 items.extend(REPORTS.get(feed)(ctx))
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    return write_index(out, items, source or f"`{tracker.uri}`", len(runs))
+    return write_index(out, items, source or f"`{tracker.uri}`", len(runs), refused)
 
 
-def write_index(out: Path, items: list[Item], source: str, n_runs: int) -> Path:
+def write_index(out: Path, items: list[Item], source: str, n_runs: int, refused: Sequence[str] = ()) -> Path:
     lines = ["# Reports", "", (f"Built from {n_runs} finished runs in {source} "
              "(exported to `results/runs.csv`). Every number below comes from the runs listed with it."), ""]
+    lines += [f"- Refused: {r}." for r in refused] + ([""] if refused else [])
     if not items:
         lines.append("No finished runs yet: run a suite first (`harness list suites`, `harness run --suite NAME`).")
     for it in items:

@@ -29,6 +29,8 @@ class Context:
     #: work done once per ``harness report`` and shared by every table of it (a loaded dataset,
     #: reference scores): keyed by what the value depends on
     memo: dict[Any, Any] = field(default_factory=dict)
+    #: manifest fields on which this context's runs differ, allowed by ``--allow-mixed`` (said under each table)
+    mixed: list[str] = field(default_factory=list)
 
     def artifact(self, run: RunRecord, path: str) -> Path:
         """A run's artifact, downloaded once into the report's scratch directory."""
@@ -72,7 +74,8 @@ def write_table(ctx: Context, table: Table, runs: list[RunRecord]) -> Item:
     """Write ``table`` as Markdown and LaTeX, with the budget, datasets and run count under it."""
     ctx.out_dir.mkdir(parents=True, exist_ok=True)
     table.notes = [*table.notes, f"Budget: {ctx.budget}.", f"Dataset: {'; '.join(datasets_of(runs))}.",
-                   f"Runs: {len(runs)} (mean ± standard error over training seeds)."]
+                   f"Runs: {len(runs)} (mean ± standard error over training seeds).",
+                   *(f"Mixed evaluations (--allow-mixed): {m}." for m in ctx.mixed)]
     md, tex = ctx.out_dir / f"{table.name}.md", ctx.out_dir / f"{table.name}.tex"
     md.write_text(markdown(table))
     tex.write_text(latex(table))
