@@ -248,6 +248,11 @@ class Env(ABC):
         timing rule), recorded with every run; runs that differ in it are not put side by side. Default: ""."""
         return ""
 
+    def per_rollout(self, artifact: Callable[[str], Path | None]) -> dict[str, np.ndarray]:
+        """Metrics of a run per rollout (for confidence intervals over rollouts), read from its artifacts:
+        ``artifact(name)`` gives a local copy of one (None when the run has none). Default: none."""
+        return {}
+
     def rescored_protocol(self) -> str:
         """The ``eval_protocol`` of a run after ``rescore`` (default: unchanged)."""
         return self.eval_protocol()

@@ -107,6 +107,42 @@ def per_arch(changes: dict[str, dict[str, dict[str, Any]]]) -> tuple:
 
 
 @dataclass(frozen=True)
+class CellRef:
+    """A grid cell a claim names: a method on an architecture, with exact sampler options (None: the method's
+    only cell there, or its default-sampler one)."""
+
+    method: str
+    arch: str
+    sampler: tuple[tuple[str, Any], ...] | None = None
+
+
+@dataclass(frozen=True)
+class Compare:
+    """``a`` does better than ``b`` on ``metric`` (``better``: higher or lower is better)."""
+
+    a: CellRef
+    b: CellRef
+    metric: str
+    better: str = "higher"
+
+    def __post_init__(self) -> None:
+        if self.better not in ("higher", "lower"):
+            raise ValueError(f"Compare {self.metric}: better must be higher or lower, not {self.better!r}")
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One of the paper's claims a suite can test, as data: every comparison of ``all_of`` must hold, and at
+    least one of ``any_of`` (when given); ``harness report`` decides its verdict from the runs' statistics."""
+
+    id: str
+    sentence: str
+    where: str
+    all_of: tuple[Compare, ...] = ()
+    any_of: tuple[Compare, ...] = ()
+
+
+@dataclass(frozen=True)
 class Suite:
     """A declarative benchmark: env, dataset, grid, budgets and the reports it feeds."""
 
@@ -129,6 +165,8 @@ class Suite:
     #: after each evaluation, time this many calls of the policy at batch 1 (one observation of the
     #: held-out demonstrations, one action; harness.timing): metrics sampling_ms, max_hz. 0: not timed
     time_actions: int = 0
+    #: the paper's claims its runs can test (``harness report`` writes claims.md with their verdicts)
+    claims: tuple[Claim, ...] = ()
 
     def budget(self, name: str) -> Budget:
         for b in self.budgets:

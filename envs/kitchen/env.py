@@ -188,6 +188,14 @@ class KitchenEnv(Env):
     def rescored_protocol(self) -> str:
         return "state_w=exact"
 
+    def per_rollout(self, artifact: Any) -> dict[str, np.ndarray]:
+        """Tasks completed per rollout, and Tasks>=k as 0/1, from ``rollouts.json``."""
+        path = artifact("rollouts.json")
+        if path is None:
+            return {}
+        n = np.array([len(r["completed"]) for r in json.loads(Path(path).read_text())["rollouts"]], dtype=np.float64)
+        return {"tasks_mean": n, **{f"tasks_ge_{k}": (n >= k).astype(np.float64) for k in range(1, 6)}}
+
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "episode_steps": EPISODE_STEPS, "tasks": list(TASKS)}
 

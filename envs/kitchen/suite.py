@@ -18,7 +18,7 @@ model and Diffusion-KDE, whose costs grow with their sample counts (listed under
 """
 
 from harness.registry import SUITES
-from harness.specs import Budget, GridEntry, Suite, per_arch
+from harness.specs import Budget, CellRef, Claim, Compare, GridEntry, Suite, per_arch
 
 ALL = ("basic_mlp", "mlp_sieve", "transformer")
 SIEVE_TF = ("mlp_sieve", "transformer")
@@ -47,6 +47,33 @@ def _budgets() -> tuple[Budget, ...]:
 #: of 5e-4 and batchsize of 1024"), in bfloat16 like the MLPs: with attention written out (methods/nets.py)
 #: its bfloat16 step is faster than float32 (1.25x; the fused attention kernel made it 0.71x, measured)
 TRANSFORMER_PAPER = per_arch({"paper": {"transformer": {"lr": 5e-4, "batch_size": 1024}}})
+
+
+DIFFUSION = ("diffusion_bc", "diffusion_x", "diffusion_kde")
+BASELINES = ("mse", "discretised", "kmeans", "kmeans_residual")
+
+
+def _claims() -> tuple[Claim, ...]:
+    """The paper's kitchen claims (Table 2 and its text), as comparisons of cells."""
+    def cmp(a: str, b: str, arch: str, metric: str, better: str = "higher") -> Compare:
+        return Compare(CellRef(a, arch), CellRef(b, arch), metric, better)
+
+    others = ("mse", "discretised", "kmeans", "kmeans_residual", "diffusion_bc", "diffusion_x")
+    return (
+        Claim("C1", "Every diffusion variant completes 4 tasks more often than every baseline, within each "
+              "architecture", "Table 2; section 5.2",
+              all_of=tuple([cmp(d, b, arch, "tasks_ge_4") for arch in SIEVE_TF for d in DIFFUSION for b in BASELINES]
+                           + [cmp(d, "ebm_dfo", "mlp_sieve", "tasks_ge_4") for d in DIFFUSION])),
+        Claim("C2", "Diffusion BC completes 4 tasks less often than Diffusion-X and Diffusion-KDE", "Table 2",
+              all_of=tuple(cmp(v, "diffusion_bc", arch, "tasks_ge_4") for arch in ALL for v in DIFFUSION[1:])),
+        Claim("C3", "Diffusion-KDE has the highest density but not the highest coverage", "Table 2; section 5.2",
+              all_of=tuple(cmp("diffusion_kde", o, "mlp_sieve", "density") for o in others),
+              any_of=tuple(cmp(o, "diffusion_kde", "mlp_sieve", "coverage") for o in others)),
+        Claim("C6", "Discretised completes 4 tasks less often than MSE, and K-Means (near 0) less often than "
+              "discretised", "Table 2",
+              all_of=tuple(c for arch in SIEVE_TF for c in (cmp("mse", "discretised", arch, "tasks_ge_4"),
+                                                            cmp("discretised", "kmeans", arch, "tasks_ge_4")))),
+    )
 
 
 KITCHEN = SUITES.add("kitchen", Suite(
@@ -81,6 +108,7 @@ KITCHEN = SUITES.add("kitchen", Suite(
     arch_budgets=TRANSFORMER_PAPER,
     feeds=("kitchen_main", "kitchen_tasks", "kitchen_time", "kitchen_time_figure", "kitchen_actions_figure",
            "kitchen_paper", "kitchen_learning_curves"),
+    claims=_claims(),
 ))
 
 #: the cost-against-quality samplers of one trained diffusion model: (method, sampler options)

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.registry import REPORTS, SUITES, RegistryError
+from harness.report.claims import claims_report
 from harness.report.context import Context, Item
 from harness.report.manifest import mixed_fields
 from harness.tracking import RunRecord, Tracker
@@ -80,6 +81,7 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results
                           [m.describe() for m in mixed])
             for feed in s.feeds:
                 items.extend(REPORTS.get(feed)(ctx))
+            items.extend(claims_report(ctx))
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     return write_index(out, items, source or f"`{tracker.uri}`", len(runs), refused)

@@ -1,0 +1,87 @@
+"""Claim verdicts come from the statistics: bootstrap intervals checked against scipy and a hand case, and a
+verdict that flips from reproduced to inconclusive when the seeds disagree."""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from harness.report.claims import (
+    Samples,
+    bootstrap_means,
+    combine,
+    decide,
+    interval,
+    iqm,
+    probability_of_improvement,
+)
+from harness.specs import CellRef, Compare
+
+A, B = CellRef("diffusion_x", "mlp_sieve"), CellRef("mse", "mlp_sieve")
+
+
+def test_one_seed_of_rollouts_gives_the_plain_percentile_bootstrap_of_the_mean():
+    rng = np.random.default_rng(0)
+    x = (rng.random(100) < 0.3).astype(float)  # 100 rollouts of a 0/1 score
+    ours = interval(bootstrap_means(Samples([x], True), np.random.default_rng(1), 4000))
+    ref = stats.bootstrap((x,), np.mean, confidence_level=0.95, method="percentile", n_resamples=4000,
+                          random_state=np.random.default_rng(1)).confidence_interval
+    assert ours == pytest.approx((ref.low, ref.high), abs=0.015)
+    assert interval(bootstrap_means(Samples([np.full(50, 0.4)], True), np.random.default_rng(0))) == pytest.approx((0.4, 0.4))
+
+
+def test_hand_computed_statistics():
+    a, b = Samples([np.array([1.0, 0.0])], True), Samples([np.array([0.0, 0.0])], True)
+    assert probability_of_improvement(a, b) == 0.75  # (2 wins + 2 ties / 2) of 4 pairs
+    assert probability_of_improvement(a, b, higher=False) == 0.25
+    assert iqm(Samples([np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 100.0])], True)) == 3.5  # the middle half
+    # two seeds of per-run values: the bootstrap means are the means of seed pairs drawn with replacement
+    means = bootstrap_means(Samples([np.array([1.0]), np.array([3.0])], False), np.random.default_rng(0), 400)
+    assert set(np.round(means, 9)) == {1.0, 2.0, 3.0}
+
+
+def test_the_verdict_flips_to_inconclusive_when_the_seeds_disagree():
+    def per_run(values):
+        return Samples([np.array([v]) for v in values], False)
+
+    c = Compare(A, B, "tasks_ge_4")
+    agree = decide(c, per_run([0.80, 0.82, 0.79]), per_run([0.50, 0.52, 0.49]), seed=0)
+    assert agree.verdict == "holds" and agree.diff_ci[0] > 0
+    assert combine([agree], []) == "reproduced"
+    disagree = decide(c, per_run([0.95, 0.20, 0.85]), per_run([0.50, 0.52, 0.49]), seed=0)
+    assert disagree.verdict == "inconclusive" and disagree.diff_ci[0] < 0 < disagree.diff_ci[1]
+    assert combine([disagree], []) == "inconclusive"
+    worse = decide(c, per_run([0.30, 0.31, 0.29]), per_run([0.50, 0.52, 0.49]), seed=0)
+    assert worse.verdict == "fails" and combine([agree, worse], []) == "not reproduced"
+    # lower is better: the same numbers the other way round
+    assert decide(Compare(A, B, "state_wasserstein", "lower"), per_run([0.3, 0.31, 0.29]),
+                  per_run([0.5, 0.52, 0.49]), seed=0).verdict == "holds"
+    # one seed of a per-run metric has no interval
+    assert decide(c, per_run([0.9]), per_run([0.1]), seed=0).verdict == "inconclusive"
+
+
+def test_missing_cells_and_any_of():
+    c = Compare(A, B, "coverage")
+    missing = decide(c, None, Samples([np.array([0.1])], False), seed=0)
+    assert missing.verdict == "not run" and "diffusion_x on mlp_sieve" in missing.why
+    assert combine([missing], []) == "not run"
+    holds = decide(c, Samples([np.array([0.9]), np.array([0.91])], False),
+                   Samples([np.array([0.1]), np.array([0.12])], False), seed=0)
+    fails = decide(c, Samples([np.array([0.1]), np.array([0.12])], False),
+                   Samples([np.array([0.9]), np.array([0.91])], False), seed=0)
+    assert combine([holds, missing], []) == "reproduced (1 of 2 comparisons not run)"
+    assert combine([holds], [fails, holds]) == "reproduced"
+    assert combine([holds], [fails, fails]) == "not reproduced"
+
+
+def test_the_kitchen_gives_tasks_per_rollout_from_its_stored_rollouts(tmp_path):
+    import json
+
+    from envs.kitchen.env import KitchenEnv
+
+    (tmp_path / "rollouts.json").write_text(json.dumps({"rollouts": [
+        {"seed": 0, "completed": [["microwave", 40], ["kettle", 90], ["light switch", 150], ["slide cabinet", 200]]},
+        {"seed": 1, "completed": [["kettle", 60]]}, {"seed": 2, "completed": []}]}))
+    out = KitchenEnv().per_rollout(lambda name: tmp_path / name if (tmp_path / name).exists() else None)
+    assert list(out["tasks_mean"]) == [4, 1, 0] and list(out["tasks_ge_4"]) == [1, 0, 0]
+    assert list(out["tasks_ge_1"]) == [1, 1, 0]
+    assert KitchenEnv().per_rollout(lambda name: None) == {}
