@@ -189,12 +189,15 @@ class KitchenEnv(Env):
         return "state_w=exact"
 
     def per_rollout(self, artifact: Any) -> dict[str, np.ndarray]:
-        """Tasks completed per rollout, and Tasks>=k as 0/1, from ``rollouts.json``."""
+        """Tasks completed per rollout, Tasks>=k and each first task as 0/1, from ``rollouts.json``."""
         path = artifact("rollouts.json")
         if path is None:
             return {}
-        n = np.array([len(r["completed"]) for r in json.loads(Path(path).read_text())["rollouts"]], dtype=np.float64)
-        return {"tasks_mean": n, **{f"tasks_ge_{k}": (n >= k).astype(np.float64) for k in range(1, 6)}}
+        rollouts = json.loads(Path(path).read_text())["rollouts"]
+        n = np.array([len(r["completed"]) for r in rollouts], dtype=np.float64)
+        first = [r["completed"][0][0] if r["completed"] else "none" for r in rollouts]
+        return {"tasks_mean": n, **{f"tasks_ge_{k}": (n >= k).astype(np.float64) for k in range(1, 6)},
+                **{f"first/{t}": np.array([f == t for f in first], dtype=np.float64) for t in (*TASKS, "none")}}
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "episode_steps": EPISODE_STEPS, "tasks": list(TASKS)}

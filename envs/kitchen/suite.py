@@ -17,6 +17,8 @@ hours (README, "Kitchen"): the same 4000 optimiser steps for every method, excep
 model and Diffusion-KDE, whose costs grow with their sample counts (listed under each table).
 """
 
+import itertools
+
 from harness.registry import SUITES
 from harness.specs import Budget, CellRef, Claim, Compare, GridEntry, Suite, per_arch
 
@@ -54,26 +56,43 @@ BASELINES = ("mse", "discretised", "kmeans", "kmeans_residual")
 
 
 def _claims() -> tuple[Claim, ...]:
-    """The paper's kitchen claims (Table 2 and its text), as comparisons of cells."""
+    """The paper's kitchen claims (Table 1 and its text), as comparisons of cells."""
     def cmp(a: str, b: str, arch: str, metric: str, better: str = "higher") -> Compare:
         return Compare(CellRef(a, arch), CellRef(b, arch), metric, better)
 
     others = ("mse", "discretised", "kmeans", "kmeans_residual", "diffusion_bc", "diffusion_x")
     return (
         Claim("C1", "Every diffusion variant completes 4 tasks more often than every baseline, within each "
-              "architecture", "Table 2; section 5.2",
+              "architecture", "Table 1; the kitchen section",
               all_of=tuple([cmp(d, b, arch, "tasks_ge_4") for arch in SIEVE_TF for d in DIFFUSION for b in BASELINES]
                            + [cmp(d, "ebm_dfo", "mlp_sieve", "tasks_ge_4") for d in DIFFUSION])),
-        Claim("C2", "Diffusion BC completes 4 tasks less often than Diffusion-X and Diffusion-KDE", "Table 2",
+        Claim("C2", "Diffusion BC completes 4 tasks less often than Diffusion-X and Diffusion-KDE", "Table 1",
               all_of=tuple(cmp(v, "diffusion_bc", arch, "tasks_ge_4") for arch in ALL for v in DIFFUSION[1:])),
-        Claim("C3", "Diffusion-KDE has the highest density but not the highest coverage", "Table 2; section 5.2",
+        Claim("C3", "Diffusion-KDE has the highest density but not the highest coverage", "Table 1; the kitchen section",
               all_of=tuple(cmp("diffusion_kde", o, "mlp_sieve", "density") for o in others),
               any_of=tuple(cmp(o, "diffusion_kde", "mlp_sieve", "coverage") for o in others)),
+        Claim("C4", "For diffusion, the MLP sieve completes 4 tasks more often than the basic MLP, and the "
+              "transformer more often than the sieve", "Table 1; the kitchen section",
+              all_of=tuple(Compare(CellRef(d, better), CellRef(d, worse), "tasks_ge_4") for d in DIFFUSION
+                           for better, worse in (("mlp_sieve", "basic_mlp"), ("transformer", "mlp_sieve")))),
         Claim("C6", "Discretised completes 4 tasks less often than MSE, and K-Means (near 0) less often than "
-              "discretised", "Table 2",
+              "discretised", "Table 1",
               all_of=tuple(c for arch in SIEVE_TF for c in (cmp("mse", "discretised", arch, "tasks_ge_4"),
                                                             cmp("discretised", "kmeans", arch, "tasks_ge_4")))),
     )
+
+
+def _cfg_claims() -> tuple[Claim, ...]:
+    """The guidance table's claim: a larger weight completes 4 tasks less often and opens with the bottom
+    burner (the demonstrations' rarest first task) more often."""
+    def at(w: float) -> CellRef:
+        return CellRef("diffusion_cfg", "mlp_sieve", (("w", w),))
+
+    pairs = list(itertools.pairwise(CFG_WEIGHTS))
+    return (Claim("C5", "As the guidance weight grows, Tasks>=4 falls and bottom-burner-first rises",
+                  "Table 2 (guidance); the kitchen section",
+                  all_of=tuple([Compare(at(lo), at(hi), "tasks_ge_4") for lo, hi in pairs]
+                               + [Compare(at(hi), at(lo), "first/bottom burner") for lo, hi in pairs])),)
 
 
 KITCHEN = SUITES.add("kitchen", Suite(
@@ -148,6 +167,7 @@ KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
     budgets=_budgets(),
     arch_budgets=TRANSFORMER_PAPER,
     feeds=("kitchen_cfg", "kitchen_learning_curves"),
+    claims=_cfg_claims(),
 ))
 
 KITCHEN_DART = SUITES.add("kitchen-dart", Suite(
