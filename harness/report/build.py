@@ -7,7 +7,6 @@ none of them by name. Runs of a suite that is no longer registered are skipped w
 
 from __future__ import annotations
 
-import csv
 import shutil
 import sys
 import tempfile
@@ -23,23 +22,36 @@ from harness.report.manifest import mixed_fields
 from harness.tracking import RunRecord, Tracker
 
 
-def export_runs(runs: list[RunRecord], path: Path) -> Path:
-    """The tidy per-run table: one row per run, params/metrics/tags as prefixed columns."""
-    rows = []
-    for r in runs:
-        row = {"run_id": r.run_id, "experiment": r.experiment, "status": r.status}
-        row.update({f"tag.{k}": v for k, v in r.tags.items() if not k.startswith("mlflow.")})
-        row.update({f"param.{k}": v for k, v in r.params.items()})
-        row.update({f"metric.{k}": v for k, v in r.metrics.items()})
-        rows.append(row)
-    keys = sorted({k for row in rows for k in row}, key=lambda k: (k.split(".")[0] != "run_id", k))
+def export_runs(tracker: Tracker, path: Path, suite: str | None = None) -> Path:
+    """The tidy per-run table of the FINISHED runs (of one suite, or all), from ``mlflow.search_runs`` as a
+    pandas frame: ``path`` (CSV) and its Parquet twin; each run's row has its MLflow columns (``run_id``,
+    ``start_time``, ``metrics.*``, ``params.*``, ``tags.*``) and ``experiment``, its suite. Both files are
+    written under temporary names and moved into place."""
+    import mlflow
+    import pandas as pd
+
+    exps = [e for e in tracker.client.search_experiments() if suite is None or e.name == suite]
+    frame = pd.DataFrame()
+    if exps:
+        before = mlflow.get_tracking_uri()
+        mlflow.set_tracking_uri(tracker.uri)
+        try:
+            frame = mlflow.search_runs(experiment_ids=[e.experiment_id for e in exps], output_format="pandas",
+                                       filter_string="attributes.status = 'FINISHED'")
+        finally:
+            mlflow.set_tracking_uri(before)
+    if len(frame):
+        names = {e.experiment_id: e.name for e in exps}
+        frame.insert(1, "experiment", frame["experiment_id"].map(names))
+        frame = frame.sort_values(["experiment", "run_id"]).reset_index(drop=True)
+    else:
+        frame = pd.DataFrame(columns=["run_id", "experiment", "status"])
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(path)
+    for target, write in ((path, lambda f, p: f.to_csv(p, index=False)),
+                          (path.with_suffix(".parquet"), lambda f, p: f.to_parquet(p, index=False))):
+        tmp = target.with_name(f".{target.name}.tmp")
+        write(frame, tmp)
+        tmp.replace(target)
     return path
 
 
@@ -54,7 +66,7 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results
     runs under one budget whose evaluation manifests differ (``harness.report.manifest``) get no tables,
     with a warning and a line on the index naming the field, unless ``allow_mixed`` names it."""
     runs = tracker.runs(suite)
-    export_runs(runs, results / "runs.csv")
+    export_runs(tracker, results / "runs.csv", suite)
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in runs:
         groups[(r.tags.get("suite", r.experiment), r.tags.get("budget", "?"))].append(r)

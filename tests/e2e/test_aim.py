@@ -1,6 +1,6 @@
 """The aim suite end to end at smoke: build a small set, run the whole grid, render its tables and figure."""
 
-import csv
+import pandas as pd
 
 from harness.protocol import expand
 from harness.registry import SUITES
@@ -47,5 +47,5 @@ def test_aim_smoke_grid_runs_and_renders(workdir):
     assert "6-layer CNN" in table and "ResNet18" in table and "| human" in table
     assert "Paper Game score" in (out / "aim_paper.md").read_text()
     assert (out / "aim_episode.png").stat().st_size > 10_000
-    with (workdir / "results" / "runs.csv").open() as f:
-        assert sum(1 for row in csv.DictReader(f) if row["experiment"] == "aim") == n
+    frame = pd.read_parquet(workdir / "results" / "runs.parquet")
+    assert (frame["experiment"] == "aim").sum() == n and "metrics.kills_per_minute" in frame

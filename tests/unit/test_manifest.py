@@ -47,3 +47,17 @@ def test_the_same_manifest_builds_and_fields_are_checked(tmp_path):
     assert "Mixed" not in (tmp_path / "reports" / "gridworld-cfg" / "smoke" / "gridworld_cfg.md").read_text()
     with pytest.raises(ValueError, match="not a manifest field; fields: env, eval_protocol"):
         check_fields(["dataset_fingerprnt"])
+
+
+def test_runs_csv_and_parquet_come_from_mlflow_search_runs(tmp_path):
+    import pandas as pd
+
+    tracker = Tracker("sqlite:///" + str(tmp_path / "mlflow.db"))
+    log(tracker, 0, "aaaaaaaaaaaa")
+    log(tracker, 1, "aaaaaaaaaaaa")
+    build_reports(tracker, tmp_path / "reports", results=tmp_path / "results")
+    csv_frame = pd.read_csv(tmp_path / "results" / "runs.csv")
+    parquet = pd.read_parquet(tmp_path / "results" / "runs.parquet")
+    assert len(csv_frame) == len(parquet) == 2 and set(parquet["experiment"]) == {"gridworld-cfg"}
+    assert {"metrics.learnt_p_right_o1", "params.budget.precision", "tags.dataset_fingerprint", "start_time"} <= set(parquet)
+    assert sorted(parquet["tags.seed"]) == ["0", "1"]
