@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: run test bench clean
+.PHONY: run test bench clean browser
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -24,7 +24,15 @@ run: $(STAMP)
 	$(BIN)/harness report
 	@echo "Report: $(CURDIR)/reports/index.md"
 
-test: $(TEST_STAMP)
+# The leaderboard page's browser test needs Debian's headless Chromium and its driver (browser builds that
+# download themselves cannot be fetched here); installed when missing, where apt-get may run.
+browser:
+	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || \
+	  ( $$(command -v sudo) apt-get update -qq && \
+	    DEBIAN_FRONTEND=noninteractive $$(command -v sudo) apt-get install -y -qq chromium chromium-driver ) || \
+	  echo "could not install chromium chromium-driver: the browser test will say how"
+
+test: $(TEST_STAMP) browser
 	$(BIN)/python -m pytest -q
 
 bench: $(TEST_STAMP)

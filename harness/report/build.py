@@ -18,6 +18,7 @@ from typing import Any
 from harness.registry import REPORTS, SUITES, RegistryError
 from harness.report.claims import claims_report
 from harness.report.context import Context, Item
+from harness.report.html import write_html
 from harness.report.manifest import mixed_fields
 from harness.tracking import RunRecord, Tracker
 
@@ -96,7 +97,9 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results
             items.extend(claims_report(ctx))
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    return write_index(out, items, source or f"`{tracker.uri}`", len(runs), refused)
+    where = source or f"`{tracker.uri}`"
+    write_html(out, items, where, len(runs), refused)
+    return write_index(out, items, where, len(runs), refused)
 
 
 def write_index(out: Path, items: list[Item], source: str, n_runs: int, refused: Sequence[str] = ()) -> Path:

@@ -60,6 +60,8 @@ class Item:
     budget: str
     datasets: list[str]
     run_ids: list[str] = field(default_factory=list)
+    #: the table itself, for the HTML page (None: a figure)
+    table: Table | None = None
 
 
 #: a report: the tables and figures it writes for a context (registered in ``harness.registry.REPORTS``)
@@ -79,7 +81,8 @@ def write_table(ctx: Context, table: Table, runs: list[RunRecord]) -> Item:
     md, tex = ctx.out_dir / f"{table.name}.md", ctx.out_dir / f"{table.name}.tex"
     md.write_text(markdown(table))
     tex.write_text(latex(table))
-    return Item(table.title, [md, tex], ctx.suite.name, ctx.budget, datasets_of(runs), [r.run_id for r in runs])
+    return Item(table.title, [md, tex], ctx.suite.name, ctx.budget, datasets_of(runs), [r.run_id for r in runs],
+                table)
 
 
 def figure_item(ctx: Context, title: str, files: list[Path], runs: list[RunRecord]) -> Item:

@@ -1,0 +1,104 @@
+"""``reports/index.html``: the leaderboard as one static page (no server, no network, works from the file system).
+
+Every table of the report (each suite and budget: its tables, its claims with their verdicts) as an HTML
+table whose columns sort when their header is clicked (numbers by value, text by text), every figure inline,
+and under each table the MLflow run ids it was built from with the configs they recorded (``runs.csv``).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+from harness.report.context import Item
+from harness.report.table import Table
+
+STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
+h1 { font-size: 1.6em; } h2 { font-size: 1.25em; margin-top: 2em; border-bottom: 1px solid #ddd; }
+h3 { font-size: 1.05em; margin-top: 1.5em; }
+table { border-collapse: collapse; margin: 0.6em 0; font-size: 0.88em; }
+th, td { border: 1px solid #ccc; padding: 3px 8px; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
+th { background: #f3f3f3; cursor: pointer; user-select: none; } th.sorted-asc::after { content: " \\25B2"; }
+th.sorted-desc::after { content: " \\25BC"; } td.best { font-weight: bold; } tr.reference td { color: #666; }
+ul.notes { font-size: 0.82em; color: #444; } details { font-size: 0.8em; color: #555; }
+img { max-width: 100%; border: 1px solid #eee; } .refused { color: #a00; }
+"""
+
+SCRIPT = """
+document.querySelectorAll('table.sortable').forEach(function (table) {
+  table.querySelectorAll('th').forEach(function (th, col) {
+    th.addEventListener('click', function () {
+      var body = table.tBodies[0], rows = Array.from(body.rows);
+      var asc = !th.classList.contains('sorted-asc');
+      table.querySelectorAll('th').forEach(function (h) { h.classList.remove('sorted-asc', 'sorted-desc'); });
+      th.classList.add(asc ? 'sorted-asc' : 'sorted-desc');
+      rows.sort(function (a, b) {
+        var x = a.cells[col].dataset.v, y = b.cells[col].dataset.v;
+        var nx = parseFloat(x), ny = parseFloat(y);
+        var r = (isNaN(nx) || isNaN(ny)) ? String(x).localeCompare(String(y)) : nx - ny;
+        if (isNaN(nx) && !isNaN(ny)) r = 1; if (!isNaN(nx) && isNaN(ny)) r = -1;
+        return asc ? r : -r;
+      });
+      rows.forEach(function (r) { body.appendChild(r); });
+    });
+  });
+});
+"""
+
+
+def _table_html(t: Table) -> str:
+    esc = html.escape
+    heads = [*t.label_columns, *(c.title + {"higher": " ↑", "lower": " ↓"}.get(c.better or "", "") for c in t.columns)]
+    best = {c.key: t.best(c.key) for c in t.columns}
+    out = [f'<table class="sortable" id="{esc(t.name)}"><thead><tr>'
+           + "".join(f"<th>{esc(h)}</th>" for h in heads) + "</tr></thead><tbody>"]
+    for i, row in enumerate(t.rows):
+        cells = [f'<td data-v="{esc(v)}">{esc(v)}</td>' for v in row.label]
+        for c in t.columns:
+            text = t.formatted(i, c)
+            cell = row.cells.get(c.key)
+            value = (cell.text if cell.text is not None else
+                     ("" if cell.empty or math.isnan(cell.mean) else repr(float(cell.mean)))) if cell else ""
+            cls = "num best" if i in best[c.key] and text else "num"
+            cells.append(f'<td class="{cls}" data-v="{esc(value or "")}">{esc(text)}</td>')
+        out.append(f'<tr class="{"" if row.ranked else "reference"}">' + "".join(cells) + "</tr>")
+    out.append("</tbody></table>")
+    if t.notes:
+        out.append('<ul class="notes">' + "".join(f"<li>{esc(n)}</li>" for n in t.notes) + "</ul>")
+    return "\n".join(out)
+
+
+def write_html(out: Path, items: Sequence[Item], source: str, n_runs: int, refused: Sequence[str] = ()) -> Path:
+    """Write ``out/index.html``; figures are linked by relative path (their PNGs sit under ``out``)."""
+    esc = html.escape
+    body = [(f"<h1>harness leaderboard</h1><p>Built from {n_runs} finished runs in {esc(source.strip('`'))}. "
+            "Every number comes from the runs listed under its table; the paper's values appear only in the "
+            "columns marked Paper. Click a column's header to sort by it.</p>")]
+    body += [f'<p class="refused">Refused: {esc(r.replace("`", ""))}.</p>' for r in refused]
+    if not items:
+        body.append("<p>No finished runs yet: run a suite first (<code>harness run --suite NAME</code>).</p>")
+    section = None
+    for it in items:
+        if (it.suite, it.budget) != section:
+            section = (it.suite, it.budget)
+            body.append(f'<h2 id="{esc(it.suite)}-{esc(it.budget)}">Suite {esc(it.suite)}, budget {esc(it.budget)}</h2>')
+        body.append(f"<h3>{esc(it.title)}</h3>")
+        if it.table is not None:
+            body.append(_table_html(it.table))
+        png = next((p for p in it.files if p.suffix == ".png"), None)
+        if png is not None:
+            body.append(f'<img src="{esc(png.relative_to(out).as_posix())}" alt="{esc(it.title)}">')
+        files = ", ".join(f'<a href="{esc(p.relative_to(out).as_posix())}">{esc(p.suffix[1:])}</a>' for p in it.files)
+        body.append(f"<details><summary>{len(it.run_ids)} MLflow runs; files: {files}; dataset "
+                    f"{esc('; '.join(it.datasets))}</summary><p>Run ids (their params and tags are the rows of "
+                    f'<a href="../results/runs.csv">results/runs.csv</a>): ' + ", ".join(
+                        f"<code>{esc(r)}</code>" for r in it.run_ids) + "</p></details>")
+    page = (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>harness leaderboard</title>"
+            f"<style>{STYLE}</style></head><body>{''.join(body)}<script>{SCRIPT}</script></body></html>\n")
+    path = out / "index.html"
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text(page)
+    return path
