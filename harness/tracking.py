@@ -9,6 +9,7 @@ time, so concurrent workers never contend for the SQLite file.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import subprocess
@@ -136,6 +137,20 @@ def dataset_input(name: str, fingerprint: str) -> Any:
                         tags=[InputTag("mlflow.data.context", "training")])
 
 
+@contextlib.contextmanager
+def _file_lock(path: Path) -> Iterator[None]:
+    """An exclusive advisory lock (``fcntl.flock``) on ``path``, held for the block; created if missing."""
+    import fcntl
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 class Tracker:
     """A connection to one tracking store."""
 
@@ -175,7 +190,17 @@ class Tracker:
             for name in ("alembic", "mlflow"):
                 logging.getLogger(name).setLevel(logging.WARNING)
 
-            self._client = MlflowClient(tracking_uri=self.uri)
+            path = _sqlite_path(self.uri)
+            if path is None:
+                self._client = MlflowClient(tracking_uri=self.uri)
+                return self._client
+            # MLflow creates and migrates a SQLite store's schema on first use: two processes doing it at once
+            # left a half-migrated store that would not open ("table _alembic_tmp_experiments already exists",
+            # measured); one at a time, under a lock beside the file, the second finds it done
+            with _file_lock(path.with_name(path.name + ".lock")):
+                client = MlflowClient(tracking_uri=self.uri)
+                client.search_experiments(max_results=1)
+            self._client = client
         return self._client
 
     def experiment_id(self, suite: str, create: bool = True) -> str | None:
@@ -188,7 +213,13 @@ class Tracker:
         path = _sqlite_path(self.uri)
         if path is not None:
             artifact_location = (path.parent / "artifacts" / suite).resolve().as_uri()
-        return self.client.create_experiment(suite, artifact_location=artifact_location)
+        try:
+            return self.client.create_experiment(suite, artifact_location=artifact_location)
+        except Exception:  # another process made it first: use theirs
+            exp = self.client.get_experiment_by_name(suite)
+            if exp is None:
+                raise
+            return exp.experiment_id
 
     def _runs(self, experiment_id: str, filter_string: str = "") -> Iterator[Any]:
         token = None

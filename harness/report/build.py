@@ -7,6 +7,7 @@ none of them by name. Runs of a suite that is no longer registered are skipped w
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 import tempfile
@@ -34,7 +35,10 @@ def export_runs(tracker: Tracker, path: Path, suite: str | None = None) -> Path:
     exps = [e for e in tracker.client.search_experiments() if suite is None or e.name == suite]
     frame = pd.DataFrame()
     if exps:
-        before = mlflow.get_tracking_uri()
+        # search_runs reads the global tracking URI, which MLflow mirrors in $MLFLOW_TRACKING_URI: set it for
+        # the call and put back exactly what was there (None unsets both), or a later Tracker() in this
+        # process would open MLflow's default store instead of the harness's
+        before = os.environ.get("MLFLOW_TRACKING_URI")
         mlflow.set_tracking_uri(tracker.uri)
         try:
             frame = mlflow.search_runs(experiment_ids=[e.experiment_id for e in exps], output_format="pandas",

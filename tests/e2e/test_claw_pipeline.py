@@ -69,7 +69,7 @@ def test_run_resume_and_report(workdir):
 
 def test_bad_input_fails_with_one_line_before_training(workdir):
     for args, expect in [
-        (("run", "--suite", "nope"), "valid suites: claw"),
+        (("run", "--suite", "nope"), "valid suites: aim, claw"),
         (("run", "--suite", "claw", "--methods", "diffusion_bcc"), "did you mean 'diffusion_bc'"),
         (("run", "--suite", "claw", "--budget", "huge"), "valid budgets: smoke, quick, paper"),
         (("run", "--suite", "claw", "--tracking-uri", "http://127.0.0.1:9"), "cannot reach the tracking store"),

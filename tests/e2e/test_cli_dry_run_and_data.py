@@ -56,7 +56,7 @@ def test_a_device_that_is_not_here_is_refused_before_anything_runs(workdir, caps
     (["data", "kitchn"], "did you mean 'kitchen'"),
     (["data", "--demos", "5", "kitchn"], "did you mean 'kitchen'"),
     (["data", "--demos", "0", "kitchen"], "--demos must be positive"),
-    (["data"], "valid choices: kitchen"),
+    (["data"], "valid choices: aim, kitchen"),
     (["data", "kitchen", "--demos", "0"], "--demos must be positive"),
     (["data", "kitchen-v0", "--name", "../x", "--import", "x"], "--name '../x'"),
 ])
