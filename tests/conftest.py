@@ -19,11 +19,14 @@ def workdir(tmp_path, monkeypatch):
 
 @pytest.fixture(scope="session", autouse=True)
 def kitchen_data(tmp_path_factory):
-    """A session data directory: 3 scripted kitchen demonstrations (built on first use) and a small
-    imported set for ``kitchen-real-v0``, so no test builds the 566-demonstration default."""
+    """A session data directory: 3 scripted kitchen demonstrations (built on first use), a small imported set
+    for ``kitchen-real-v0`` and a small aim set, so no test builds the 566-demonstration or 45,000-tuple default."""
     root = tmp_path_factory.mktemp("data")
     os.environ["HARNESS_DATA_DIR"] = str(root)
     os.environ["HARNESS_KITCHEN_DEMOS"] = "3"
+    # the aim game: 2 episodes of demonstrations (not the 45,000-tuple default), 5-second evaluation episodes
+    os.environ["HARNESS_AIM_TUPLES"] = "960"
+    os.environ["HARNESS_AIM_EPISODE_SECONDS"] = "5"
     from envs.kitchen.importers import import_dataset
     from tests.kitchen_files import write_relay
 

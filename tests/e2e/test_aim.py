@@ -1,6 +1,7 @@
 """The aim suite end to end at smoke: build a small set, run the whole grid, render its tables and figure."""
 
 import pandas as pd
+import pytest
 
 from harness.protocol import expand
 from harness.registry import SUITES
@@ -26,12 +27,20 @@ def test_aim_grid_is_the_papers_on_both_encoders():
     assert by[("cnn", "mse")].id != by[("resnet18", "mse")].id
 
 
-def test_aim_smoke_grid_runs_and_renders(workdir):
+#: the default test's part of the grid (both encoders, the mixed-action mse, diffusion and its variant);
+#: the whole smoke grid is the slow test
+PART = "mse,diffusion_bc,diffusion_x"
+
+
+@pytest.mark.parametrize("methods", [pytest.param(PART, id="part"),
+                                     pytest.param("", id="whole", marks=pytest.mark.slow)])
+def test_aim_smoke_grid_runs_and_renders(workdir, methods):
     data = harness("data", "aim", "--tuples", "1200", cwd=workdir, **SMALL)
     assert data.returncode == 0, data.stderr[-3000:]
     assert "1,200 tuples, 3 episodes" in data.stdout
-    n = len(expand(SUITES.get("aim"), "smoke"))
-    run = harness("run", "--suite", "aim", "--budget", "smoke", "--workers", "2", cwd=workdir, **SMALL)
+    subset = ("--methods", methods) if methods else ()
+    n = len(expand(SUITES.get("aim"), "smoke", methods=methods.split(",") if methods else None))
+    run = harness("run", "--suite", "aim", "--budget", "smoke", "--workers", "2", *subset, cwd=workdir, **SMALL)
     assert run.returncode == 0, run.stderr[-3000:]
     assert f"{n} finished, 0 failed" in run.stdout
     runs = Tracker("sqlite:///" + str(workdir / "results" / "mlflow.db")).runs("aim")
