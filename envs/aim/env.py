@@ -32,6 +32,7 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,11 @@ EVAL_SEED = 2_000_000
 WINDOWS = (1, 16, 32)
 #: frames of the first evaluation episode kept for the episode figure
 TRACE_FRAMES = (32, 96, 160, 224)
+
+
+def _realtime() -> bool:
+    """Whether ``harness run --realtime`` asked for wall-clock latency (``$HARNESS_REALTIME``)."""
+    return os.environ.get(REALTIME_ENV, "") not in ("", "0")
 
 
 def frames_missed(latency_ms: float, frame_ms: float = FRAME_MS) -> int:
@@ -72,23 +78,33 @@ def calibrate(policy: Policy, obs: np.ndarray, seed: int) -> float:
 
 def play(policy: Policy, games: list[AimGame], seeds: list[int], sample_seed: int, latency_ms: float | None,
          realtime: bool = False) -> dict[str, Any]:
-    """Play one episode in each game, all as one batch (or one at a time in real time); returns the executed
-    actions per episode, each episode's final info, and the first episode's trace."""
-    if realtime:
-        parts = [_play_realtime(policy, g, s, sample_seed + 7919 * i)
-                 for i, (g, s) in enumerate(zip(games, seeds, strict=True))]
-        return {"actions": [a for p in parts for a in p["actions"]], "infos": [i for p in parts for i in p["infos"]],
-                "trace": parts[0]["trace"], "decisions": sum(p["decisions"] for p in parts),
-                "missed": [m for p in parts for m in p["missed"]]}
-    k = frames_missed(latency_ms or 0.0)
+    """Play one episode in each game, all as one batch charged ``latency_ms`` a decision (or, in real time,
+    one game at a time, each decision charged its own wall-clock time); returns the executed actions per
+    episode, each episode's final info, the first episode's trace, and the frames missed per episode."""
+    if not realtime:
+        k = frames_missed(latency_ms or 0.0)
+        return _play(policy, games, seeds, sample_seed, lambda ms: k)
+    parts = [_play(policy, [g], [s], sample_seed + 7919 * i, frames_missed)
+             for i, (g, s) in enumerate(zip(games, seeds, strict=True))]
+    return {"actions": [a for p in parts for a in p["actions"]], "infos": [i for p in parts for i in p["infos"]],
+            "trace": parts[0]["trace"], "decisions": sum(p["decisions"] for p in parts),
+            "missed": [m for p in parts for m in p["missed"]]}
+
+
+def _play(policy: Policy, games: list[AimGame], seeds: list[int], sample_seed: int,
+          charge: Callable[[float], int]) -> dict[str, Any]:
+    """The games as one batch; ``charge(ms)`` is the frames a decision that took ``ms`` misses."""
     obs = np.stack([g.reset(seed=s)[0] for g, s in zip(games, seeds, strict=True)])
     steps = games[0].cfg.steps
     last = np.zeros((len(games), 3), np.float32)
     executed: list[list[np.ndarray]] = [[] for _ in games]
     trace = _Trace(games[0])
-    t, decision = 0, 0
+    t, decision, missed = 0, 0, []
     while t < steps:
+        t0 = time.perf_counter()
         act = policy.sample(obs, n=1, seed=sample_seed * 1_000_003 + decision)[:, 0].astype(np.float32)
+        k = charge((time.perf_counter() - t0) * 1e3)
+        missed.append(k)
         decision += 1
         for a in [last] * k + [act]:
             if t >= steps:
@@ -101,33 +117,7 @@ def play(policy: Policy, games: list[AimGame], seeds: list[int], sample_seed: in
         last = act
         obs = np.stack([g._obs() for g in games])
     return {"actions": [np.asarray(e, np.float32) for e in executed], "infos": [g._info() for g in games],
-            "trace": trace.arrays(), "decisions": decision, "missed": [k] * len(games)}
-
-
-def _play_realtime(policy: Policy, game: AimGame, seed: int, sample_seed: int) -> dict[str, Any]:
-    obs, _ = game.reset(seed=seed)
-    steps = game.cfg.steps
-    last = np.zeros(3, np.float32)
-    executed: list[np.ndarray] = []
-    trace = _Trace(game)
-    t, decision, missed = 0, 0, []
-    while t < steps:
-        t0 = time.perf_counter()
-        act = policy.sample(obs[None], n=1, seed=sample_seed * 1_000_003 + decision)[0, 0].astype(np.float32)
-        k = frames_missed((time.perf_counter() - t0) * 1e3)
-        missed.append(k)
-        decision += 1
-        for a in [last] * k + [act]:
-            if t >= steps:
-                break
-            game.step(a)
-            executed.append(a)
-            trace.record(t)
-            t += 1
-        last = act
-        obs = game._obs()
-    return {"actions": [np.asarray(executed, np.float32)], "infos": [game._info()], "trace": trace.arrays(),
-            "decisions": decision, "missed": [float(np.mean(missed))]}
+            "trace": trace.arrays(), "decisions": decision, "missed": [float(np.mean(missed))] * len(games)}
 
 
 class _Trace:
@@ -237,7 +227,7 @@ class AimEnv(Env):
                  latency_ms: float | None = None) -> dict[str, float]:
         """``n_eval`` episodes at the fixed rate; ``latency_ms`` charges that latency instead of calibrating."""
         data = self.load_data()
-        realtime = os.environ.get(REALTIME_ENV, "") not in ("", "0")
+        realtime = _realtime()
         t0 = time.perf_counter()
         if latency_ms is None and not realtime:
             latency_ms = calibrate(policy, self.validation().obs, seed)
@@ -273,8 +263,7 @@ class AimEnv(Env):
                           "metrics/seconds": t_end - t_metrics}
 
     def eval_protocol(self) -> str:
-        realtime = os.environ.get(REALTIME_ENV, "") not in ("", "0")
-        return f"fixed rate {FRAME_MS:g} ms, {'wall-clock' if realtime else 'calibrated'} latency, action W subsample"
+        return f"fixed rate {FRAME_MS:g} ms, {'wall-clock' if _realtime() else 'calibrated'} latency, action W subsample"
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "frame_ms": FRAME_MS, "eval_episode_seconds": self.eval_seconds(),

@@ -24,6 +24,7 @@ from scipy import stats
 from harness.config import stable_hash
 from harness.registry import ENVS
 from harness.report.context import Context, Item, write_table
+from harness.report.grid import cells
 from harness.report.table import Cell, Column, Row, Table
 from harness.specs import CellRef, Claim, Compare
 from harness.tracking import RunRecord
@@ -145,17 +146,14 @@ class _Cells:
     def __init__(self, ctx: Context) -> None:
         self.ctx = ctx
         self.env = ENVS.get(ctx.suite.env)()
-        self.by: dict[tuple[str, str, str], list[RunRecord]] = {}
-        for r in sorted(ctx.runs, key=lambda r: int(r.tags.get("seed", 0))):
-            key = (r.tags["method"], r.tags["arch"], json.dumps(json.loads(r.tags.get("sampler", "{}")), sort_keys=True))
-            self.by.setdefault(key, []).append(r)
+        self.by = cells(ctx.runs)  # sampler tags are the job's options as JSON, keys sorted
 
     def runs(self, ref: CellRef) -> list[RunRecord]:
         """The cell's runs: its exact sampler options, or (``sampler`` None) the method's one cell on the
         architecture, its default-sampler cell when it has several (a budget may set a sampler option)."""
         found = {s: runs for (m, a, s), runs in self.by.items() if m == ref.method and a == ref.arch}
         if ref.sampler is not None:
-            return found.get(json.dumps(dict(ref.sampler), sort_keys=True), [])
+            return found.get(json.dumps(dict(sorted(ref.sampler))), [])
         if len(found) == 1:
             return next(iter(found.values()))
         return found.get("{}", [])

@@ -8,7 +8,6 @@ and under each table the MLflow run ids it was built from with the configs they 
 from __future__ import annotations
 
 import html
-import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -60,10 +59,9 @@ def _table_html(t: Table) -> str:
         for c in t.columns:
             text = t.formatted(i, c)
             cell = row.cells.get(c.key)
-            value = (cell.text if cell.text is not None else
-                     ("" if cell.empty or math.isnan(cell.mean) else repr(float(cell.mean)))) if cell else ""
+            value = "" if cell is None or cell.empty else cell.text if cell.text is not None else repr(float(cell.mean))
             cls = "num best" if i in best[c.key] and text else "num"
-            cells.append(f'<td class="{cls}" data-v="{esc(value or "")}">{esc(text)}</td>')
+            cells.append(f'<td class="{cls}" data-v="{esc(value)}">{esc(text)}</td>')
         out.append(f'<tr class="{"" if row.ranked else "reference"}">' + "".join(cells) + "</tr>")
     out.append("</tbody></table>")
     if t.notes:
