@@ -72,7 +72,7 @@ def _table_html(t: Table) -> str:
 def write_html(out: Path, items: Sequence[Item], source: str, n_runs: int, refused: Sequence[str] = ()) -> Path:
     """Write ``out/index.html``; figures are linked by relative path (their PNGs sit under ``out``)."""
     esc = html.escape
-    body = [(f"<h1>harness leaderboard</h1><p>Built from {n_runs} finished runs in {esc(source.strip('`'))}. "
+    body = [(f"<h1>harness leaderboard</h1><p>Built from {n_runs} finished runs in {esc(source.replace('`', ''))}. "
             "Every number comes from the runs listed under its table; the paper's values appear only in the "
             "columns marked Paper. Click a column's header to sort by it.</p>")]
     body += [f'<p class="refused">Refused: {esc(r.replace("`", ""))}.</p>' for r in refused]
