@@ -31,6 +31,13 @@ def pytest_terminal_summary(terminalreporter, config):
     metrics = [b for b in session.benchmarks if b.fullname.startswith("benchmarks/test_kitchen_metrics")]
     if metrics:
         _metrics_summary(terminalreporter, metrics)
+    walls = {b.extra_info["case"]: b.extra_info["wall_s"] for b in session.benchmarks
+             if b.name.startswith("test_grid_wall_time") and "wall_s" in b.extra_info}
+    if walls:
+        terminalreporter.write_sep("-", "one grid's wall time per executor (speed-up over local-1 in this run)")
+        for case, wall in walls.items():
+            ratio = f"  x{walls['local-1'] / wall:.2f}" if "local-1" in walls else ""
+            terminalreporter.write_line(f"{case:8s} {wall:8.1f} s{ratio}")
     training = [b for b in session.benchmarks if b.name.startswith("test_training_samples_per_second")]
     if training:
         _training_summary(terminalreporter, training)

@@ -35,7 +35,12 @@ class RunArgs:
     methods: str = option("", "comma-separated subset of the suite's methods (default: all)")
     archs: str = option("", "comma-separated subset of the suite's architectures (default: all)")
     seeds: int = option(0, "number of training seeds (default: the budget's protocol, 3)")
-    workers: int = option(0, "worker processes (default: the number of CPU cores)")
+    workers: int = option(0, "worker processes of the local executor (default: the number of CPU cores)")
+    executor: str = option("local", "where tasks run: local (a pool of --workers processes) or ray (a Ray "
+                                    "cluster: --address, else a local one with this machine's cores)")
+    address: str = option("", "with --executor ray: the address of a running Ray cluster (e.g. "
+                              "ray://head:10001 or auto)")
+    cpus_per_task: int = option(1, "with --executor ray: CPUs each training task asks Ray for (its torch threads)")
     tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
     rerun: bool = option(False, "run every job again, even those with a FINISHED run")
     encoder_weights: str = option("", "local file of weights for the suite's pixel encoder (e.g. ResNet-18); "
@@ -186,6 +191,14 @@ def cmd_run(args: RunArgs) -> int:
         raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
     if args.workers < 0:
         raise CLIError(f"--workers must be positive, not {args.workers}")
+    from harness.executor import EXECUTORS
+
+    if args.executor not in EXECUTORS:
+        raise CLIError(f"--executor: unknown executor {args.executor!r}; valid executors: {', '.join(EXECUTORS)}")
+    if args.executor != "ray" and (args.address or args.cpus_per_task != 1):
+        raise CLIError("--address and --cpus-per-task go with --executor ray")
+    if args.cpus_per_task < 1:
+        raise CLIError(f"--cpus-per-task must be at least 1, not {args.cpus_per_task}")
     if args.json and not args.dry_run:
         raise CLIError("--json goes with --dry-run (a run logs its results to the tracking store)")
     suite = SUITES.get(args.suite)
@@ -193,8 +206,9 @@ def cmd_run(args: RunArgs) -> int:
                   seeds=args.seeds or None, encoder_weights=args.encoder_weights)
     if args.dry_run:
         return _dry_run(jobs, as_json=args.json)
+    from harness.backends import ExecutorError
     from harness.device import resolve_device
-    from harness.executor import run_grid
+    from harness.executor import ExecutorOptions, run_grid
     from harness.tracking import Tracker
 
     try:
@@ -215,8 +229,12 @@ def cmd_run(args: RunArgs) -> int:
         siblings += expand(other, args.budget, archs=[a for a in (_csv(args.archs) or suite.archs())
                                                        if a in other.archs()] or None,
                            seeds=args.seeds or None, encoder_weights=args.encoder_weights)
-    summary = run_grid(jobs, tracker, workers=args.workers or None, rerun=args.rerun, device=device,
-                       siblings=siblings)
+    options = ExecutorOptions(args.executor, args.address or None, args.cpus_per_task)
+    try:
+        summary = run_grid(jobs, tracker, workers=args.workers or None, rerun=args.rerun, device=device,
+                           siblings=siblings, options=options)
+    except ExecutorError as e:
+        raise CLIError(f"--executor {args.executor}: {e}") from None
     print(f"{summary.finished} finished, {summary.failed} failed, {summary.skipped} skipped")
     return min(summary.failed, 100)
 

@@ -1,31 +1,42 @@
-"""Run a grid of jobs: a local process pool (``--workers``), one progress bar for the grid.
+"""Run a grid of jobs on an executor: this process, a local pool of workers (``--workers``), or Ray.
 
-Jobs that share a trained model (sampling variants) run as one task: trained once,
-evaluated per job. Workers train and evaluate; the parent alone writes to the tracking store, one run at
-a time, as each job ends. A job whose id already has a FINISHED run is skipped; a task whose model a
-FINISHED job of the same training stored (a sampling variant added later, a suite that ``trains_with``
-another) loads that model instead of training it again.
+Jobs that share a trained model (sampling variants) run as one task: trained once, evaluated per job.
+Workers train and evaluate; the grid alone writes to the tracking store, one run at a time, as each
+task ends. A job whose id already has a FINISHED run is skipped; a task whose model a FINISHED job of
+the same training stored (a sampling variant added later, a suite that ``trains_with`` another) loads
+that model instead of training it again.
+
+Faults: a task whose worker process dies is run once more, then recorded FAILED with the reason; the
+others go on. A grid claims each training while it runs it (``harness.claims``), so two grids on one
+store never train one model twice: the second runs other work first, then waits, then skips what the
+first finished. A run becomes FINISHED only after all its artifacts are in the store, so a grid killed
+while logging leaves a RUNNING run, which the next grid to claim that job marks FAILED.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import dataclasses
 import os
 import shutil
 import sys
+import time
+from collections import Counter
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
 
-from harness.job import TrainedModel, job_tags, resume_path, run_task, train_key, trainer_name
+from harness.claims import Claims, claims_root
+from harness.config import stable_hash
+from harness.job import PARTIAL, TrainedModel, job_tags, resume_path, train_key, trainer_name
 from harness.registry import METHODS
 from harness.specs import JobSpec
-from harness.tracking import JobRecord, Tracker
+from harness.tracking import ArtifactError, JobRecord, Tracker
 
-_slot = 0
+EXECUTORS = ("local", "ray")
+#: attempts of a task whose worker died (the first and one retry)
+ATTEMPTS = 2
 
 
 @dataclass
@@ -45,39 +56,6 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _init_worker(lock, slots, threads: int) -> None:
-    global _slot
-    import torch
-
-    torch.set_num_threads(threads)
-    tqdm.set_lock(lock)
-    _slot = slots.get()
-
-
-def _job_bar(job: JobSpec, position: int) -> tuple[tqdm, Callable[[int, int, float], None]]:
-    bar = tqdm(total=1, position=position, leave=False, desc=f"{trainer_name(job)}/{job.arch}/s{job.seed}",
-               unit="step", dynamic_ncols=True, mininterval=0.5, disable=None)
-
-    def progress(step: int, total: int, loss: float) -> None:
-        if bar.total != total:
-            bar.reset(total=total)
-        bar.n = step
-        if step % 25 == 0 or step == total:
-            bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
-            bar.refresh()
-
-    return bar, progress
-
-
-def _worker_run(task: list[JobSpec], staging_root: Path, device: str,
-                trained: TrainedModel | None = None) -> list[JobRecord]:
-    bar, progress = _job_bar(task[0], _slot + 1)
-    try:
-        return run_task(task, staging_root, progress, device, trained)
-    finally:
-        bar.close()
-
-
 def group_tasks(jobs: list[JobSpec]) -> list[list[JobSpec]]:
     """Jobs that share a trained model form one task. Tasks with more evaluations, then methods
     with a costlier training step, start first, so that the pool does not end on one long task."""
@@ -91,12 +69,37 @@ def group_tasks(jobs: list[JobSpec]) -> list[list[JobSpec]]:
     return sorted(tasks.values(), key=cost, reverse=True)
 
 
-Record = Callable[[JobRecord], None]
+@dataclass(frozen=True)
+class ExecutorOptions:
+    """How a grid runs its tasks: ``local`` (``workers`` processes; 1 runs in this process) or ``ray``
+    (``address`` of a cluster, else a local instance; ``cpus_per_task`` CPUs each)."""
+
+    executor: str = "local"
+    address: str | None = None
+    cpus_per_task: int = 1
+    #: CPUs of the local Ray instance a grid starts (default: this machine's cores)
+    ray_cpus: int | None = None
+
+
+def make_backend(options: ExecutorOptions, workers: int, staging_root: Path, device: str):
+    cores = available_cores()
+    if options.executor == "ray":
+        from harness.ray_backend import RayBackend
+
+        return RayBackend(options.address, options.cpus_per_task, staging_root, device, options.ray_cpus)
+    if options.executor != "local":
+        raise ValueError(f"unknown executor {options.executor!r}; valid executors: {', '.join(EXECUTORS)}")
+    from harness.backends import InProcess, LocalPool
+
+    if workers == 1:
+        return InProcess(staging_root, device, cores)
+    return LocalPool(workers, max(1, cores // workers), staging_root, device)
 
 
 def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, rerun: bool = False,
              staging_root: Path | None = None, echo: Callable[[str], None] = print,
-             device: str = "cpu", siblings: list[JobSpec] | None = None) -> GridSummary:
+             device: str = "cpu", siblings: list[JobSpec] | None = None,
+             options: ExecutorOptions = ExecutorOptions()) -> GridSummary:
     """Run every job not yet FINISHED in the store on ``device`` (cpu, cuda); returns how many finished
     and failed. A task loads the model of a FINISHED job among ``jobs`` and ``siblings`` (the jobs of the
     suite it trains with) that trained it, where that run stored one."""
@@ -116,33 +119,125 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
         for task in tasks:
             resume_path(staging_root, task[0]).unlink(missing_ok=True)
     models = staging_root / f"_models-{os.getpid()}"  # this grid's own: another may stage beside it
-    trained = {} if rerun else _stored_models(tasks, [*jobs, *(siblings or [])], tracker, models)
+    candidates = [*jobs, *(siblings or [])]
+    trained = {} if rerun else _stored_models(tasks, candidates, tracker, models)
     if trained:
         echo(f"{len(trained)} of {len(tasks)} trainings loaded from finished runs: "
              + ", ".join(sorted({m.job_id for m in trained.values()})))
-    cores = available_cores()
-    workers = max(1, min(workers or cores, len(tasks)))
+    workers = max(1, min(workers or available_cores(), len(tasks)))
     overall = tqdm(total=len(todo), position=0, desc="grid", unit="job", dynamic_ncols=True, disable=None)
 
     def record(rec: JobRecord) -> None:
         try:
-            tracker.log_job(rec)
+            rec = _log(tracker, rec)
         finally:
             if rec.artifact_dir is not None:
                 shutil.rmtree(rec.artifact_dir, ignore_errors=True)
         _count(summary, rec, len(todo))
         overall.update(1)
 
+    claims = Claims(claims_root(tracker.uri, staging_root))
+    backend = make_backend(options, workers, staging_root, device)
     try:
-        if workers == 1:
-            _run_in_process(tasks, staging_root, cores, record, device, trained)
-        else:
-            _run_in_pool(tasks, staging_root, workers, cores, record, device, trained)
+        _schedule(tasks, backend, claims, tracker, record, rerun, trained, candidates, models, summary, overall, echo)
     finally:
+        backend.close()
+        claims.release_all()
         overall.close()
         shutil.rmtree(models, ignore_errors=True)
         _clean(staging_root, [j.id for j in todo])
     return summary
+
+
+def _claim_key(task: list[JobSpec]) -> str:
+    return stable_hash(list(train_key(task[0])))
+
+
+def _schedule(tasks: list[list[JobSpec]], backend, claims: Claims, tracker: Tracker, record: Callable[[JobRecord], None],
+              rerun: bool, trained: dict[int, TrainedModel], candidates: list[JobSpec], models: Path,
+              summary: GridSummary, overall: tqdm, echo: Callable[[str], None]) -> None:
+    """Start claimed tasks while the backend has free slots, record each as it ends, retry a task whose
+    worker died once. Tasks another grid holds wait until nothing else is left."""
+    keys = [_claim_key(task) for task in tasks]
+    pending = list(range(len(tasks)))
+    running: set[int] = set()
+    attempts: Counter[int] = Counter()
+    waiting_said = False
+    while pending or running:
+        for i in list(pending):
+            if len(running) >= backend.slots:
+                break
+            if not claims.acquire(keys[i]):
+                continue
+            pending.remove(i)
+            if not rerun and attempts[i] == 0:
+                task = _still_to_run(tasks[i], tracker, trained, i, candidates, models)
+                if len(task) < len(tasks[i]):  # another grid finished them since this one started
+                    n = len(tasks[i]) - len(task)
+                    summary.skipped += n
+                    overall.update(n)
+                    tqdm.write(f"{n} job(s) of {tasks[i][0].id} finished by another grid: skipped")
+                    tasks[i] = task
+                if not task:
+                    claims.release(keys[i])
+                    continue
+            backend.submit(i, tasks[i], trained.get(i))
+            running.add(i)
+        if not running:
+            if not waiting_said:
+                echo(f"waiting for {len(pending)} training(s) another grid is running on this store")
+                waiting_said = True
+            time.sleep(1.0)
+            continue
+        for i, result in backend.poll(timeout=1.0):
+            running.discard(i)
+            if not isinstance(result, list):
+                attempts[i] += 1
+                if attempts[i] < ATTEMPTS:
+                    tqdm.write(f"retrying {tasks[i][0].id}: {result.reason}", file=sys.stderr)
+                    pending.insert(0, i)  # its claim is still held
+                    continue
+                reason = f"{result.reason}, on each of its {attempts[i]} attempts"
+                result = [JobRecord(j.id, j.suite, "FAILED", j.resolved(),
+                                    tags={**job_tags(j), "failure_reason": reason}) for j in tasks[i]]
+            for rec in result:
+                record(rec)
+            claims.release(keys[i])
+
+
+def _still_to_run(task: list[JobSpec], tracker: Tracker, trained: dict[int, TrainedModel], i: int,
+                  candidates: list[JobSpec], models: Path) -> list[JobSpec]:
+    """Read the store again once a task is claimed: its jobs another grid finished meanwhile are dropped, a
+    model another grid stored since is loaded, and a RUNNING run of its jobs is ended FAILED (under the claim
+    no live grid is logging it: its grid was killed while logging)."""
+    runs: dict[str, list[tuple[str, str]]] = {}
+    for suite in sorted({j.suite for j in task}):
+        runs.update(tracker.job_runs(suite))
+    left = []
+    for job in task:
+        statuses = [status for _, status in runs.get(job.id, [])]
+        for run_id, status in runs.get(job.id, []):
+            if status == "RUNNING":
+                tracker.end_failed(run_id, "orphaned: the grid logging it stopped before the run was complete")
+        if "FINISHED" not in statuses:
+            left.append(job)
+    if left and i not in trained:  # a model of this training stored since (by a job outside this task)
+        key, mine = train_key(left[0]), {j.id for j in left}
+        others = [c for c in candidates if c.id not in mine and train_key(c) == key]
+        if others:
+            found = _stored_models([left], others, tracker, models)
+            if found:
+                trained[i] = found[0]
+    return left
+
+
+def _log(tracker: Tracker, rec: JobRecord) -> JobRecord:
+    """Log a job; one whose artifacts cannot be stored is a FAILED run (and record) naming the path."""
+    try:
+        tracker.log_job(rec)
+    except ArtifactError as e:
+        return dataclasses.replace(rec, status="FAILED", tags={**rec.tags, "failure_reason": str(e)})
+    return rec
 
 
 def _stored_models(tasks: list[list[JobSpec]], candidates: list[JobSpec], tracker: Tracker,
@@ -179,61 +274,13 @@ def _count(summary: GridSummary, rec: JobRecord, n_todo: int) -> None:
         tqdm.write(f"FAILED {rec.job_id}: {reason}", file=sys.stderr)
 
 
-def _run_in_process(tasks: list[list[JobSpec]], staging_root: Path, cores: int, record: Record,
-                    device: str = "cpu", trained: dict[int, TrainedModel] | None = None) -> None:
-    import torch
-
-    torch.set_num_threads(cores)
-    for i, task in enumerate(tasks):
-        bar, progress = _job_bar(task[0], 1)
-        try:
-            recs = run_task(task, staging_root, progress, device, (trained or {}).get(i))
-        finally:
-            bar.close()
-        for rec in recs:
-            record(rec)
-
-
-def _run_in_pool(tasks: list[list[JobSpec]], staging_root: Path, workers: int, cores: int, record: Record,
-                 device: str = "cpu", trained: dict[int, TrainedModel] | None = None) -> None:
-    """Tasks in a spawn pool of ``workers`` processes, ``cores // workers`` torch threads each; the
-    parent records each task's jobs as it ends. A dead worker fails its task only."""
-    ctx = mp.get_context("spawn")
-    slots = ctx.Queue()
-    lock = ctx.RLock()  # bars of all processes share one lock of the spawn context
-    tqdm.set_lock(lock)
-    for i in range(workers):
-        slots.put(i)
-    threads = max(1, cores // workers)
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                             initargs=(lock, slots, threads)) as pool:
-        pending: dict[Future, list[JobSpec]] = {
-            pool.submit(_worker_run, t, staging_root, device, (trained or {}).get(i)): t for i, t in enumerate(tasks)}
-        try:
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    task = pending.pop(fut)
-                    try:
-                        recs = fut.result()
-                    except Exception as e:  # noqa: BLE001  (a dead worker fails its task only)
-                        reason = f"worker died: {type(e).__name__}: {e}"
-                        recs = [JobRecord(j.id, j.suite, "FAILED", j.resolved(),
-                                          tags={**job_tags(j), "failure_reason": reason}) for j in task]
-                    for rec in recs:
-                        record(rec)
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
-
-
 def _clean(staging_root: Path, job_ids: list[str]) -> None:
     """Leave nothing half-written: remove this grid's staging directories (and the root once empty). Only
     its own: another grid running from the same directory stages its jobs beside them (a whole-root
     removal deleted a concurrent grid's job mid-run, measured)."""
     for job_id in job_ids:
         shutil.rmtree(staging_root / job_id, ignore_errors=True)
+        shutil.rmtree(staging_root / f"{job_id}{PARTIAL}", ignore_errors=True)
     try:
         staging_root.rmdir()
     except OSError:  # not empty: another grid's jobs are in flight

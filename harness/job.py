@@ -111,8 +111,10 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
     records: list[JobRecord] = []
     stage = {}
     for job in jobs:
-        stage[job.id] = staging_root / job.id
-        shutil.rmtree(stage[job.id], ignore_errors=True)
+        # written under a temporary name, moved to ``<job id>`` once complete: nothing reads a half-written one
+        stage[job.id] = staging_root / f"{job.id}{PARTIAL}"
+        for old in (stage[job.id], staging_root / job.id):
+            shutil.rmtree(old, ignore_errors=True)
         stage[job.id].mkdir(parents=True)
     tags = {"arch": first.arch, "seed": str(first.seed), "budget": first.budget, "env": first.env,
             "trained_with": first.id, "device": device, "eval_seed": str(EVAL_SEED)}
@@ -168,13 +170,25 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
                 raise FloatingPointError(f"non-finite metric(s): {', '.join(bad)}")
             (stage[job.id] / "summary.json").write_text(json.dumps({"job_id": job.id, "metrics": metrics}, indent=1))
             records.append(JobRecord(job.id, job.suite, "FINISHED", job.resolved(), metrics,
-                                     {**tags, **job_tags(job)}, stage[job.id], series[job.id],
+                                     {**tags, **job_tags(job)}, _seal(stage[job.id]), series[job.id],
                                      start_ms, int(time.time() * 1000)))
         except Exception as e:  # noqa: BLE001
             records.append(_failed(job, e, stage[job.id], tags, t_job, start_ms))
     if resume is not None and all(r.status == "FINISHED" for r in records):
         resume.remove()
     return records
+
+
+#: suffix of a job's staging directory while it is being written
+PARTIAL = ".partial"
+
+
+def _seal(partial: Path) -> Path:
+    """Move a complete staging directory to its final name (its job id)."""
+    final = partial.with_name(partial.name.removesuffix(PARTIAL))
+    shutil.rmtree(final, ignore_errors=True)
+    partial.rename(final)
+    return final
 
 
 def resume_path(staging_root: Path, job: JobSpec) -> Path:
@@ -224,5 +238,5 @@ def _failed(job: JobSpec, e: Exception, staging: Path, tags: dict[str, str], t0:
     reason = f"{type(e).__name__}: {e}"
     (staging / "traceback.txt").write_text(traceback.format_exc())
     return JobRecord(job.id, job.suite, "FAILED", job.resolved(), {"job/seconds": time.perf_counter() - t0},
-                     {**tags, **job_tags(job), "failure_reason": reason[:5000]}, staging,
+                     {**tags, **job_tags(job), "failure_reason": reason[:5000]}, _seal(staging),
                      start_ms=start_ms, end_ms=int(time.time() * 1000))

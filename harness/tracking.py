@@ -28,6 +28,10 @@ class TrackingError(RuntimeError):
     """The tracking store cannot be used (unwritable path, unreachable server)."""
 
 
+class ArtifactError(TrackingError):
+    """A job's artifacts could not be stored: its run was ended FAILED with this reason."""
+
+
 def default_uri() -> str:
     env = os.environ.get("MLFLOW_TRACKING_URI")
     if env:
@@ -242,6 +246,22 @@ class Tracker:
         runs = sorted(self._runs(exp, "attributes.status = 'FINISHED'"), key=lambda r: r.info.start_time or 0)
         return {r.data.tags["job_id"]: r.info.run_id for r in runs if "job_id" in r.data.tags}
 
+    def job_runs(self, suite: str) -> dict[str, list[tuple[str, str]]]:
+        """Job id -> [(run id, status)] of every run of the suite, oldest first."""
+        exp = self.experiment_id(suite, create=False)
+        if exp is None:
+            return {}
+        out: dict[str, list[tuple[str, str]]] = {}
+        for r in sorted(self._runs(exp), key=lambda r: r.info.start_time or 0):
+            if "job_id" in r.data.tags:
+                out.setdefault(r.data.tags["job_id"], []).append((r.info.run_id, r.info.status))
+        return out
+
+    def end_failed(self, run_id: str, reason: str) -> None:
+        """End a run FAILED with ``reason`` (an orphan: its grid stopped while logging it)."""
+        self.client.set_tag(run_id, "failure_reason", reason)
+        self.client.set_terminated(run_id, status="FAILED")
+
     def log_metrics(self, run_id: str, metrics: dict[str, float]) -> None:
         """Log values to a (finished) run; each becomes the metric's latest value."""
         from mlflow.entities import Metric
@@ -280,7 +300,17 @@ class Tracker:
                 self.client.log_inputs(rid, datasets=[dataset_input(rec.tags.get("dataset", "?"),
                                                                     rec.tags["dataset_fingerprint"])])
             if rec.artifact_dir is not None and rec.artifact_dir.exists():
-                self.client.log_artifacts(rid, str(rec.artifact_dir))
+                try:
+                    self.client.log_artifacts(rid, str(rec.artifact_dir))
+                except Exception as e:  # noqa: BLE001  (any failure to store them fails the run, not the grid)
+                    where = getattr(e, "filename", None) or run.info.artifact_uri
+                    why = getattr(e, "strerror", None) or str(e).strip().splitlines()[0][:300] or type(e).__name__
+                    reason = f"cannot store the artifacts at {where}: {why}"
+                    self.client.set_tag(rid, "failure_reason", reason)
+                    self.client.set_terminated(rid, status="FAILED", end_time=end)
+                    raise ArtifactError(reason) from None
+        except ArtifactError:
+            raise
         except BaseException:
             self.client.set_terminated(rid, status="FAILED")
             raise
