@@ -32,8 +32,11 @@ browser:
 	    DEBIAN_FRONTEND=noninteractive $$(command -v sudo) apt-get install -y -qq chromium chromium-driver ) || \
 	  echo "could not install chromium chromium-driver: the browser test will say how"
 
+# the default suite, then the slow tests CI must run too (marked ci: the kitchen and aim smoke grids, Ray, the
+# tracking server, the fault injections)
 test: $(TEST_STAMP) browser
 	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m ci
 
 bench: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q benchmarks -m '' --benchmark-only

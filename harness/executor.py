@@ -212,7 +212,7 @@ def _still_to_run(task: list[JobSpec], tracker: Tracker, trained: dict[int, Trai
     no live grid is logging it: its grid was killed while logging)."""
     runs: dict[str, list[tuple[str, str]]] = {}
     for suite in sorted({j.suite for j in task}):
-        runs.update(tracker.job_runs(suite))
+        runs.update(tracker.job_runs(suite, [j.id for j in task if j.suite == suite]))
     left = []
     for job in task:
         statuses = [status for _, status in runs.get(job.id, [])]

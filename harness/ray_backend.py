@@ -139,7 +139,11 @@ class RayBackend:
     def poll(self, timeout: float) -> list[tuple[int, Result]]:
         if not self._refs:
             return []
-        ready, _ = self.ray.wait(list(self._refs), num_returns=len(self._refs), timeout=timeout)
+        # back as soon as one ends (a slot left idle until the timeout cost 0.5 s a task, measured), with any
+        # others that ended by then
+        ready, rest = self.ray.wait(list(self._refs), num_returns=1, timeout=timeout)
+        if ready and rest:
+            ready += self.ray.wait(rest, num_returns=len(rest), timeout=0)[0]
         out: list[tuple[int, Result]] = []
         for ref in ready:
             key = self._refs.pop(ref)

@@ -114,20 +114,33 @@ class CellRef:
     method: str
     arch: str
     sampler: tuple[tuple[str, Any], ...] | None = None
+    #: the observation encoder (a suite that grids over encoders); None: any
+    encoder: str | None = None
 
 
 @dataclass(frozen=True)
 class Compare:
-    """``a`` does better than ``b`` on ``metric`` (``better``: higher or lower is better)."""
+    """``a`` does better than ``b`` on ``metric`` (``better``: higher or lower is better); with ``ratio``
+    (lo, hi), instead: the ratio of ``a``'s mean to ``b``'s lies within [lo, hi]."""
 
     a: CellRef
     b: CellRef
     metric: str
     better: str = "higher"
+    ratio: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.better not in ("higher", "lower"):
             raise ValueError(f"Compare {self.metric}: better must be higher or lower, not {self.better!r}")
+        if self.ratio is not None and not 0 <= self.ratio[0] < self.ratio[1]:
+            raise ValueError(f"Compare {self.metric}: ratio must be (lo, hi) with 0 <= lo < hi, not {self.ratio}")
+
+
+@dataclass(frozen=True)
+class AnyOf:
+    """A group inside a claim's ``all_of``: at least one of these comparisons holds."""
+
+    options: tuple[Compare, ...]
 
 
 @dataclass(frozen=True)
@@ -138,7 +151,7 @@ class Claim:
     id: str
     sentence: str
     where: str
-    all_of: tuple[Compare, ...] = ()
+    all_of: tuple[Compare | AnyOf, ...] = ()
     any_of: tuple[Compare, ...] = ()
 
 

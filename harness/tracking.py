@@ -246,15 +246,17 @@ class Tracker:
         runs = sorted(self._runs(exp, "attributes.status = 'FINISHED'"), key=lambda r: r.info.start_time or 0)
         return {r.data.tags["job_id"]: r.info.run_id for r in runs if "job_id" in r.data.tags}
 
-    def job_runs(self, suite: str) -> dict[str, list[tuple[str, str]]]:
-        """Job id -> [(run id, status)] of every run of the suite, oldest first."""
+    def job_runs(self, suite: str, job_ids: list[str]) -> dict[str, list[tuple[str, str]]]:
+        """Job id -> [(run id, status)] of the suite's runs of these jobs, oldest first (one small query per job:
+        a grid asks this before each task it starts)."""
         exp = self.experiment_id(suite, create=False)
         if exp is None:
             return {}
         out: dict[str, list[tuple[str, str]]] = {}
-        for r in sorted(self._runs(exp), key=lambda r: r.info.start_time or 0):
-            if "job_id" in r.data.tags:
-                out.setdefault(r.data.tags["job_id"], []).append((r.info.run_id, r.info.status))
+        for job_id in job_ids:
+            quoted = job_id.replace("'", "\\'")
+            for r in sorted(self._runs(exp, f"tags.job_id = '{quoted}'"), key=lambda r: r.info.start_time or 0):
+                out.setdefault(job_id, []).append((r.info.run_id, r.info.status))
         return out
 
     def end_failed(self, run_id: str, reason: str) -> None:

@@ -9,6 +9,7 @@ import numpy as np
 from harness.registry import REPORTS
 from harness.report.context import Context, Item, figure_item, write_table
 from harness.report.figures import pyplot, save_figure
+from harness.report.grid import metric_cell
 from harness.report.table import Cell, Column, Row, Table
 
 
@@ -37,8 +38,8 @@ def gridworld_cfg(ctx: Context) -> list[Item]:
         rs = by_w[w]
         table.rows.append(Row((f"{w:g}",), {
             "closed": Cell(rs[0].metrics["guided_p_right_o1"], 0.0, 1),
-            "learnt": Cell.of([r.metrics["learnt_p_right_o1"] for r in rs]),
-            "err": Cell.of([r.metrics["abs_error"] for r in rs]),
+            "learnt": metric_cell(rs, "learnt_p_right_o1"),
+            "err": metric_cell(rs, "abs_error"),
             "runs": Cell(text=str(len(rs)))}))
     items = [write_table(ctx, table, ctx.runs)]
     fig, ax = plt.subplots(figsize=(4.2, 3.0))

@@ -75,6 +75,9 @@ def _claims() -> tuple[Claim, ...]:
               "transformer more often than the sieve", "Table 1; the kitchen section",
               all_of=tuple(Compare(CellRef(d, better), CellRef(d, worse), "tasks_ge_4") for d in DIFFUSION
                            for better, worse in (("mlp_sieve", "basic_mlp"), ("transformer", "mlp_sieve")))),
+        Claim("C7", "EBM-DFO fails in the kitchen (its half of: EBM-DFO fails in the kitchen but works on the claw): "
+              "it completes 4 tasks less often than MSE", "Table 1; the kitchen section",
+              all_of=(cmp("mse", "ebm_dfo", "mlp_sieve", "tasks_ge_4"),)),
         Claim("C6", "Discretised completes 4 tasks less often than MSE, and K-Means (near 0) less often than "
               "discretised", "Table 1",
               all_of=tuple(c for arch in SIEVE_TF for c in (cmp("mse", "discretised", arch, "tasks_ge_4"),

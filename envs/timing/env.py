@@ -9,6 +9,7 @@ build or simulate). ``evaluate`` times ``n_eval`` calls of the policy at batch 1
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,13 @@ class KitchenTimingEnv(Env):
 
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
         return time_sampling(policy, self.demonstrations().obs, n_eval, seed, artifact_dir)
+
+    def per_rollout(self, artifact: Any) -> dict[str, np.ndarray]:
+        """Each timed call's ms (``timing.json``): the samples behind ``sampling_ms_mean``'s interval."""
+        path = artifact("timing.json")
+        if path is None:
+            return {}
+        return {"sampling_ms_mean": np.asarray(json.loads(Path(path).read_text())["ms_per_call"], dtype=np.float64)}
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "pairs": self.n_pairs, "warmup_calls": WARMUP_CALLS}

@@ -10,7 +10,7 @@ import dataclasses
 
 from envs.kitchen.suite import KITCHEN
 from harness.registry import SUITES
-from harness.specs import Budget, GridEntry, Suite, per_arch
+from harness.specs import Budget, CellRef, Claim, Compare, GridEntry, Suite, per_arch
 
 
 def _timing_entry(entry: GridEntry) -> GridEntry:
@@ -42,4 +42,9 @@ TIMING = SUITES.add("timing", Suite(
     ),
     arch_budgets=per_arch({"quick": TRANSFORMER, "paper": TRANSFORMER}),
     feeds=("timing",),
+    # the paper: "MSE samples at 666 Hz ... Diffusion BC at 16 Hz" (its CPU: 44.6 ms against 1.2 ms, 37x)
+    claims=(Claim("C9", "Diffusion BC (T=50) samples an action 10-50x slower than MSE", "Appendix, training and "
+                  "sampling times; the kitchen section",
+                  all_of=(Compare(CellRef("diffusion_bc", "mlp_sieve"), CellRef("mse", "mlp_sieve"), "sampling_ms_mean",
+                                  ratio=(10.0, 50.0)),)),),
 ))

@@ -102,7 +102,7 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     where = source or f"`{tracker.uri}`"
-    write_html(out, items, where, len(runs), refused)
+    write_html(out, items, where, len(runs), refused, runs)
     return write_index(out, items, where, len(runs), refused)
 
 

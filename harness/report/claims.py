@@ -26,7 +26,7 @@ from harness.registry import ENVS
 from harness.report.context import Context, Item, write_table
 from harness.report.grid import cells
 from harness.report.table import Cell, Column, Row, Table
-from harness.specs import CellRef, Claim, Compare
+from harness.specs import AnyOf, CellRef, Claim, Compare
 from harness.tracking import RunRecord
 
 BOOTSTRAP = 2000
@@ -104,11 +104,19 @@ def decide(c: Compare, a: Samples | None, b: Samples | None, seed: int) -> Decis
     rng = np.random.default_rng(seed)
     ma, mb = bootstrap_means(a, rng), bootstrap_means(b, rng)
     sign = 1.0 if c.better == "higher" else -1.0
-    lo, hi = interval(sign * (ma - mb))
+    if c.ratio is not None:  # the interval of the ratio of means, against the claimed range
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lo, hi = interval(ma / mb)
+    else:
+        lo, hi = interval(sign * (ma - mb))
     d = Decision(c, "", a.mean, b.mean, interval(ma), interval(mb), (lo, hi),
                  probability_of_improvement(a, b, c.better == "higher"), iqm(a), iqm(b))
     if not (a.per_rollout and b.per_rollout) and min(len(a.per_run), len(b.per_run)) < 2:
         d.verdict, d.why = "inconclusive", "one seed of a per-run metric: no interval"
+    elif c.ratio is not None:
+        r_lo, r_hi = c.ratio
+        d.verdict = ("holds" if r_lo <= lo and hi <= r_hi else "fails" if hi < r_lo or lo > r_hi
+                     else "inconclusive")
     elif lo > 0:
         d.verdict = "holds"
     elif hi < 0:
@@ -118,7 +126,26 @@ def decide(c: Compare, a: Samples | None, b: Samples | None, seed: int) -> Decis
     return d
 
 
-def combine(all_of: list[Decision], any_of: list[Decision]) -> str:
+@dataclass
+class GroupDecision:
+    """An ``AnyOf`` group: holds when one option holds, fails when all that ran fail, not run when none ran."""
+
+    options: list[Decision]
+    verdict: str = ""
+
+    def __post_init__(self) -> None:
+        ran = [d for d in self.options if d.verdict != "not run"]
+        if not ran:
+            self.verdict = "not run"
+        elif any(d.verdict == "holds" for d in ran):
+            self.verdict = "holds"
+        elif all(d.verdict == "fails" for d in ran):
+            self.verdict = "fails"
+        else:
+            self.verdict = "inconclusive"
+
+
+def combine(all_of: list[Decision | GroupDecision], any_of: list[Decision]) -> str:
     """The claim's verdict on the comparisons whose cells ran (how many did not is said beside it); "not run"
     when none did, or when a claim with ``any_of`` has none of those run."""
     ran_all = [d for d in all_of if d.verdict != "not run"]
@@ -137,7 +164,7 @@ def combine(all_of: list[Decision], any_of: list[Decision]) -> str:
 
 def cell_name(ref: CellRef) -> str:
     opts = ", ".join(f"{k}={v}" for k, v in (ref.sampler or ()))
-    return f"{ref.method}{f' ({opts})' if opts else ''} on {ref.arch}"
+    return f"{ref.method}{f' ({opts})' if opts else ''} on {ref.arch}{f' with {ref.encoder}' if ref.encoder else ''}"
 
 
 class _Cells:
@@ -151,7 +178,9 @@ class _Cells:
     def runs(self, ref: CellRef) -> list[RunRecord]:
         """The cell's runs: its exact sampler options, or (``sampler`` None) the method's one cell on the
         architecture, its default-sampler cell when it has several (a budget may set a sampler option)."""
-        found = {s: runs for (m, a, s), runs in self.by.items() if m == ref.method and a == ref.arch}
+        found = {s: [r for r in runs if ref.encoder is None or r.params.get("encoder.name") == ref.encoder]
+                 for (m, a, s), runs in self.by.items() if m == ref.method and a == ref.arch}
+        found = {s: runs for s, runs in found.items() if runs}
         if ref.sampler is not None:
             return found.get(json.dumps(dict(sorted(ref.sampler))), [])
         if len(found) == 1:
@@ -174,23 +203,31 @@ class _Cells:
         return Samples([np.array([r.metrics[metric]]) for r in runs], False)
 
 
-def evaluate_claim(claim: Claim, cells: _Cells) -> tuple[str, list[Decision], list[Decision]]:
+def evaluate_claim(claim: Claim, cells: _Cells) -> tuple[str, list[Decision | GroupDecision], list[Decision]]:
     def one(c: Compare) -> Decision:
         return decide(c, cells.samples(c.a, c.metric), cells.samples(c.b, c.metric),
                       int(stable_hash([claim.id, c.metric, cell_name(c.a), cell_name(c.b)]), 16) % 2**32)
 
-    all_of, any_of = [one(c) for c in claim.all_of], [one(c) for c in claim.any_of]
+    all_of = [GroupDecision([one(o) for o in c.options]) if isinstance(c, AnyOf) else one(c) for c in claim.all_of]
+    any_of = [one(c) for c in claim.any_of]
     return combine(all_of, any_of), all_of, any_of
 
 
-def _fmt(d: Decision) -> str:
-    c = d.compare
-    op = ">" if c.better == "higher" else "<"
-    head = f"{cell_name(c.a)} {op} {cell_name(c.b)} on {c.metric}"
+def _head(c: Compare) -> str:
+    if c.ratio is not None:
+        return f"{cell_name(c.a)} / {cell_name(c.b)} on {c.metric} within [{c.ratio[0]:g}, {c.ratio[1]:g}]"
+    return f"{cell_name(c.a)} {'>' if c.better == 'higher' else '<'} {cell_name(c.b)} on {c.metric}"
+
+
+def _fmt(d: Decision | GroupDecision) -> str:
+    if isinstance(d, GroupDecision):
+        return f"at least one of ({'; '.join(_fmt(o) for o in d.options)}): {d.verdict}"
+    head = _head(d.compare)
     if d.verdict == "not run":
         return f"{head}: not run ({d.why})"
+    what = "ratio CI" if d.compare.ratio is not None else "difference CI"
     text = (f"{head}: {d.a_mean:.3g} [{d.a_ci[0]:.3g}, {d.a_ci[1]:.3g}] vs {d.b_mean:.3g} [{d.b_ci[0]:.3g}, "
-            f"{d.b_ci[1]:.3g}], difference CI [{d.diff_ci[0]:.3g}, {d.diff_ci[1]:.3g}], P(improvement) "
+            f"{d.b_ci[1]:.3g}], {what} [{d.diff_ci[0]:.3g}, {d.diff_ci[1]:.3g}], P(improvement) "
             f"{d.p_improve:.2f}, IQM {d.a_iqm:.3g} vs {d.b_iqm:.3g}: {d.verdict}")
     return text + (f" ({d.why})" if d.why else "")
 
@@ -209,7 +246,8 @@ def claims_report(ctx: Context) -> list[Item]:
                               ranked=False))
         details += [f"{claim.id}: {_fmt(d)}" for d in all_of if d.verdict != "not run"]
         details += [f"{claim.id}, at least one of: {_fmt(d)}" for d in any_of if d.verdict != "not run"]
-        not_run = [d for d in all_of + any_of if d.verdict == "not run"]
+        flat = [o for d in all_of for o in (d.options if isinstance(d, GroupDecision) else [d])] + any_of
+        not_run = [d for d in flat if d.verdict == "not run"]
         if not_run:
             details.append(f"{claim.id}, not run: " + "; ".join(
                 f"{cell_name(d.compare.a)} vs {cell_name(d.compare.b)} ({d.compare.metric})" for d in not_run))

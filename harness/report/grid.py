@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from collections import defaultdict
 from collections.abc import Sequence
 
-from harness.config import to_dict
+import numpy as np
+
+from harness.config import stable_hash, to_dict
 from harness.registry import METHODS
 from harness.report.context import Context
 from harness.report.table import Cell
@@ -55,9 +58,28 @@ def find_cell(groups: dict[Key, list[RunRecord]], method: str, arch: str, **samp
     return None
 
 
+#: resamples of a cell's bootstrap interval over seeds
+CELL_BOOTSTRAP = 2000
+
+
+def seed_interval(values: Sequence[float], seed_text: str, level: float = 0.95) -> tuple[float, float] | None:
+    """The percentile bootstrap interval of the mean of ``values`` (seeds drawn with replacement), seeded by
+    ``seed_text``: the same runs give the same interval. None for fewer than 2 values."""
+    x = np.asarray([v for v in values if not math.isnan(v)], dtype=np.float64)
+    if len(x) < 2:
+        return None
+    rng = np.random.default_rng(int(stable_hash(seed_text), 16) % 2**32)
+    means = x[rng.integers(len(x), size=(CELL_BOOTSTRAP, len(x)))].mean(axis=1)
+    lo, hi = np.percentile(means, [50 * (1 - level), 50 * (1 + level)])
+    return float(lo), float(hi)
+
+
 def metric_cell(runs: Sequence[RunRecord], key: str) -> Cell:
-    """Mean ± SE of one metric over runs (a run without it counts as missing)."""
-    return Cell.of([r.metrics.get(key, float("nan")) for r in runs])
+    """Mean ± SE of one metric over runs (a run without it counts as missing), with its bootstrap interval over
+    seeds and the runs' ids."""
+    values = [r.metrics.get(key, float("nan")) for r in runs]
+    ids = tuple(r.run_id for r in runs)
+    return dataclasses.replace(Cell.of(values), ci=seed_interval(values, f"{key}:{','.join(ids)}"), runs=ids)
 
 
 def overrides_note(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:

@@ -2,7 +2,8 @@
 
 Every table of the report (each suite and budget: its tables, its claims with their verdicts) as an HTML
 table whose columns sort when their header is clicked (numbers by value, text by text), every figure inline,
-and under each table the MLflow run ids it was built from with the configs they recorded (``runs.csv``).
+each cell's 95% bootstrap interval over seeds under its mean +- SE, each row's MLflow runs linked to the page's
+list of runs (their job ids and the configs they recorded), and under each table the run ids it was built from.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 
 from harness.report.context import Item
 from harness.report.table import Table
+from harness.tracking import RunRecord
 
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
@@ -24,6 +26,8 @@ th { background: #f3f3f3; cursor: pointer; user-select: none; } th.sorted-asc::a
 th.sorted-desc::after { content: " \\25BC"; } td.best { font-weight: bold; } tr.reference td { color: #666; }
 ul.notes { font-size: 0.82em; color: #444; } details { font-size: 0.8em; color: #555; }
 img { max-width: 100%; border: 1px solid #eee; } .refused { color: #a00; }
+small.ci { color: #666; white-space: nowrap; } td.runs a { margin-right: 0.3em; font-size: 0.9em; }
+li.run { font-size: 0.8em; margin: 0.3em 0; } li.run:target { background: #ffd; }
 """
 
 SCRIPT = """
@@ -48,12 +52,16 @@ document.querySelectorAll('table.sortable').forEach(function (table) {
 """
 
 
-def _table_html(t: Table) -> str:
+def _table_html(t: Table, linked: set[str]) -> str:
+    """The table; a row's runs (those of its cells) link to their entries in the page's list of runs."""
     esc = html.escape
     heads = [*t.label_columns, *(c.title + {"higher": " ↑", "lower": " ↓"}.get(c.better or "", "") for c in t.columns)]
+    row_runs = [sorted({r for cell in row.cells.values() for r in cell.runs}) for row in t.rows]
+    with_runs = any(row_runs)
     best = {c.key: t.best(c.key) for c in t.columns}
     out = [f'<table class="sortable" id="{esc(t.name)}"><thead><tr>'
-           + "".join(f"<th>{esc(h)}</th>" for h in heads) + "</tr></thead><tbody>"]
+           + "".join(f"<th>{esc(h)}</th>" for h in heads) + ("<th>MLflow runs</th>" if with_runs else "")
+           + "</tr></thead><tbody>"]
     for i, row in enumerate(t.rows):
         cells = [f'<td data-v="{esc(v)}">{esc(v)}</td>' for v in row.label]
         for c in t.columns:
@@ -61,7 +69,14 @@ def _table_html(t: Table) -> str:
             cell = row.cells.get(c.key)
             value = "" if cell is None or cell.empty else cell.text if cell.text is not None else repr(float(cell.mean))
             cls = "num best" if i in best[c.key] and text else "num"
-            cells.append(f'<td class="{cls}" data-v="{esc(value)}">{esc(text)}</td>')
+            ci = ""
+            if cell is not None and cell.ci is not None and text and cell.text is None:
+                ci = f'<br><small class="ci">[{cell.ci[0]:.{c.digits}f}, {cell.ci[1]:.{c.digits}f}]</small>'
+            cells.append(f'<td class="{cls}" data-v="{esc(value)}">{esc(text)}{ci}</td>')
+        if with_runs:
+            linked.update(row_runs[i])
+            links = "".join(f'<a href="#run-{esc(r)}" title="MLflow run {esc(r)}">{esc(r[:8])}</a>' for r in row_runs[i])
+            cells.append(f'<td class="runs" data-v="{len(row_runs[i])}">{links}</td>')
         out.append(f'<tr class="{"" if row.ranked else "reference"}">' + "".join(cells) + "</tr>")
     out.append("</tbody></table>")
     if t.notes:
@@ -69,9 +84,20 @@ def _table_html(t: Table) -> str:
     return "\n".join(out)
 
 
-def write_html(out: Path, items: Sequence[Item], source: str, n_runs: int, refused: Sequence[str] = ()) -> Path:
+def _run_html(r: RunRecord) -> str:
+    esc = html.escape
+    config = "; ".join(f"{k}={v}" for k, v in sorted(r.params.items()))
+    return (f'<li class="run" id="run-{esc(r.run_id)}"><code>{esc(r.run_id)}</code>: job <code>'
+            f'{esc(r.tags.get("job_id", "?"))}</code> (experiment {esc(r.experiment)}, commit '
+            f'{esc(r.tags.get("git_sha", "?")[:12])}, dataset {esc(r.tags.get("dataset_fingerprint", "?"))})'
+            f"<details><summary>config</summary><code>{esc(config)}</code></details></li>")
+
+
+def write_html(out: Path, items: Sequence[Item], source: str, n_runs: int, refused: Sequence[str] = (),
+               runs: Sequence[RunRecord] = ()) -> Path:
     """Write ``out/index.html``; figures are linked by relative path (their PNGs sit under ``out``)."""
     esc = html.escape
+    linked: set[str] = set()
     body = [(f"<h1>harness leaderboard</h1><p>Built from {n_runs} finished runs in {esc(source.replace('`', ''))}. "
             "Every number comes from the runs listed under its table; the paper's values appear only in the "
             "columns marked Paper. Click a column's header to sort by it.</p>")]
@@ -85,7 +111,7 @@ def write_html(out: Path, items: Sequence[Item], source: str, n_runs: int, refus
             body.append(f'<h2 id="{esc(it.suite)}-{esc(it.budget)}">Suite {esc(it.suite)}, budget {esc(it.budget)}</h2>')
         body.append(f"<h3>{esc(it.title)}</h3>")
         if it.table is not None:
-            body.append(_table_html(it.table))
+            body.append(_table_html(it.table, linked))
         png = next((p for p in it.files if p.suffix == ".png"), None)
         if png is not None:
             body.append(f'<img src="{esc(png.relative_to(out).as_posix())}" alt="{esc(it.title)}">')
@@ -94,6 +120,11 @@ def write_html(out: Path, items: Sequence[Item], source: str, n_runs: int, refus
                     f"{esc('; '.join(it.datasets))}</summary><p>Run ids (their params and tags are the rows of "
                     f'<a href="../results/runs.csv">results/runs.csv</a>): ' + ", ".join(
                         f"<code>{esc(r)}</code>" for r in it.run_ids) + "</p></details>")
+    listed = [r for r in runs if r.run_id in linked]
+    if listed:
+        body.append(f'<h2 id="runs">MLflow runs</h2><p>The {len(listed)} runs the tables link to, with the config each '
+                    'recorded (all runs: <a href="../results/runs.csv">results/runs.csv</a>).</p><ul>'
+                    + "".join(_run_html(r) for r in sorted(listed, key=lambda r: r.tags.get("job_id", ""))) + "</ul>")
     page = (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>harness leaderboard</title>"
             f"<style>{STYLE}</style></head><body>{''.join(body)}<script>{SCRIPT}</script></body></html>\n")
     path = out / "index.html"

@@ -29,6 +29,10 @@ class Cell:
     se: float = math.nan
     n: int = 0
     text: str | None = None
+    #: 95% bootstrap interval of the mean over seeds (None: fewer than 2 values)
+    ci: tuple[float, float] | None = None
+    #: the MLflow run ids the values come from
+    runs: tuple[str, ...] = ()
 
     @staticmethod
     def of(values: Sequence[float]) -> Cell:

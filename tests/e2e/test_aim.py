@@ -27,12 +27,12 @@ def test_aim_grid_is_the_papers_on_both_encoders():
     assert by[("cnn", "mse")].id != by[("resnet18", "mse")].id
 
 
-#: the default test's part of the grid (both encoders, the mixed-action mse, diffusion and its variant);
-#: the whole smoke grid is the slow test
+#: CI's part of the grid (both encoders, the mixed-action mse, diffusion and its variant; 50 s, after the default
+#: suite); the whole smoke grid is the slow test
 PART = "mse,diffusion_bc,diffusion_x"
 
 
-@pytest.mark.parametrize("methods", [pytest.param(PART, id="part"),
+@pytest.mark.parametrize("methods", [pytest.param(PART, id="part", marks=[pytest.mark.slow, pytest.mark.ci]),
                                      pytest.param("", id="whole", marks=pytest.mark.slow)])
 def test_aim_smoke_grid_runs_and_renders(workdir, methods):
     data = harness("data", "aim", "--tuples", "1200", cwd=workdir, **SMALL)

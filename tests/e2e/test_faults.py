@@ -13,6 +13,8 @@ import pytest
 from harness.tracking import Tracker
 from tests.faults import environment, harness, make_site, start_harness, wait_until
 
+pytestmark = [pytest.mark.slow, pytest.mark.ci]  # CI runs it after the default suite
+
 TIMING = ("seconds", "latency", "_ms", "hz")
 
 

@@ -143,6 +143,8 @@ def test_data_command_imports_real_layouts(tmp_path):
     assert missing.returncode == 2 and "nope.hdf5" in missing.stderr
 
 
+@pytest.mark.slow
+@pytest.mark.ci  # 4 minutes: CI runs it after the default suite
 def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     run = harness("run", "--suite", "kitchen", "--budget", "smoke", "--workers", "2", cwd=tmp_path,
                   HARNESS_KITCHEN_DEMOS="3")

@@ -1,6 +1,7 @@
 """The leaderboard page in a real browser: headless Chromium (Debian's package) loads reports/index.html from the
 file system; its tables are there, a column sorts when its header is clicked, its figures load; a screenshot
-is saved beside it (reports/index.png)."""
+is saved beside it (reports/index.png). Each cell shows its bootstrap interval over seeds; each row links to its MLflow
+runs in the page's list of runs, with their configs."""
 
 import shutil
 
@@ -40,7 +41,8 @@ def test_the_page_loads_sorts_and_shows_its_figures(tmp_path):
     from selenium.webdriver.common.by import By
 
     tracker = Tracker("sqlite:///" + str(tmp_path / "mlflow.db"))
-    for seed, (w, learnt) in enumerate([(0.0, 0.12), (4.0, 0.55), (1.0, 0.25)]):
+    for seed, w, learnt in [(0, 0.0, 0.11), (1, 0.0, 0.13), (0, 4.0, 0.54), (1, 4.0, 0.56), (0, 1.0, 0.24),
+                            (1, 1.0, 0.26)]:
         log(tracker, seed, w, learnt)
     out = tmp_path / "reports"
     build_reports(tracker, out, results=tmp_path / "results")
@@ -51,16 +53,28 @@ def test_the_page_loads_sorts_and_shows_its_figures(tmp_path):
         heads = table.find_elements(By.TAG_NAME, "th")
 
         def column(i):
-            return [r.find_elements(By.TAG_NAME, "td")[i].text for r in table.find_elements(By.CSS_SELECTOR, "tbody tr")]
+            return [r.find_elements(By.TAG_NAME, "td")[i].text.split("\n")[0]
+                    for r in table.find_elements(By.CSS_SELECTOR, "tbody tr")]
 
         learnt = [h.text.split(" ")[0] for h in heads].index("Learnt")
-        assert column(learnt) == ["0.120", "0.250", "0.550"]  # the suite's order: w = 0, 1, 4
+        assert column(learnt) == ["0.120 ± 0.010", "0.250 ± 0.010", "0.550 ± 0.010"]  # the suite's order: w = 0, 1, 4
+        first = table.find_elements(By.CSS_SELECTOR, "tbody tr")[0].find_elements(By.TAG_NAME, "td")
+        assert first[learnt].find_element(By.CSS_SELECTOR, "small.ci").text == "[0.110, 0.130]"  # 2 seeds, bootstrap
         heads[learnt].click()
-        assert column(learnt) == ["0.120", "0.250", "0.550"] and "sorted-asc" in heads[learnt].get_attribute("class")
+        assert column(learnt)[0] == "0.120 ± 0.010" and "sorted-asc" in heads[learnt].get_attribute("class")
         heads[learnt].click()
-        assert column(learnt) == ["0.550", "0.250", "0.120"]  # descending on the second click
+        assert column(learnt)[0] == "0.550 ± 0.010"  # descending on the second click
         heads[0].click()
         assert column(0) == ["0", "1", "4"]  # a label column sorts by its numbers
+        # a row's runs link to their entries in the page's list of runs, each with its job id and config
+        links = table.find_elements(By.CSS_SELECTOR, "tbody tr")[0].find_elements(By.CSS_SELECTOR, "td.runs a")
+        assert len(links) == 2
+        run_id = links[1].get_attribute("href").split("#run-")[1]
+        links[1].click()
+        entry = driver.find_element(By.ID, f"run-{run_id}")
+        assert driver.execute_script("return window.location.hash") == f"#run-{run_id}"
+        assert "gridworld-cfg__gridworld-v0__discretised__mlp_sieve__w=0.0__s" in entry.text
+        assert "budget.precision=float32" in entry.get_attribute("innerHTML")
         images = driver.find_elements(By.TAG_NAME, "img")
         assert images and all(driver.execute_script("return arguments[0].complete && arguments[0].naturalWidth > 0", i)
                               for i in images)

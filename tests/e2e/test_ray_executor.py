@@ -16,6 +16,7 @@ from harness.tracking import Tracker
 from tests.faults import environment, free_port, harness, make_site
 
 pytest.importorskip("ray")
+pytestmark = [pytest.mark.slow, pytest.mark.ci]  # 2.5 minutes: CI runs it after the default suite
 
 TIMING = ("seconds", "latency", "_ms", "hz")
 # 12 jobs, 8 trainings: diffusion_x's two sampler variants are evaluated on diffusion_bc's models

@@ -17,6 +17,8 @@ import torch
 from harness.tracking import Tracker
 from tests.faults import environment, free_port, harness, make_site, wait_until
 
+pytestmark = [pytest.mark.slow, pytest.mark.ci]  # CI runs it after the default suite
+
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):

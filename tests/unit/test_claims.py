@@ -85,3 +85,35 @@ def test_the_kitchen_gives_tasks_per_rollout_from_its_stored_rollouts(tmp_path):
     assert list(out["tasks_mean"]) == [4, 1, 0] and list(out["tasks_ge_4"]) == [1, 0, 0]
     assert list(out["tasks_ge_1"]) == [1, 1, 0]
     assert KitchenEnv().per_rollout(lambda name: None) == {}
+
+
+def test_a_ratio_comparison_holds_inside_its_range_and_fails_outside_it():
+    calls = np.random.default_rng(0)
+    diffusion = Samples([20.0 + calls.normal(0, 0.5, 200)], True)  # 200 timed calls of about 20 ms
+    mse = Samples([1.0 + calls.normal(0, 0.02, 200)], True)  # and of about 1 ms: a ratio of 20
+    c = Compare(A, B, "sampling_ms_mean", ratio=(10.0, 50.0))
+    d = decide(c, diffusion, mse, seed=0)
+    assert d.verdict == "holds" and 19.5 < d.diff_ci[0] < 20 < d.diff_ci[1] < 20.5
+    assert decide(Compare(A, B, "sampling_ms_mean", ratio=(30.0, 50.0)), diffusion, mse, seed=0).verdict == "fails"
+    # an interval across the range's edge is inconclusive
+    edge = Samples([np.array([5.0, 15.0, 10.0, 10.0])], True)
+    assert decide(c, edge, Samples([np.array([1.0, 1.0])], True), seed=0).verdict == "inconclusive"
+
+
+def test_an_any_of_group_holds_when_one_option_holds_and_fails_when_all_fail():
+    from harness.report.claims import GroupDecision
+
+    def per_run(values):
+        return Samples([np.array([v]) for v in values], False)
+
+    better, worse = per_run([0.9, 0.92, 0.91]), per_run([0.2, 0.21, 0.19])
+    holds = decide(Compare(A, B, "mode_coverage"), better, worse, seed=0)
+    fails = decide(Compare(A, B, "valid_share"), worse, better, seed=0)
+    missing = decide(Compare(A, B, "valid_share"), None, better, seed=0)
+    assert (holds.verdict, fails.verdict, missing.verdict) == ("holds", "fails", "not run")
+    assert GroupDecision([fails, holds]).verdict == "holds"
+    assert GroupDecision([fails, fails]).verdict == "fails"
+    assert GroupDecision([missing, fails]).verdict == "fails"
+    assert GroupDecision([missing]).verdict == "not run"
+    assert combine([GroupDecision([fails, holds]), holds], []) == "reproduced"
+    assert combine([GroupDecision([fails, fails]), holds], []) == "not reproduced"
