@@ -178,8 +178,24 @@ class LocalPool:
         worker = self._workers[slot]
         if worker is None or not worker[0].is_alive():
             worker = self._start(slot)
-        worker[1].send((key, task, trained))
+        try:
+            worker[1].send((key, task, trained))
+        except OSError:  # it died idle, after the check: a fresh one takes the task
+            self._retire(slot)
+            self._start(slot)[1].send((key, task, trained))
         self._busy[slot] = key
+
+    def _retire(self, slot: int) -> None:
+        worker = self._workers[slot]
+        if worker is not None:
+            proc, conn = worker
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+            conn.close()
+            proc.close()
+        self._workers[slot] = None
 
     def poll(self, timeout: float) -> list[tuple[int, Result]]:
         if not self._busy:
@@ -197,31 +213,22 @@ class LocalPool:
                     got_key, result = conn.recv()
                     out.append((got_key, result))
                     continue
-            except (EOFError, OSError):
+            except Exception:  # noqa: BLE001, S110  (EOF, a message cut off by the death: the worker is lost)
                 pass
             proc.join(timeout=5)
             out.append((key, WorkerLost(f"worker process died ({describe_exit(proc.exitcode)})")))
-            conn.close()
-            self._workers[slot] = None
+            self._retire(slot)
         return out
 
     def close(self) -> None:
         for worker in self._workers:
             if worker is None:
                 continue
-            proc, conn = worker
+            _, conn = worker
             try:
                 conn.send(None)
             except OSError:
                 pass
-        for worker in self._workers:
-            if worker is None:
-                continue
-            proc, conn = worker
-            proc.join(timeout=10)
-            if proc.is_alive():
-                proc.kill()
-                proc.join()
-            conn.close()
-        self._workers = [None] * self.slots
+        for slot in range(self.slots):
+            self._retire(slot)
         self._busy.clear()

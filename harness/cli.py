@@ -197,6 +197,9 @@ def cmd_run(args: RunArgs) -> int:
         raise CLIError(f"--executor: unknown executor {args.executor!r}; valid executors: {', '.join(EXECUTORS)}")
     if args.executor != "ray" and (args.address or args.cpus_per_task != 1):
         raise CLIError("--address and --cpus-per-task go with --executor ray")
+    if args.executor == "ray" and args.workers:
+        raise CLIError("--workers goes with the local executor; Ray runs as many tasks at once as the cluster's CPUs "
+                       "allow (--cpus-per-task each)")
     if args.cpus_per_task < 1:
         raise CLIError(f"--cpus-per-task must be at least 1, not {args.cpus_per_task}")
     if args.json and not args.dry_run:

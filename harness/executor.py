@@ -77,8 +77,6 @@ class ExecutorOptions:
     executor: str = "local"
     address: str | None = None
     cpus_per_task: int = 1
-    #: CPUs of the local Ray instance a grid starts (default: this machine's cores)
-    ray_cpus: int | None = None
 
 
 def make_backend(options: ExecutorOptions, workers: int, staging_root: Path, device: str):
@@ -86,7 +84,7 @@ def make_backend(options: ExecutorOptions, workers: int, staging_root: Path, dev
     if options.executor == "ray":
         from harness.ray_backend import RayBackend
 
-        return RayBackend(options.address, options.cpus_per_task, staging_root, device, options.ray_cpus)
+        return RayBackend(options.address, options.cpus_per_task, staging_root, device)
     if options.executor != "local":
         raise ValueError(f"unknown executor {options.executor!r}; valid executors: {', '.join(EXECUTORS)}")
     from harness.backends import InProcess, LocalPool
@@ -115,9 +113,6 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
     staging_root = staging_root or Path("results") / "staging"
     staging_root.mkdir(parents=True, exist_ok=True)
     tasks = group_tasks(todo)
-    if rerun:  # train again from the start: a resume file of an earlier attempt is not used
-        for task in tasks:
-            resume_path(staging_root, task[0]).unlink(missing_ok=True)
     models = staging_root / f"_models-{os.getpid()}"  # this grid's own: another may stage beside it
     candidates = [*jobs, *(siblings or [])]
     trained = {} if rerun else _stored_models(tasks, candidates, tracker, models)
@@ -125,27 +120,17 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
         echo(f"{len(trained)} of {len(tasks)} trainings loaded from finished runs: "
              + ", ".join(sorted({m.job_id for m in trained.values()})))
     workers = max(1, min(workers or available_cores(), len(tasks)))
-    overall = tqdm(total=len(todo), position=0, desc="grid", unit="job", dynamic_ncols=True, disable=None)
-
-    def record(rec: JobRecord) -> None:
-        try:
-            rec = _log(tracker, rec)
-        finally:
-            if rec.artifact_dir is not None:
-                shutil.rmtree(rec.artifact_dir, ignore_errors=True)
-        _count(summary, rec, len(todo))
-        overall.update(1)
-
-    claims = Claims(claims_root(tracker.uri, staging_root))
+    scheduler = _Scheduler(tasks, tracker, Claims(claims_root(tracker.uri, staging_root)), rerun, trained,
+                           candidates, models, staging_root, summary, len(todo), echo)
     backend = make_backend(options, workers, staging_root, device)
     try:
-        _schedule(tasks, backend, claims, tracker, record, rerun, trained, candidates, models, summary, overall, echo)
+        scheduler.run(backend)
     finally:
         backend.close()
-        claims.release_all()
-        overall.close()
+        scheduler.claims.release_all()
+        scheduler.overall.close()
         shutil.rmtree(models, ignore_errors=True)
-        _clean(staging_root, [j.id for j in todo])
+        _clean(staging_root, sorted(scheduler.started))  # only what this grid ran: another's may be in flight
     return summary
 
 
@@ -153,82 +138,99 @@ def _claim_key(task: list[JobSpec]) -> str:
     return stable_hash(list(train_key(task[0])))
 
 
-def _schedule(tasks: list[list[JobSpec]], backend, claims: Claims, tracker: Tracker, record: Callable[[JobRecord], None],
-              rerun: bool, trained: dict[int, TrainedModel], candidates: list[JobSpec], models: Path,
-              summary: GridSummary, overall: tqdm, echo: Callable[[str], None]) -> None:
-    """Start claimed tasks while the backend has free slots, record each as it ends, retry a task whose
+class _Scheduler:
+    """Starts claimed tasks while the backend has free slots, records each as it ends, retries a task whose
     worker died once. Tasks another grid holds wait until nothing else is left."""
-    keys = [_claim_key(task) for task in tasks]
-    pending = list(range(len(tasks)))
-    running: set[int] = set()
-    attempts: Counter[int] = Counter()
-    waiting_said = False
-    while pending or running:
-        for i in list(pending):
-            if len(running) >= backend.slots:
-                break
-            if not claims.acquire(keys[i]):
+
+    def __init__(self, tasks: list[list[JobSpec]], tracker: Tracker, claims: Claims, rerun: bool,
+                 trained: dict[int, TrainedModel], candidates: list[JobSpec], models: Path, staging_root: Path,
+                 summary: GridSummary, n_todo: int, echo: Callable[[str], None]) -> None:
+        self.tasks, self.tracker, self.claims, self.rerun = tasks, tracker, claims, rerun
+        self.trained, self.candidates, self.models, self.staging_root = trained, candidates, models, staging_root
+        self.summary, self.n_todo, self.echo = summary, n_todo, echo
+        self.keys = [_claim_key(task) for task in tasks]
+        self.attempts: Counter[int] = Counter()
+        #: ids of the jobs this grid started (its staging directories, removed at the end)
+        self.started: set[str] = set()
+        self.overall = tqdm(total=n_todo, position=0, desc="grid", unit="job", dynamic_ncols=True, disable=None)
+
+    def run(self, backend) -> None:
+        pending = list(range(len(self.tasks)))
+        running: set[int] = set()
+        waiting_said = False
+        while pending or running:
+            for i in list(pending):
+                if len(running) >= backend.slots:
+                    break
+                if not self.claims.acquire(self.keys[i]):
+                    continue
+                pending.remove(i)
+                if self.attempts[i] == 0 and not self._claimed(i):
+                    self.claims.release(self.keys[i])
+                    continue
+                backend.submit(i, self.tasks[i], self.trained.get(i))
+                self.started.update(j.id for j in self.tasks[i])
+                running.add(i)
+            if not running:
+                if not waiting_said:
+                    self.echo(f"waiting for {len(pending)} training(s) another grid is running on this store")
+                    waiting_said = True
+                time.sleep(1.0)
                 continue
-            pending.remove(i)
-            if not rerun and attempts[i] == 0:
-                task = _still_to_run(tasks[i], tracker, trained, i, candidates, models)
-                if len(task) < len(tasks[i]):  # another grid finished them since this one started
-                    n = len(tasks[i]) - len(task)
-                    summary.skipped += n
-                    overall.update(n)
-                    tqdm.write(f"{n} job(s) of {tasks[i][0].id} finished by another grid: skipped")
-                    tasks[i] = task
-                if not task:
-                    claims.release(keys[i])
-                    continue
-            backend.submit(i, tasks[i], trained.get(i))
-            running.add(i)
-        if not running:
-            if not waiting_said:
-                echo(f"waiting for {len(pending)} training(s) another grid is running on this store")
-                waiting_said = True
-            time.sleep(1.0)
-            continue
-        for i, result in backend.poll(timeout=1.0):
-            running.discard(i)
-            if not isinstance(result, list):
-                attempts[i] += 1
-                if attempts[i] < ATTEMPTS:
-                    tqdm.write(f"retrying {tasks[i][0].id}: {result.reason}", file=sys.stderr)
-                    pending.insert(0, i)  # its claim is still held
-                    continue
-                reason = f"{result.reason}, on each of its {attempts[i]} attempts"
-                result = [JobRecord(j.id, j.suite, "FAILED", j.resolved(),
-                                    tags={**job_tags(j), "failure_reason": reason}) for j in tasks[i]]
-            for rec in result:
-                record(rec)
-            claims.release(keys[i])
+            for i, result in backend.poll(timeout=1.0):
+                running.discard(i)
+                if not isinstance(result, list):
+                    self.attempts[i] += 1
+                    if self.attempts[i] < ATTEMPTS:
+                        tqdm.write(f"retrying {self.tasks[i][0].id}: {result.reason}", file=sys.stderr)
+                        pending.insert(0, i)  # its claim is still held
+                        continue
+                    reason = f"{result.reason}, on each of its {self.attempts[i]} attempts"
+                    result = [JobRecord(j.id, j.suite, "FAILED", j.resolved(),
+                                        tags={**job_tags(j), "failure_reason": reason}) for j in self.tasks[i]]
+                for rec in result:
+                    self._record(rec)
+                self.claims.release(self.keys[i])
 
-
-def _still_to_run(task: list[JobSpec], tracker: Tracker, trained: dict[int, TrainedModel], i: int,
-                  candidates: list[JobSpec], models: Path) -> list[JobSpec]:
-    """Read the store again once a task is claimed: its jobs another grid finished meanwhile are dropped, a
-    model another grid stored since is loaded, and a RUNNING run of its jobs is ended FAILED (under the claim
-    no live grid is logging it: its grid was killed while logging)."""
-    runs: dict[str, list[tuple[str, str]]] = {}
-    for suite in sorted({j.suite for j in task}):
-        runs.update(tracker.job_runs(suite, [j.id for j in task if j.suite == suite]))
-    left = []
-    for job in task:
-        statuses = [status for _, status in runs.get(job.id, [])]
-        for run_id, status in runs.get(job.id, []):
-            if status == "RUNNING":
-                tracker.end_failed(run_id, "orphaned: the grid logging it stopped before the run was complete")
-        if "FINISHED" not in statuses:
-            left.append(job)
-    if left and i not in trained:  # a model of this training stored since (by a job outside this task)
-        key, mine = train_key(left[0]), {j.id for j in left}
-        others = [c for c in candidates if c.id not in mine and train_key(c) == key]
-        if others:
-            found = _stored_models([left], others, tracker, models)
+    def _claimed(self, i: int) -> bool:
+        """Once a task is claimed, read the store again: a RUNNING run of its jobs is ended FAILED (under the claim
+        no live grid is logging it: its grid was killed while logging); without ``--rerun``, jobs another grid
+        finished meanwhile are dropped and a model another grid stored since is loaded; with it, the task's
+        resume file is removed (it trains from the start). False when nothing is left to run."""
+        task = self.tasks[i]
+        runs: dict[str, list[tuple[str, str]]] = {}
+        for suite in sorted({j.suite for j in task}):
+            runs.update(self.tracker.job_runs(suite, [j.id for j in task if j.suite == suite]))
+        for job in task:
+            for run_id, status in runs.get(job.id, []):
+                if status == "RUNNING":
+                    self.tracker.end_failed(run_id, "orphaned: the grid logging it stopped before the run was complete")
+        if self.rerun:
+            resume_path(self.staging_root, task[0]).unlink(missing_ok=True)
+            return True
+        left = [job for job in task if "FINISHED" not in {status for _, status in runs.get(job.id, [])}]
+        if len(left) < len(task):  # another grid finished them since this one started
+            n = len(task) - len(left)
+            self.summary.skipped += n
+            self.overall.update(n)
+            tqdm.write(f"{n} job(s) of {task[0].id} finished by another grid: skipped")
+            self.tasks[i] = left
+        if left and i not in self.trained:  # a model of this training stored since (by a job outside this task)
+            key, mine = train_key(left[0]), {j.id for j in left}
+            others = [c for c in self.candidates if c.id not in mine and train_key(c) == key]
+            found = _stored_models([left], others, self.tracker, self.models) if others else {}
             if found:
-                trained[i] = found[0]
-    return left
+                self.trained[i] = found[0]
+        return bool(left)
+
+    def _record(self, rec: JobRecord) -> None:
+        try:
+            rec = _log(self.tracker, rec)
+        finally:
+            if rec.artifact_dir is not None:
+                shutil.rmtree(rec.artifact_dir, ignore_errors=True)
+        _count(self.summary, rec, self.n_todo)
+        self.overall.update(1)
 
 
 def _log(tracker: Tracker, rec: JobRecord) -> JobRecord:

@@ -52,8 +52,8 @@ def _worker_staging(preferred: str) -> Path:
     raise OSError(f"no writable staging directory on this Ray node (tried {preferred})")
 
 
-def _ray_task(task: list[JobSpec], staging: str, device: str, threads: int,
-              trained: tuple[bytes, str, str, str] | None, bars: bool) -> list[tuple[JobRecord, Files]]:
+def _ray_task(task: list[JobSpec], staging: str, device: str, threads: int, model_bytes: bytes | None,
+              trained: tuple[str, str, str] | None, bars: bool) -> list[tuple[JobRecord, Files]]:
     """Runs on a Ray worker: the task, then its records with their staged files (the folders removed)."""
     import torch
 
@@ -63,10 +63,10 @@ def _ray_task(task: list[JobSpec], staging: str, device: str, threads: int,
     root = _worker_staging(staging)
     model = None
     tmp = None
-    if trained is not None:
-        blob, method, job_id, run_id = trained
+    if trained is not None and model_bytes is not None:
+        method, job_id, run_id = trained
         tmp = Path(tempfile.mkdtemp(prefix="harness-model-"))
-        (tmp / "model.pt").write_bytes(blob)
+        (tmp / "model.pt").write_bytes(model_bytes)
         model = TrainedModel(tmp / "model.pt", method, job_id, run_id)
     ray_tqdm = None
     if bars:  # bars drawn by the driver, as the local pool's are (not into a log file)
@@ -95,8 +95,7 @@ def _ray_task(task: list[JobSpec], staging: str, device: str, threads: int,
 class RayBackend:
     """Tasks on a Ray cluster; ``slots`` is how many of them the cluster's CPUs (or GPUs) run at once."""
 
-    def __init__(self, address: str | None, cpus_per_task: int, staging_root: Path, device: str,
-                 num_cpus: int | None = None) -> None:
+    def __init__(self, address: str | None, cpus_per_task: int, staging_root: Path, device: str) -> None:
         try:
             import ray
         except ImportError:
@@ -110,7 +109,7 @@ class RayBackend:
                 if address:
                     ray.init(address=address, **kwargs)
                 else:  # Ray starts its workers at niceness 15: behind any other work, a grid crawled (measured)
-                    ray.init(num_cpus=num_cpus, _system_config={"worker_niceness": 0}, **kwargs)
+                    ray.init(_system_config={"worker_niceness": 0}, **kwargs)
             except (ConnectionError, RuntimeError, ValueError) as e:
                 first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
                 raise ExecutorError(f"cannot start Ray{f' at {address}' if address else ''}: {first[:300]}") from None
@@ -129,11 +128,11 @@ class RayBackend:
         self._refs: dict[Any, int] = {}
 
     def submit(self, key: int, task: list[JobSpec], trained: TrainedModel | None) -> None:
-        blob = None
-        if trained is not None:
-            blob = (self.ray.put(trained.path.read_bytes()), trained.method, trained.job_id, trained.run_id)
+        # the checkpoint as a top-level argument: Ray hands the worker its bytes (a ref inside a tuple stays a ref)
+        model = None if trained is None else self.ray.put(trained.path.read_bytes())
+        about = None if trained is None else (trained.method, trained.job_id, trained.run_id)
         ref = self._remote.remote(task, str(self.staging_root.resolve()), self.device, self.cpus_per_task,
-                                  blob, sys.stderr.isatty())
+                                  model, about, sys.stderr.isatty())
         self._refs[ref] = key
 
     def poll(self, timeout: float) -> list[tuple[int, Result]]:
@@ -157,13 +156,15 @@ class RayBackend:
                 first = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
                 out.append((key, WorkerLost(f"Ray task failed: {first[:500]}")))
                 continue
-            records = []
-            for rec, files in packed:
-                if files:
-                    rec.artifact_dir = self.staging_root / rec.job_id
-                    _unpack(files, rec.artifact_dir)
-                records.append(rec)
-            out.append((key, records))
+            try:
+                for rec, files in packed:
+                    if files:
+                        rec.artifact_dir = self.staging_root / rec.job_id
+                        _unpack(files, rec.artifact_dir)
+            except OSError as e:  # a full disk, an unwritable staging directory: the task is tried again, then FAILED
+                out.append((key, WorkerLost(f"cannot write the task's files at {e.filename}: {e.strerror}")))
+                continue
+            out.append((key, [rec for rec, _ in packed]))
         return out
 
     def close(self) -> None:

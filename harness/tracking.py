@@ -174,14 +174,24 @@ class Tracker:
             if not os.access(target, os.W_OK):
                 raise TrackingError(f"the tracking store {target} is not writable")
             return
+        # a server that is not there fails at once, not after MLflow's minutes of retries; for this check only (a
+        # long grid keeps MLflow's retries against a passing network error)
+        quick = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0", "MLFLOW_HTTP_REQUEST_TIMEOUT": "10"}
+        saved = {k: os.environ.get(k) for k in quick}
         if self.uri.startswith(("http://", "https://")):
-            os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
-            os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
+            for k, v in quick.items():
+                os.environ.setdefault(k, v)
         try:
             self.client.search_experiments(max_results=1)
         except Exception as e:  # noqa: BLE001  (any failure means unusable)
             first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
             raise TrackingError(f"cannot reach the tracking store {self.uri}: {first[:200]}") from None
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
 
     @property
     def client(self):
@@ -301,7 +311,12 @@ class Tracker:
             if rec.tags.get("dataset_fingerprint"):
                 self.client.log_inputs(rid, datasets=[dataset_input(rec.tags.get("dataset", "?"),
                                                                     rec.tags["dataset_fingerprint"])])
-            if rec.artifact_dir is not None and rec.artifact_dir.exists():
+            if rec.artifact_dir is not None and not rec.artifact_dir.exists():
+                reason = f"the staged files at {rec.artifact_dir} are missing"
+                self.client.set_tag(rid, "failure_reason", reason)
+                self.client.set_terminated(rid, status="FAILED", end_time=end)
+                raise ArtifactError(reason)
+            if rec.artifact_dir is not None:
                 try:
                     self.client.log_artifacts(rid, str(rec.artifact_dir))
                 except Exception as e:  # noqa: BLE001  (any failure to store them fails the run, not the grid)

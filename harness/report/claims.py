@@ -225,10 +225,12 @@ def _fmt(d: Decision | GroupDecision) -> str:
     head = _head(d.compare)
     if d.verdict == "not run":
         return f"{head}: not run ({d.why})"
-    what = "ratio CI" if d.compare.ratio is not None else "difference CI"
-    text = (f"{head}: {d.a_mean:.3g} [{d.a_ci[0]:.3g}, {d.a_ci[1]:.3g}] vs {d.b_mean:.3g} [{d.b_ci[0]:.3g}, "
-            f"{d.b_ci[1]:.3g}], {what} [{d.diff_ci[0]:.3g}, {d.diff_ci[1]:.3g}], P(improvement) "
-            f"{d.p_improve:.2f}, IQM {d.a_iqm:.3g} vs {d.b_iqm:.3g}: {d.verdict}")
+    cells = f"{head}: {d.a_mean:.3g} [{d.a_ci[0]:.3g}, {d.a_ci[1]:.3g}] vs {d.b_mean:.3g} [{d.b_ci[0]:.3g}, {d.b_ci[1]:.3g}]"
+    if d.compare.ratio is not None:
+        text = f"{cells}, ratio CI [{d.diff_ci[0]:.3g}, {d.diff_ci[1]:.3g}]: {d.verdict}"
+    else:
+        text = (f"{cells}, difference CI [{d.diff_ci[0]:.3g}, {d.diff_ci[1]:.3g}], P(improvement) "
+                f"{d.p_improve:.2f}, IQM {d.a_iqm:.3g} vs {d.b_iqm:.3g}: {d.verdict}")
     return text + (f" ({d.why})" if d.why else "")
 
 

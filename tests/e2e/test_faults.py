@@ -169,3 +169,18 @@ def test_the_same_job_run_twice_gives_bit_identical_metrics(grid):
     for runs in finished.values():
         first, second = (results(run) for run in runs)
         assert first == second and len(first) > 10
+
+
+def test_a_run_left_running_by_a_killed_grid_is_ended_failed_by_the_next_grid(grid):
+    cwd, env, uri = grid
+    dry = harness("run", "--suite", "faults", "--budget", "smoke", "--methods", "mse", "--dry-run", cwd=cwd, env=env)
+    job_id = dry.stdout.splitlines()[0]
+    tracker = Tracker(uri)
+    orphan = tracker.client.create_run(tracker.experiment_id("faults"), tags={"job_id": job_id, "suite": "faults"})
+    r = harness("run", "--suite", "faults", "--budget", "smoke", "--workers", "1", "--methods", "mse",
+                cwd=cwd, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ended = tracker.client.get_run(orphan.info.run_id)
+    assert ended.info.status == "FAILED" and ended.data.tags["failure_reason"].startswith("orphaned")
+    assert [run.run_id for run in by_status(uri, "FINISHED")[job_id]] != [orphan.info.run_id]
+    assert len(by_status(uri, "FINISHED")[job_id]) == 1

@@ -96,6 +96,21 @@ def test_ray_retries_a_killed_worker_once_then_fails_it_and_fails_nan_losses(clu
     assert len(list(faults.glob("KillAlways-s0-*"))) == 2 and len(list(faults.glob("KillOnce-s0-*"))) == 1
 
 
+def test_ray_evaluates_a_sampling_variant_on_the_model_a_finished_run_stored(cluster, tmp_path):
+    address, env = cluster
+    base = ("run", "--suite", "claw", "--budget", "smoke", "--archs", "mlp_sieve", "--seeds", "1",
+            "--executor", "ray", "--address", address)
+    first = harness(*base, "--methods", "diffusion_bc", cwd=tmp_path, env=env)
+    assert first.returncode == 0, first.stderr[-3000:]
+    then = harness(*base, "--methods", "diffusion_bc,diffusion_x", cwd=tmp_path, env=env)
+    assert then.returncode == 0, then.stderr[-3000:]
+    assert "1 of 1 trainings loaded from finished runs" in then.stdout and "2 finished, 0 failed" in then.stdout
+    runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("claw")
+    bc = next(r for r in runs if r.tags["method"] == "diffusion_bc")
+    variants = [r for r in runs if r.tags["method"] == "diffusion_x"]
+    assert len(variants) == 2 and all(r.tags["model_from_run"] == bc.run_id for r in variants)
+
+
 def test_a_cluster_that_cannot_be_reached_is_one_clear_error(tmp_path):
     env = environment(make_site(tmp_path / "site"), tmp_path, tmp_path)
     r = harness("run", "--suite", "faults", "--budget", "smoke", "--methods", "mse", "--executor", "ray",
