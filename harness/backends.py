@@ -89,13 +89,7 @@ class InProcess:
         if not self._queue:
             return []
         key, task, trained = self._queue.pop(0)
-        bar, progress = job_bar(task[0], 1)
-        try:
-            return [(key, run_task(task, self.staging_root, progress, self.device, trained))]
-        except Exception as e:  # noqa: BLE001  (run_task records failures; this is a bug or an unusable staging dir)
-            return [(key, WorkerLost(_raised(e)))]
-        finally:
-            bar.close()
+        return [(key, _run_with_bar(task, self.staging_root, self.device, trained, 1))]
 
     def close(self) -> None:
         self._queue.clear()
@@ -125,19 +119,21 @@ def _pool_worker(conn: Connection, lock: Any, slot: int, threads: int, staging_r
         if msg is None:
             return
         key, task, trained = msg
-        bar, progress = job_bar(task[0], slot + 1)
-        try:
-            result: Any = run_task(task, staging_root, progress, device, trained)
-        except Exception as e:  # noqa: BLE001  (run_task records failures; this is a bug or an unusable staging dir)
-            result = WorkerLost(_raised(e))
-        finally:
-            bar.close()
-        conn.send((key, result))
+        conn.send((key, _run_with_bar(task, staging_root, device, trained, slot + 1)))
 
 
-def _raised(e: Exception) -> str:
-    traceback.print_exc()
-    return f"the task raised {type(e).__name__}: {e}"[:2000]
+def _run_with_bar(task: list[JobSpec], staging_root: Path, device: str, trained: TrainedModel | None,
+                  position: int) -> Result:
+    """Run a task under its training bar; an exception out of ``run_task`` (which records a failing job itself:
+    this is a bug, or a staging directory that cannot be written) is a lost task, tried again once."""
+    bar, progress = job_bar(task[0], position)
+    try:
+        return run_task(task, staging_root, progress, device, trained)
+    except Exception as e:  # noqa: BLE001
+        traceback.print_exc()
+        return WorkerLost(f"the task raised {type(e).__name__}: {e}"[:2000])
+    finally:
+        bar.close()
 
 
 def describe_exit(code: int | None) -> str:

@@ -17,6 +17,8 @@ import os
 from pathlib import Path
 from typing import IO
 
+from harness.tracking import sqlite_path
+
 
 class Claims:
     """Non-blocking exclusive claims, one lock file per key under ``root``; re-entrant in one process."""
@@ -55,7 +57,5 @@ class Claims:
 
 def claims_root(tracking_uri: str, staging_root: Path) -> Path:
     """Where a grid's claims live: beside a SQLite store, else under the staging directory."""
-    if tracking_uri.startswith("sqlite:///"):
-        db = Path(tracking_uri[len("sqlite:///"):])
-        return db.with_name(db.name + ".claims")
-    return staging_root / "_claims"
+    db = sqlite_path(tracking_uri)
+    return staging_root / "_claims" if db is None else db.with_name(db.name + ".claims")

@@ -146,9 +146,13 @@ class _Scheduler:
                  trained: dict[int, TrainedModel], candidates: list[JobSpec], models: Path, staging_root: Path,
                  summary: GridSummary, n_todo: int, echo: Callable[[str], None]) -> None:
         self.tasks, self.tracker, self.claims, self.rerun = tasks, tracker, claims, rerun
-        self.trained, self.candidates, self.models, self.staging_root = trained, candidates, models, staging_root
+        self.trained, self.models, self.staging_root = trained, models, staging_root
         self.summary, self.n_todo, self.echo = summary, n_todo, echo
         self.keys = [_claim_key(task) for task in tasks]
+        #: the candidates by training key, indexed once (a task looks up its siblings when it is claimed)
+        self.by_key: dict[tuple, list[JobSpec]] = {}
+        for job in candidates:
+            self.by_key.setdefault(train_key(job), []).append(job)
         self.attempts: Counter[int] = Counter()
         #: ids of the jobs this grid started (its staging directories, removed at the end)
         self.started: set[str] = set()
@@ -216,8 +220,8 @@ class _Scheduler:
             tqdm.write(f"{n} job(s) of {task[0].id} finished by another grid: skipped")
             self.tasks[i] = left
         if left and i not in self.trained:  # a model of this training stored since (by a job outside this task)
-            key, mine = train_key(left[0]), {j.id for j in left}
-            others = [c for c in self.candidates if c.id not in mine and train_key(c) == key]
+            mine = {j.id for j in left}
+            others = [c for c in self.by_key.get(train_key(left[0]), []) if c.id not in mine]
             found = _stored_models([left], others, self.tracker, self.models) if others else {}
             if found:
                 self.trained[i] = found[0]

@@ -39,7 +39,7 @@ def default_uri() -> str:
     return "sqlite:///" + str((DEFAULT_RESULTS / "mlflow.db").resolve())
 
 
-def _sqlite_path(uri: str) -> Path | None:
+def sqlite_path(uri: str) -> Path | None:
     if uri.startswith("sqlite:///"):
         return Path(uri[len("sqlite:///"):])
     return None
@@ -164,7 +164,7 @@ class Tracker:
 
     def check(self) -> None:
         """Fail fast, with one clear line, if the store cannot be written or reached."""
-        path = _sqlite_path(self.uri)
+        path = sqlite_path(self.uri)
         if path is not None:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
@@ -204,7 +204,7 @@ class Tracker:
             for name in ("alembic", "mlflow"):
                 logging.getLogger(name).setLevel(logging.WARNING)
 
-            path = _sqlite_path(self.uri)
+            path = sqlite_path(self.uri)
             if path is None:
                 self._client = MlflowClient(tracking_uri=self.uri)
                 return self._client
@@ -224,7 +224,7 @@ class Tracker:
         if not create:
             return None
         artifact_location = None
-        path = _sqlite_path(self.uri)
+        path = sqlite_path(self.uri)
         if path is not None:
             artifact_location = (path.parent / "artifacts" / suite).resolve().as_uri()
         try:

@@ -94,6 +94,15 @@ faults = harness_faults:SUITE
 """
 
 
+#: parts of the names of metrics that time something (they differ between two runs of one job)
+TIMING = ("seconds", "latency", "_ms", "hz")
+
+
+def results(metrics: dict[str, float]) -> dict[str, float]:
+    """A run's metrics without its timings: what the same job must reproduce bit for bit."""
+    return {k: v for k, v in metrics.items() if not any(t in k for t in TIMING)}
+
+
 def make_site(root: Path) -> Path:
     """The plug-in, as an installed distribution in ``root``; returns ``root``."""
     root.mkdir(parents=True, exist_ok=True)

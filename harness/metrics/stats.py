@@ -1,4 +1,4 @@
-"""Summary statistics over training seeds."""
+"""Summary statistics over training seeds, and the percentile interval of bootstrap statistics."""
 
 from __future__ import annotations
 
@@ -13,3 +13,9 @@ def mean_se(values: np.ndarray | list[float]) -> tuple[float, float]:
         return float("nan"), float("nan")
     se = float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else 0.0
     return float(v.mean()), se
+
+
+def percentile_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    """The central ``level`` interval of bootstrap statistics ``values`` (the percentile bootstrap)."""
+    lo, hi = np.percentile(values, [50 * (1 - level), 50 * (1 + level)])
+    return float(lo), float(hi)

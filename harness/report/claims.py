@@ -22,6 +22,7 @@ import numpy as np
 from scipy import stats
 
 from harness.config import stable_hash
+from harness.metrics import percentile_interval
 from harness.registry import ENVS
 from harness.report.context import Context, Item, write_table
 from harness.report.grid import cells
@@ -62,8 +63,7 @@ def bootstrap_means(s: Samples, rng: np.random.Generator, n: int = BOOTSTRAP) ->
 
 
 def interval(values: np.ndarray, level: float = LEVEL) -> tuple[float, float]:
-    lo, hi = np.percentile(values, [50 * (1 - level), 50 * (1 + level)])
-    return float(lo), float(hi)
+    return percentile_interval(values, level)
 
 
 def probability_of_improvement(a: Samples, b: Samples, higher: bool = True) -> float:

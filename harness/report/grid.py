@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from harness.config import stable_hash, to_dict
+from harness.metrics import percentile_interval
 from harness.registry import METHODS
 from harness.report.context import Context
 from harness.report.table import Cell
@@ -69,9 +70,7 @@ def seed_interval(values: Sequence[float], seed_text: str, level: float = 0.95) 
     if len(x) < 2:
         return None
     rng = np.random.default_rng(int(stable_hash(seed_text), 16) % 2**32)
-    means = x[rng.integers(len(x), size=(CELL_BOOTSTRAP, len(x)))].mean(axis=1)
-    lo, hi = np.percentile(means, [50 * (1 - level), 50 * (1 + level)])
-    return float(lo), float(hi)
+    return percentile_interval(x[rng.integers(len(x), size=(CELL_BOOTSTRAP, len(x)))].mean(axis=1), level)
 
 
 def metric_cell(runs: Sequence[RunRecord], key: str) -> Cell:

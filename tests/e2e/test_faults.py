@@ -11,11 +11,10 @@ from urllib.parse import urlparse
 import pytest
 
 from harness.tracking import Tracker
-from tests.faults import environment, harness, make_site, start_harness, wait_until
+from tests.faults import environment, harness, make_site, results, start_harness, wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.ci]  # CI runs it after the default suite
 
-TIMING = ("seconds", "latency", "_ms", "hz")
 
 
 @pytest.fixture()
@@ -39,10 +38,6 @@ def by_status(uri: str, status: str) -> dict[str, list]:
 def artifacts_of(run) -> set[str]:
     root = Path(urlparse(run.artifact_uri).path)
     return {str(p.relative_to(root)) for p in root.rglob("*") if p.is_file()}
-
-
-def results(run) -> dict[str, float]:
-    return {k: v for k, v in run.metrics.items() if not any(t in k for t in TIMING)}
 
 
 def test_a_killed_worker_is_retried_once_then_failed_with_the_reason_and_the_others_finish(grid):
@@ -167,7 +162,7 @@ def test_the_same_job_run_twice_gives_bit_identical_metrics(grid):
     finished = by_status(uri, "FINISHED")
     assert len(finished) == 2
     for runs in finished.values():
-        first, second = (results(run) for run in runs)
+        first, second = (results(run.metrics) for run in runs)
         assert first == second and len(first) > 10
 
 

@@ -13,12 +13,11 @@ from pathlib import Path
 import pytest
 
 from harness.tracking import Tracker
-from tests.faults import environment, free_port, harness, make_site
+from tests.faults import environment, free_port, harness, make_site, results
 
 pytest.importorskip("ray")
 pytestmark = [pytest.mark.slow, pytest.mark.ci]  # 2.5 minutes: CI runs it after the default suite
 
-TIMING = ("seconds", "latency", "_ms", "hz")
 # 12 jobs, 8 trainings: diffusion_x's two sampler variants are evaluated on diffusion_bc's models
 CLAW = ("run", "--suite", "claw", "--budget", "smoke", "--archs", "mlp_sieve",
         "--methods", "mse,discretised,kmeans_residual,diffusion_bc,diffusion_x")
@@ -49,8 +48,7 @@ def cluster(tmp_path_factory):
 def metrics_by_job(uri: str, suite: str) -> dict[str, list[dict[str, float]]]:
     out: dict[str, list[dict[str, float]]] = {}
     for run in sorted(Tracker(uri).runs(suite), key=lambda r: r.run_id):
-        out.setdefault(run.tags["job_id"], []).append(
-            {k: v for k, v in run.metrics.items() if not any(t in k for t in TIMING)})
+        out.setdefault(run.tags["job_id"], []).append(results(run.metrics))
     return out
 
 
