@@ -367,7 +367,7 @@ def cmd_report(args: ReportArgs) -> int:
             n = import_runs(tracker, Path(args.from_)).imported
             print(f"{n} runs read from the export {args.from_}")
             index = build_reports(tracker, out, suite=args.suite or None, source=f"the export `{args.from_}`",
-                                  allow_mixed=allow)
+                                  results=None, allow_mixed=allow)
     else:
         tracker = Tracker(args.tracking_uri or None)
         tracker.check()

@@ -31,6 +31,12 @@ if TYPE_CHECKING:
 #: against 8.4 s at 10,000)
 MAX_ROWS = 256
 
+#: calls of at most this many rows run on one ONNX Runtime thread whatever torch's thread count: below it a
+#: second thread's hand-off costs more than it saves (diffusion_bc T=50, kitchen shapes, median ms, one
+#: thread against two: 5.0 / 20.5 at 1 row, 7.8 / 9.9 at 8, 20.3 / 37.6 at 32, 54.5 / 37.1 at 64, 77.9 / 53.3
+#: at 100)
+SINGLE_THREAD_ROWS = 32
+
 #: a denoising step of the plan: (the model's tau, eps_coef, inv_sqrt_alpha, sigma); sigma 0 adds no noise
 Step = tuple[int, float, float, float]
 
@@ -56,7 +62,6 @@ class SieveGraph:
     noise (n_noisy, b, d) the standard-normal draws of the steps that add noise, in order."""
 
     def __init__(self, den: SieveDenoiser, plan: Sequence[Step], slope: float) -> None:
-        import onnxruntime as ort
         from onnx import TensorProto, helper, numpy_helper
 
         h = den.split[0]
@@ -113,13 +118,24 @@ class SieveGraph:
              helper.make_tensor_value_info("noise", TensorProto.FLOAT, [max(n_noisy, 1), "b", d])],
             [helper.make_tensor_value_info("out", TensorProto.FLOAT, ["b", d])], inits)
         model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 20)])
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = torch.get_num_threads()
-        options.inter_op_num_threads = 1
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        self.session = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
+        self._model = model.SerializeToString()
+        self._sessions: dict[int, object] = {}
         self.n_noisy = n_noisy
+
+    def session(self, rows: int):
+        """The session for a call of ``rows`` rows: one intra-op thread up to ``SINGLE_THREAD_ROWS`` rows
+        (a second thread only adds its hand-off there), torch's thread count above; each built once."""
+        import onnxruntime as ort
+
+        threads = 1 if rows <= SINGLE_THREAD_ROWS else torch.get_num_threads()
+        if threads not in self._sessions:
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = threads
+            options.inter_op_num_threads = 1
+            options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+            self._sessions[threads] = ort.InferenceSession(self._model, options, providers=["CPUExecutionProvider"])
+        return self._sessions[threads]
 
     def run(self, c: torch.Tensor, a: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         feeds = {"c": c.detach().cpu().numpy(), "a0": a.cpu().numpy(), "noise": noise.cpu().numpy()}
-        return torch.from_numpy(self.session.run(None, feeds)[0])
+        return torch.from_numpy(self.session(len(c)).run(None, feeds)[0])

@@ -40,7 +40,7 @@ DEFAULT_SEED = 0
 #: held-out episodes: their generator seed and count (4,800 tuples at 480 an episode; a tenth of a smaller set's)
 VALIDATION_SEED, VALIDATION_EPISODES = 1, 10
 EPISODE_SECONDS = 30.0
-GENERATOR_VERSION = "aim-scripted-1"
+GENERATOR_VERSION = "aim-scripted-2"  # 2: the on-screen, scanning, resting-hand player; 1.5 arrivals a second
 ARRAYS = ("frames", "starts", "actions", "lengths", "seeds", "kills", "shots", "head_hits", "body_hits", "hurts",
           "preference")
 

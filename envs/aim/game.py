@@ -66,7 +66,7 @@ class GameConfig:
     step_seconds: float = 1 / 16  # game time per step: 8 Hz at half speed
     episode_seconds: float = 30.0
     max_enemies: int = 4
-    spawn_per_second: float = 0.8  # arrivals while fewer than max_enemies are alive
+    spawn_per_second: float = 1.5  # arrivals while fewer than max_enemies are alive
     max_turn: float = 30.0  # |dx|, |dy| per step (deg)
     spawn_bearing: float = 75.0  # enemies appear within this many degrees of the current view
     spawn_distance: tuple[float, float] = (8.0, 25.0)
@@ -134,7 +134,7 @@ class AimGame(gym.Env):
             if e.distance < REACH:
                 self.enemies.remove(e)
                 self.stats["hurts"] += 1
-        # enemies arrive at a steady rate (a perfect player scores at most 60 x spawn_per_second per minute)
+        # enemies arrive at a steady rate (a perfect player scores about 60 x spawn_per_second per minute at most)
         if len(self.enemies) < c.max_enemies and self.np_random.random() < c.spawn_per_second * dt:
             self._spawn()
         self.t += 1

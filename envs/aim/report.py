@@ -77,8 +77,8 @@ def aim_main(ctx: Context) -> list[Item]:
                            Column("missed", "Frames missed", None, 2), Column("runs", "Runs", None, 0)))
     for (enc, method, sampler), runs in groups.items():
         table.rows.append(Row((ENCODER_LABEL.get(enc, enc), method_label((method, "", sampler))), {
-            **{k: metric_cell(runs, m) for k, m, *_ in METRICS},
-            "lat": metric_cell(runs, "latency_ms"), "missed": metric_cell(runs, "frames_missed"),
+            **{k: metric_cell(runs, m, ctx) for k, m, *_ in METRICS},
+            "lat": metric_cell(runs, "latency_ms", ctx), "missed": metric_cell(runs, "frames_missed", ctx),
             "runs": Cell(text=str(len(runs)))}))
     human = human_row(ctx)
     if human is not None:
@@ -121,7 +121,7 @@ def aim_paper(ctx: Context) -> list[Item]:
         cells: dict[str, Cell] = {}
         for k, m, *_ in METRICS:
             cells[f"paper_{k}"] = Cell(float(row[paper_key[m]]), np.nan, 1) if row else Cell()
-            cells[k] = metric_cell(runs, m)
+            cells[k] = metric_cell(runs, m, ctx)
         table.rows.append(Row((ENCODER_LABEL.get(enc, enc), method_label((method, "", sampler))), cells))
     human, row = human_row(ctx), paper.get(("baseline", "human"))
     if row is not None:

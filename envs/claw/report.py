@@ -39,7 +39,7 @@ def claw_metrics(ctx: Context) -> list[Item]:
     )
     for key in keys:
         rs = groups[key]
-        row = {c.key: metric_cell(rs, c.key) for c in COLUMNS}
+        row = {c.key: metric_cell(rs, c.key, ctx) for c in COLUMNS}
         row["runs"] = Cell(text=str(len(rs)))
         table.rows.append(Row(_label(key), row))
     per_image = Table(
@@ -50,7 +50,7 @@ def claw_metrics(ctx: Context) -> list[Item]:
     )
     for key in keys:
         rs = groups[key]
-        per_image.rows.append(Row(_label(key), {c.key: metric_cell(rs, c.key) for c in per_image.columns}))
+        per_image.rows.append(Row(_label(key), {c.key: metric_cell(rs, c.key, ctx) for c in per_image.columns}))
     return [write_table(ctx, table, ctx.runs), write_table(ctx, per_image, ctx.runs)]
 
 

@@ -38,8 +38,8 @@ def gridworld_cfg(ctx: Context) -> list[Item]:
         rs = by_w[w]
         table.rows.append(Row((f"{w:g}",), {
             "closed": Cell(rs[0].metrics["guided_p_right_o1"], 0.0, 1),
-            "learnt": metric_cell(rs, "learnt_p_right_o1"),
-            "err": metric_cell(rs, "abs_error"),
+            "learnt": metric_cell(rs, "learnt_p_right_o1", ctx),
+            "err": metric_cell(rs, "abs_error", ctx),
             "runs": Cell(text=str(len(rs)))}))
     items = [write_table(ctx, table, ctx.runs)]
     fig, ax = plt.subplots(figsize=(4.2, 3.0))

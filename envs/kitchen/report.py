@@ -170,7 +170,7 @@ def _metric_table(ctx: Context, name: str, title: str, columns: Sequence[Column]
     table = Table(name=name, title=title, label_columns=("Architecture", "Method"), columns=(*columns, RUNS),
                   notes=[*notes, *sw_note, *overrides_note(ctx, ctx.runs)])
     for key, rs in ordered:
-        table.rows.append(Row(_label(key), {c.key: metric_cell(rs, c.key) for c in columns}
+        table.rows.append(Row(_label(key), {c.key: metric_cell(rs, c.key, ctx) for c in columns}
                               | {"runs": Cell(text=str(len(rs)))}))
     if reference:
         rows, ref_notes = _reference_rows(ctx, columns)
@@ -236,7 +236,7 @@ def kitchen_cfg(ctx: Context) -> list[Item]:
 
     for w, rs in sorted(by_w.items()):
         per = [shares(r.metrics) for r in rs]
-        table.rows.append(Row((f"{w:g}",), {"tasks_ge_4": metric_cell(rs, "tasks_ge_4"),
+        table.rows.append(Row((f"{w:g}",), {"tasks_ge_4": metric_cell(rs, "tasks_ge_4", ctx),
                                             **{k: Cell.of([p[k] for p in per]) for k in per[0]},
                                             "runs": Cell(text=str(len(rs)))}))
     data = _dataset(ctx)
@@ -319,7 +319,7 @@ def kitchen_paper(ctx: Context) -> list[Item]:
             for col in columns:
                 if col.key not in mapping or (fname != "kitchen_main.csv" and col.key in PAPER_MAIN):
                     continue  # each metric once: from the main table where it is there
-                cmp.rows.append(_paper_row((*_label(key), col.title), metric_cell(rs, col.key), _num(ref, mapping[col.key])))
+                cmp.rows.append(_paper_row((*_label(key), col.title), metric_cell(rs, col.key, ctx), _num(ref, mapping[col.key])))
     return [write_table(ctx, cmp, ctx.runs)]
 
 
@@ -512,7 +512,7 @@ def kitchen_cost_quality(ctx: Context) -> list[Item]:
                   label_columns=("Architecture", "Method"), columns=COST_COLS,
                   notes=[COST_NOTE, *overrides_note(ctx, ctx.runs)])
     for key, rs in groups.items():
-        row = {c.key: metric_cell(rs, c.key) for c in COST_COLS[:-2]}  # the logged metrics; then derived, count
+        row = {c.key: metric_cell(rs, c.key, ctx) for c in COST_COLS[:-2]}  # the logged metrics; then derived, count
         row["tasks_ge_4_per_ms"] = Cell.of([r.metrics["tasks_ge_4"] / r.metrics["sampling_ms"] for r in rs])
         table.rows.append(Row(_label(key), row | {"runs": Cell(text=str(len(rs)))}))
     runs = [r for rs in groups.values() for r in rs]

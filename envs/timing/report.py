@@ -64,9 +64,9 @@ def timing(ctx: Context) -> list[Item]:
         name = paper_name(method, sampler, int(runs[0].params.get("method_config.n_timesteps", 50) or 50))
         cpu, v100 = paper.get(("kitchen_cpu", arch, name)), paper.get(("kitchen_v100", arch, name))
         steady = "train/steady_seconds_per_epoch"
-        train = metric_cell(runs, steady if all(steady in r.metrics for r in runs) else "train/seconds_per_epoch")
+        train = metric_cell(runs, steady if all(steady in r.metrics for r in runs) else "train/seconds_per_epoch", ctx)
         table.rows.append(Row((arch, method_label(key)), {
-            "train": train, "ms": metric_cell(runs, "sampling_ms"), "hz": metric_cell(runs, "max_hz"),
+            "train": train, "ms": metric_cell(runs, "sampling_ms", ctx), "hz": metric_cell(runs, "max_hz", ctx),
             "cpu_train": _paper_cell(cpu, "train_seconds_per_epoch"), "cpu_ms": _paper_cell(cpu, "sampling_ms"),
             "v100_train": _paper_cell(v100, "train_seconds_per_epoch"), "v100_ms": _paper_cell(v100, "sampling_ms")}))
     tags = {k: sorted({r.tags.get(k, "?") for r in ctx.runs}) for k in ("device", "cpu_model", "threads")}

@@ -8,7 +8,7 @@
 """
 
 from harness.metrics.manifold import density_coverage, knn_radii
-from harness.metrics.stats import mean_se, percentile_interval
+from harness.metrics.stats import bootstrap_means, mean_se, percentile_interval
 from harness.metrics.tasks import (
     first_task_shares,
     levenshtein,
@@ -27,7 +27,8 @@ from harness.metrics.transport import (
 )
 
 __all__ = [
-    "Estimate", "action_window_wasserstein", "density_coverage", "emd_exact", "first_task_shares", "knn_radii",
-    "levenshtein", "mean_se", "mean_tasks", "percentile_interval", "state_wasserstein", "tasks_at_least", "tasks_wasserstein",
+    "Estimate", "action_window_wasserstein", "bootstrap_means", "density_coverage", "emd_exact", "first_task_shares",
+    "knn_radii", "levenshtein", "mean_se", "mean_tasks", "percentile_interval", "state_wasserstein", "tasks_at_least",
+    "tasks_wasserstein",
     "tasks_wasserstein_counts", "time_wasserstein", "wasserstein_points",
 ]

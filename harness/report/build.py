@@ -1,4 +1,4 @@
-"""``harness report``: export tracked runs to ``results/runs.csv``, render every suite's tables
+"""``harness report``: export tracked runs to ``reports/runs.csv`` (and ``results/``), render every suite's tables
 and figures per budget, and write ``reports/index.md``.
 
 A suite's tables are the reports it ``feeds`` (``harness.registry.REPORTS``); the core knows
@@ -64,14 +64,20 @@ def _warn(msg: str) -> None:
     print(f"harness: warning: {msg}", file=sys.stderr)
 
 
-def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results: Path = Path("results"),
+def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results: Path | None = Path("results"),
                   warn: Callable[[str], None] = _warn, source: str | None = None,
                   allow_mixed: Sequence[str] = ()) -> Path:
     """``source`` names where the runs come from on the index page (default: the tracking URI). A suite's
     runs under one budget whose evaluation manifests differ (``harness.report.manifest``) get no tables,
-    with a warning and a line on the index naming the field, unless ``allow_mixed`` names it."""
+    with a warning and a line on the index naming the field, unless ``allow_mixed`` names it. The runs table
+    (``runs.csv`` and its Parquet twin) is written beside the page, which links it, and to ``results`` unless
+    that is None (a report built from an export leaves the results folder's own table alone)."""
     runs = tracker.runs(suite)
-    export_runs(tracker, results / "runs.csv", suite)
+    export_runs(tracker, out / "runs.csv", suite)
+    if results is not None:
+        results.mkdir(parents=True, exist_ok=True)
+        for name in ("runs.csv", "runs.parquet"):
+            shutil.copyfile(out / name, results / name)
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in runs:
         groups[(r.tags.get("suite", r.experiment), r.tags.get("budget", "?"))].append(r)
@@ -108,7 +114,7 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results
 
 def write_index(out: Path, items: list[Item], source: str, n_runs: int, refused: Sequence[str] = ()) -> Path:
     lines = ["# Reports", "", (f"Built from {n_runs} finished runs in {source} "
-             "(exported to `results/runs.csv`). Every number below comes from the runs listed with it."), ""]
+             "(exported to [runs.csv](runs.csv)). Every number below comes from the runs listed with it."), ""]
     lines += [f"- Refused: {r}." for r in refused] + ([""] if refused else [])
     if not items:
         lines.append("No finished runs yet: run a suite first (`harness list suites`, `harness run --suite NAME`).")

@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from scipy import stats
 
 from harness.config import stable_hash
+from harness.metrics import bootstrap_means as stratified_means
 from harness.metrics import percentile_interval
-from harness.registry import ENVS
 from harness.report.context import Context, Item, write_table
 from harness.report.grid import cells
 from harness.report.table import Cell, Column, Row, Table
@@ -48,18 +47,8 @@ class Samples:
 
 
 def bootstrap_means(s: Samples, rng: np.random.Generator, n: int = BOOTSTRAP) -> np.ndarray:
-    """``n`` bootstrap means: seeds drawn with replacement, then (per-rollout scores) each drawn seed's
-    rollouts with replacement; the statistic is the mean over seeds of the seeds' means."""
-    runs = s.per_run
-    k = len(runs)
-    out = np.empty(n)
-    for i in range(n):
-        picks = rng.integers(k, size=k)
-        if s.per_rollout:
-            out[i] = np.mean([runs[j][rng.integers(len(runs[j]), size=len(runs[j]))].mean() for j in picks])
-        else:
-            out[i] = np.mean([runs[j][0] for j in picks])
-    return out
+    """``n`` stratified bootstrap means of a cell (``harness.metrics.bootstrap_means``)."""
+    return stratified_means(s.per_run, rng, n, s.per_rollout)
 
 
 def interval(values: np.ndarray, level: float = LEVEL) -> tuple[float, float]:
@@ -172,7 +161,6 @@ class _Cells:
 
     def __init__(self, ctx: Context) -> None:
         self.ctx = ctx
-        self.env = ENVS.get(ctx.suite.env)()
         self.by = cells(ctx.runs)  # sampler tags are the job's options as JSON, keys sorted
 
     def runs(self, ref: CellRef) -> list[RunRecord]:
@@ -187,17 +175,11 @@ class _Cells:
             return next(iter(found.values()))
         return found.get("{}", [])
 
-    def per_rollout(self, run: RunRecord) -> dict[str, np.ndarray]:
-        def artifact(name: str) -> Path | None:
-            return self.ctx.artifact(run, name) if self.ctx.has_artifact(run, name) else None
-
-        return self.ctx.once(("per_rollout", run.run_id), lambda: self.env.per_rollout(artifact))
-
     def samples(self, ref: CellRef, metric: str) -> Samples | None:
         runs = [r for r in self.runs(ref) if metric in r.metrics]
         if not runs:
             return None
-        rollouts = [self.per_rollout(r).get(metric) for r in runs]
+        rollouts = [self.ctx.per_rollout(r).get(metric) for r in runs]
         if all(x is not None and len(x) for x in rollouts):
             return Samples([np.asarray(x, dtype=np.float64) for x in rollouts], True)
         return Samples([np.array([r.metrics[metric]]) for r in runs], False)

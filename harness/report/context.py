@@ -8,6 +8,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
+
+from harness.registry import ENVS
 from harness.report.table import Table
 from harness.report.writers import latex, markdown
 from harness.specs import Suite
@@ -42,6 +45,18 @@ class Context:
     def has_artifact(self, run: RunRecord, path: str) -> bool:
         """Whether a run holds an artifact (runs imported from an export lack their checkpoints)."""
         return (self.scratch / run.run_id / path).exists() or self.tracker.has_artifact(run.run_id, path)
+
+    def per_rollout(self, run: RunRecord) -> dict[str, np.ndarray]:
+        """A run's metrics per rollout, from its artifacts (``Env.per_rollout``; empty where the env keeps
+        none or the run lacks them), read once per report."""
+        def artifact(name: str) -> Path | None:
+            return self.artifact(run, name) if self.has_artifact(run, name) else None
+
+        def read() -> dict[str, np.ndarray]:
+            env = self.once(("env", self.suite.env), lambda: ENVS.get(self.suite.env)())
+            return env.per_rollout(artifact)
+
+        return self.once(("per_rollout", run.run_id), read)
 
     def once(self, key: Any, compute: Callable[[], V]) -> V:
         """``compute()`` the first time ``key`` is asked for in this report, the memo after."""

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from harness.config import stable_hash, to_dict
-from harness.metrics import percentile_interval
+from harness.metrics import bootstrap_means, percentile_interval
 from harness.registry import METHODS
 from harness.report.context import Context
 from harness.report.table import Cell
@@ -59,26 +59,34 @@ def find_cell(groups: dict[Key, list[RunRecord]], method: str, arch: str, **samp
     return None
 
 
-#: resamples of a cell's bootstrap interval over seeds
+#: resamples of a cell's bootstrap interval
 CELL_BOOTSTRAP = 2000
 
 
-def seed_interval(values: Sequence[float], seed_text: str, level: float = 0.95) -> tuple[float, float] | None:
-    """The percentile bootstrap interval of the mean of ``values`` (seeds drawn with replacement), seeded by
-    ``seed_text``: the same runs give the same interval. None for fewer than 2 values."""
-    x = np.asarray([v for v in values if not math.isnan(v)], dtype=np.float64)
-    if len(x) < 2:
+def cell_interval(per_run: Sequence[np.ndarray], per_rollout: bool, seed_text: str,
+                  level: float = 0.95) -> tuple[float, float] | None:
+    """The percentile bootstrap interval of a cell's mean, stratified over seeds and (``per_rollout``) each
+    seed's rollouts (``harness.metrics.bootstrap_means``), seeded by ``seed_text``: the same runs give the
+    same interval. None for fewer than 2 runs of a per-run metric."""
+    if not per_run or (not per_rollout and len(per_run) < 2):
         return None
     rng = np.random.default_rng(int(stable_hash(seed_text), 16) % 2**32)
-    return percentile_interval(x[rng.integers(len(x), size=(CELL_BOOTSTRAP, len(x)))].mean(axis=1), level)
+    return percentile_interval(bootstrap_means(per_run, rng, CELL_BOOTSTRAP, per_rollout), level)
 
 
-def metric_cell(runs: Sequence[RunRecord], key: str) -> Cell:
-    """Mean ± SE of one metric over runs (a run without it counts as missing), with its bootstrap interval over
-    seeds and the runs' ids."""
+def metric_cell(runs: Sequence[RunRecord], key: str, ctx: Context | None = None) -> Cell:
+    """Mean ± SE of one metric over runs (a run without it counts as missing), with its bootstrap interval and
+    the runs' ids. The interval is over seeds and rollouts where ``ctx`` is given and every run's rollouts
+    hold the metric (``Env.per_rollout``), over seeds otherwise."""
     values = [r.metrics.get(key, float("nan")) for r in runs]
     ids = tuple(r.run_id for r in runs)
-    return dataclasses.replace(Cell.of(values), ci=seed_interval(values, f"{key}:{','.join(ids)}"), runs=ids)
+    seed_text = f"{key}:{','.join(ids)}"
+    rollouts = [ctx.per_rollout(r).get(key) for r in runs] if ctx is not None and runs else [None]
+    if all(x is not None and len(x) for x in rollouts):
+        ci = cell_interval([np.asarray(x, dtype=np.float64) for x in rollouts], True, seed_text)
+    else:
+        ci = cell_interval([np.array([v]) for v in values if not math.isnan(v)], False, seed_text)
+    return dataclasses.replace(Cell.of(values), ci=ci, runs=ids)
 
 
 def overrides_note(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:

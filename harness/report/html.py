@@ -2,7 +2,7 @@
 
 Every table of the report (each suite and budget: its tables, its claims with their verdicts) as an HTML
 table whose columns sort when their header is clicked (numbers by value, text by text), every figure inline,
-each cell's 95% bootstrap interval over seeds under its mean +- SE, each row's MLflow runs linked to the page's
+each cell's 95% bootstrap interval (over seeds and, where the env keeps them, rollouts) under its mean +- SE, each row's MLflow runs linked to the page's
 list of runs (their job ids and the configs they recorded), and under each table the run ids it was built from.
 """
 
@@ -118,12 +118,12 @@ def write_html(out: Path, items: Sequence[Item], source: str, n_runs: int, refus
         files = ", ".join(f'<a href="{esc(p.relative_to(out).as_posix())}">{esc(p.suffix[1:])}</a>' for p in it.files)
         body.append(f"<details><summary>{len(it.run_ids)} MLflow runs; files: {files}; dataset "
                     f"{esc('; '.join(it.datasets))}</summary><p>Run ids (their params and tags are the rows of "
-                    f'<a href="../results/runs.csv">results/runs.csv</a>): ' + ", ".join(
+                    f'<a href="runs.csv">runs.csv</a>): ' + ", ".join(
                         f"<code>{esc(r)}</code>" for r in it.run_ids) + "</p></details>")
     listed = [r for r in runs if r.run_id in linked]
     if listed:
         body.append(f'<h2 id="runs">MLflow runs</h2><p>The {len(listed)} runs the tables link to, with the config each '
-                    'recorded (all runs: <a href="../results/runs.csv">results/runs.csv</a>).</p><ul>'
+                    'recorded (all runs: <a href="runs.csv">runs.csv</a>, beside this page).</p><ul>'
                     + "".join(_run_html(r) for r in sorted(listed, key=lambda r: r.tags.get("job_id", ""))) + "</ul>")
     page = (f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>harness leaderboard</title>"
             f"<style>{STYLE}</style></head><body>{''.join(body)}<script>{SCRIPT}</script></body></html>\n")

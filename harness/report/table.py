@@ -29,7 +29,7 @@ class Cell:
     se: float = math.nan
     n: int = 0
     text: str | None = None
-    #: 95% bootstrap interval of the mean over seeds (None: fewer than 2 values)
+    #: 95% bootstrap interval of the mean, over seeds and rollouts where they are kept (None: no interval)
     ci: tuple[float, float] | None = None
     #: the MLflow run ids the values come from
     runs: tuple[str, ...] = ()

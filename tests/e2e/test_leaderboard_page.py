@@ -4,6 +4,7 @@ is saved beside it (reports/index.png). Each cell shows its bootstrap interval o
 runs in the page's list of runs, with their configs."""
 
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -79,6 +80,10 @@ def test_the_page_loads_sorts_and_shows_its_figures(tmp_path):
         assert images and all(driver.execute_script("return arguments[0].complete && arguments[0].naturalWidth > 0", i)
                               for i in images)
         assert "harness leaderboard" in driver.title
+        # the page's runs table lies beside it (a page built from an export or copied elsewhere keeps it)
+        csv_link = driver.find_element(By.CSS_SELECTOR, 'a[href="runs.csv"]').get_attribute("href")
+        assert Path(csv_link.removeprefix("file://")) == out / "runs.csv" and (out / "runs.csv").is_file()
+        assert (tmp_path / "results" / "runs.csv").read_bytes() == (out / "runs.csv").read_bytes()
         driver.save_screenshot(str(out / "index.png"))
     finally:
         driver.quit()

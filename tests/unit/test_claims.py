@@ -117,3 +117,26 @@ def test_an_any_of_group_holds_when_one_option_holds_and_fails_when_all_fail():
     assert GroupDecision([missing]).verdict == "not run"
     assert combine([GroupDecision([fails, holds]), holds], []) == "reproduced"
     assert combine([GroupDecision([fails, fails]), holds], []) == "not reproduced"
+
+
+def test_a_table_cells_interval_draws_the_rollouts_where_the_env_keeps_them():
+    from harness.report.grid import metric_cell
+    from harness.tracking import RunRecord
+
+    # three seeds that agree exactly on the mean (0.5) of 100 rollouts scored 0 or 1
+    scores = {f"r{i}": np.tile([0.0, 1.0], 50) for i in range(3)}
+    runs = [RunRecord(rid, "kitchen", "FINISHED", {}, {"tasks_ge_4": 0.5}, {"seed": str(i)})
+            for i, rid in enumerate(scores)]
+
+    class Ctx:
+        def per_rollout(self, run):
+            return {"tasks_ge_4": scores[run.run_id]}
+
+    over_seeds = metric_cell(runs, "tasks_ge_4")
+    assert over_seeds.ci == (0.5, 0.5)  # the seeds alone cannot tell the rollouts' spread
+    lo, hi = metric_cell(runs, "tasks_ge_4", Ctx()).ci
+    # the mean of 300 rollouts of a fair coin: SE 0.029, so a 95% interval of about 0.5 +- 0.057
+    assert 0.43 < lo < 0.46 and 0.54 < hi < 0.57
+    assert metric_cell(runs, "tasks_ge_4", Ctx()).ci == (lo, hi)  # seeded by the runs
+    # a metric the rollouts do not hold falls back to the seeds
+    assert metric_cell(runs, "state_wasserstein", Ctx()).ci is None

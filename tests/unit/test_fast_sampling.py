@@ -70,6 +70,22 @@ def test_the_onnx_runtime_graph_gives_the_eager_loops_samples(sampler, monkeypat
     assert np.abs(fast).max() > 0.1
 
 
+def test_small_calls_run_on_one_onnx_thread_and_large_ones_on_torchs_with_the_same_samples(monkeypatch):
+    from methods import onnx_sampler
+
+    m = trained_like("diffusion_bc", "mlp_sieve")
+    obs = np.random.default_rng(4).normal(size=(40, 2, 30)).astype(np.float32)
+    monkeypatch.setattr(torch, "get_num_threads", lambda: 2)
+    big = m.sample(obs, n=1, seed=5)  # 40 rows: above SINGLE_THREAD_ROWS, two threads
+    (graph,) = m.denoiser().__dict__["_graphs"].values()
+    assert set(graph._sessions) == {2}
+    monkeypatch.setattr(onnx_sampler, "SINGLE_THREAD_ROWS", 64)
+    small = m.sample(obs, n=1, seed=5)
+    assert set(graph._sessions) == {1, 2}
+    assert graph.session(1).get_session_options().intra_op_num_threads == 1
+    np.testing.assert_allclose(small, big, atol=2e-5, rtol=0)
+
+
 def test_respaced_steps_keep_the_models_schedule_at_the_kept_taus():
     from methods.diffusion import DiffusionConfig, Schedule
 
