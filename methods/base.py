@@ -30,8 +30,22 @@ from methods.nets import ARCHS, ENCODERS, PRETRAINED_ENCODERS, net_config, split
 
 #: progress(step, total_steps, loss) is called during training
 Progress = Callable[[int, int, float], None]
-#: the validation loss is computed this many times over a training run (and at its end)
+#: the validation loss is computed at most this many times over a training run (and at its end)
 VALIDATION_POINTS = 32
+#: all the validation passes of a run together see at most this share of the examples its training sees (a
+#: pass is forward only, so about a tenth of the training time): fewer points where the held-out set is large
+#: beside a short run (the aim game's quick budget: 4,800 held-out windows of pixels against 38,400 trained, 32
+#: passes cost more than the training did)
+VALIDATION_SHARE = 0.25
+
+
+def validation_points(total_steps: int, batch: int, n_validation: int) -> int:
+    """How many times a run of ``total_steps`` steps at ``batch`` computes the validation loss over
+    ``n_validation`` held-out examples: ``VALIDATION_SHARE`` of its training examples' worth, between 1 (at
+    the end only) and ``VALIDATION_POINTS``."""
+    if n_validation <= 0:
+        return 0
+    return int(min(VALIDATION_POINTS, max(1, VALIDATION_SHARE * total_steps * batch // n_validation)))
 #: the validation loss draws its noise (diffusion's tau and epsilon) from this fixed seed, every time
 VALIDATION_SEED = 12345
 
@@ -113,7 +127,7 @@ class Method(ABC):
 
         ``at_fraction(fraction, samples_seen)`` is called with the network in eval mode after each of
         the budget's ``eval_fractions`` of the steps (learning curves); ``on_validation(samples_seen,
-        loss)`` with the validation loss ``VALIDATION_POINTS`` times. Neither counts as training time.
+        loss)`` with the validation loss ``validation_points`` times. Neither counts as training time.
         With ``resume``, training starts from its file where one is there (a run killed part way) and
         writes it after a step every ``resume.every_s`` seconds: the resumed run ends with the same
         weights, to the bit, as one never stopped.
@@ -158,7 +172,7 @@ class Method(ABC):
         sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1))
                  if budget.lr_schedule == "cosine" else None)
         curve_steps = {max(1, round(f * total)): f for f in budget.eval_fractions} if at_fraction else {}
-        val_every = max(1, total // VALIDATION_POINTS)
+        val_every = max(1, total // max(validation_points(total, bs, len(val[1]) if val is not None else 0), 1))
         step, last, smooth, trained_s = 0, float("nan"), None, 0.0
         if saved is not None:
             try:

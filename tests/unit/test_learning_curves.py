@@ -74,13 +74,13 @@ def test_eval_fractions_are_checked():
 
 def test_the_validation_loss_tracks_held_out_demonstrations_and_shows_overfitting():
     """Fit 32 examples of random actions: the training loss falls toward 0 while the loss on held-out
-    examples (other random actions) stays high; the validation loss is logged VALIDATION_POINTS times
+    examples (other random actions) stays high; the validation loss is logged validation_points times
     and does not change the training."""
     import numpy as np
 
     from harness.api import Dataset
     from harness.registry import METHODS
-    from methods.base import VALIDATION_POINTS
+    from methods.base import VALIDATION_POINTS, validation_points
 
     rng = np.random.default_rng(0)
 
@@ -94,7 +94,10 @@ def test_the_validation_loss_tracks_held_out_demonstrations_and_shows_overfittin
     points = []
     m = cls(cls.Config(), (2, 4), 2, "mlp_sieve", seed=0)
     out = m.fit(train, budget, validation=held_out, on_validation=lambda s, v: points.append((s, v)))
-    every = 300 // VALIDATION_POINTS  # every 9 steps, and at the last
+    # a quarter of the 9,600 training examples' worth of passes over 256 held-out ones: 9 points
+    assert validation_points(300, 32, 256) == 9
+    assert validation_points(10**6, 512, 256) == VALIDATION_POINTS and validation_points(10, 8, 4800) == 1
+    every = 300 // 9  # every 33 steps, and at the last
     assert [s for s, _ in points] == [k * 32 for k in range(every, 300, every)] + [300 * 32]
     assert points[-1] == (300 * 32, out["train/val_loss"])
     assert out["train/final_loss"] < 0.05
