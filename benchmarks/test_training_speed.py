@@ -72,3 +72,30 @@ def test_training_samples_per_second(benchmark, monkeypatch, data, method, arch,
     benchmark.extra_info.update({"ms_per_step": per_step * 1e3, "samples_per_second": bs / per_step,
                                  "batch": bs})
     assert np.isfinite(out["train/final_loss"])
+
+
+@pytest.mark.parametrize("rows", ["distinct", "every"])
+@pytest.mark.parametrize("method", ["mse", "diffusion_bc"])
+def test_claw_training_samples_per_second(benchmark, monkeypatch, method, rows):
+    """The claw's quick budget (batch 256, lr 3e-3) on its 20,000 demonstrations of 7 images, mlp_sieve with
+    the CNN: repeated images encoded once each (``distinct``, methods.nets.distinct_rows) against every row
+    encoded (``every``, the previous commit's encoder)."""
+    from envs.claw.env import ClawEnv
+    from methods import nets
+
+    if rows == "every":
+        monkeypatch.setattr(nets, "distinct_rows", lambda obs: None)
+    env = ClawEnv()
+    demos = env.demonstrations()
+    cls = METHODS.get(method)
+
+    def fit(steps: int) -> dict:
+        model = cls(cls.Config(), env.obs_shape, env.action_dim, "mlp_sieve", seed=0)
+        return model.fit(demos, Budget(name="quick", epochs=40, batch_size=256, lr=3e-3, max_steps=steps))
+
+    fit(3)
+    out = benchmark.pedantic(fit, args=(STEPS,), rounds=1, iterations=1)
+    per_step = out["train/seconds"] / out["train/steps"]
+    benchmark.extra_info.update({"ms_per_step": per_step * 1e3, "samples_per_second": 256 / per_step,
+                                 "batch": 256, "quick_training_s": per_step * 40 * 20000 / 256})
+    assert np.isfinite(out["train/final_loss"])

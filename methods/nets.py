@@ -16,6 +16,7 @@ gives one embedding.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -91,6 +92,32 @@ def drop_context(ctx: torch.Tensor, p: float, gen: torch.Generator) -> torch.Ten
 
 def _pixels(obs: torch.Tensor) -> torch.Tensor:
     return obs.float() / 255.0 - 0.5 if obs.dtype == torch.uint8 else obs.float()
+
+
+#: a random odd int64 per 8 bytes of a row: the hash of ``distinct_rows`` (fixed, so runs repeat)
+_ROW_HASH = torch.randint(-(2**62), 2**62, (1 << 16,), generator=torch.Generator().manual_seed(0)) | 1
+
+
+def distinct_rows(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """For a batch of uint8 observations with repeated rows: (the index of each distinct row's first copy,
+    each row's position among those), so that ``obs[first][inverse]`` is ``obs``; None when every row is
+    distinct or the rows cannot be hashed cheaply. Rows are hashed as int64 words (wrapping sums of
+    products with fixed random odd numbers), and every row is checked equal to the copy it maps to, so a
+    hash collision falls back to None, never to a wrong gather."""
+    b = obs.shape[0]
+    flat = obs.reshape(b, -1)
+    if flat.shape[1] % 8 or flat.shape[1] // 8 > len(_ROW_HASH) or not flat.is_contiguous():
+        return None
+    words = flat.view(torch.int64)
+    h = (words * _ROW_HASH[: words.shape[1]].to(words.device)).sum(1)
+    uniq, inverse = torch.unique(h, return_inverse=True)
+    if len(uniq) == b:
+        return None
+    first = torch.full((len(uniq),), b, dtype=torch.long, device=obs.device).scatter_reduce_(
+        0, inverse, torch.arange(b, device=obs.device), "amin")
+    if not torch.equal(words[first][inverse], words):
+        return None
+    return first, inverse
 
 
 class StackedCNN(nn.Module):
@@ -355,7 +382,24 @@ class Network(nn.Module):
             self.out = nn.Linear(TF_DIM * (n_tokens if net.tf_readout == "all" else 1), out_dim)
 
     def encode(self, obs: torch.Tensor) -> torch.Tensor:
-        """The observation context, computed once per observation: (B, k, e) or (B, e) for basic_mlp."""
+        """The observation context, computed once per observation: (B, k, e) or (B, e) for basic_mlp.
+
+        Pixel observations that repeat within a batch (the claw's 7 images in a batch of 256) are encoded
+        once each and gathered (``distinct_rows``): the same function, its gradient summed over the copies,
+        at a fraction of the cost. Not while an encoder with batch norm trains (its statistics are the
+        batch's)."""
+        if obs.dtype == torch.uint8 and len(obs) > 1 and not (self.training and self._encoder_batchnorm):
+            distinct = distinct_rows(obs)
+            if distinct is not None:
+                first, inverse = distinct
+                return self._encode(obs[first])[inverse]
+        return self._encode(obs)
+
+    @functools.cached_property
+    def _encoder_batchnorm(self) -> bool:
+        return any(isinstance(m, nn.modules.batchnorm._BatchNorm) for m in self.obs_encoder.modules())
+
+    def _encode(self, obs: torch.Tensor) -> torch.Tensor:
         b = obs.shape[0]
         if self.whole_history:
             emb = self.obs_encoder(obs.reshape(b, self.history, *self.step_shape)).unsqueeze(1)
