@@ -2,6 +2,8 @@
 
 import json
 
+import pandas as pd
+
 from harness.cli import main
 from harness.protocol import expand
 from harness.registry import SUITES
@@ -46,10 +48,14 @@ def test_export_import_resume_and_report_from_the_export(workdir, capsys):
     assert f"{n} done, 0 to run" in out
     assert len(Tracker(other).runs("claw", status=None)) == n
 
-    # the published tables rebuild from the export alone, number for number
+    # the published tables rebuild from the export alone, number for number, with the runs table beside the
+    # page; the results folder's own table (the first store's) is left alone
+    own = (workdir / "results/runs.csv").read_bytes()
     code, _, err = cli(capsys, "report", "--from", "ref", "--out", "published")
     assert code == 0, err
     assert (workdir / "published/claw/smoke/claw_metrics.md").read_text() == table
+    assert (workdir / "results/runs.csv").read_bytes() == own
+    assert len(pd.read_csv(workdir / "published/runs.csv")) == n
     assert "the export `ref`" in (workdir / "published/index.md").read_text()
 
 
