@@ -24,7 +24,7 @@ from harness.config import stable_hash
 from harness.metrics import bootstrap_means as stratified_means
 from harness.metrics import percentile_interval
 from harness.report.context import Context, Item, write_table
-from harness.report.grid import cells
+from harness.report.grid import cells, run_samples
 from harness.report.table import Cell, Column, Row, Table
 from harness.specs import AnyOf, CellRef, Claim, Compare
 from harness.tracking import RunRecord
@@ -179,10 +179,7 @@ class _Cells:
         runs = [r for r in self.runs(ref) if metric in r.metrics]
         if not runs:
             return None
-        rollouts = [self.ctx.per_rollout(r).get(metric) for r in runs]
-        if all(x is not None and len(x) for x in rollouts):
-            return Samples([np.asarray(x, dtype=np.float64) for x in rollouts], True)
-        return Samples([np.array([r.metrics[metric]]) for r in runs], False)
+        return Samples(*run_samples(runs, metric, self.ctx))
 
 
 def evaluate_claim(claim: Claim, cells: _Cells) -> tuple[str, list[Decision | GroupDecision], list[Decision]]:

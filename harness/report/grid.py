@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from collections import defaultdict
 from collections.abc import Sequence
 
@@ -80,13 +79,19 @@ def metric_cell(runs: Sequence[RunRecord], key: str, ctx: Context | None = None)
     hold the metric (``Env.per_rollout``), over seeds otherwise."""
     values = [r.metrics.get(key, float("nan")) for r in runs]
     ids = tuple(r.run_id for r in runs)
-    seed_text = f"{key}:{','.join(ids)}"
+    held = [r for r, v in zip(runs, values, strict=True) if not np.isnan(v)]  # a missing value is left out
+    ci = cell_interval(*run_samples(held, key, ctx), f"{key}:{','.join(ids)}")
+    return dataclasses.replace(Cell.of(values), ci=ci, runs=ids)
+
+
+def run_samples(runs: Sequence[RunRecord], key: str, ctx: Context | None) -> tuple[list[np.ndarray], bool]:
+    """What a bootstrap of one metric draws from ``runs`` (each holding it): every run's per-rollout scores
+    where ``ctx`` is given and every run's rollouts hold the metric (``Env.per_rollout``), with True; else
+    each run's one value, with False."""
     rollouts = [ctx.per_rollout(r).get(key) for r in runs] if ctx is not None and runs else [None]
     if all(x is not None and len(x) for x in rollouts):
-        ci = cell_interval([np.asarray(x, dtype=np.float64) for x in rollouts], True, seed_text)
-    else:
-        ci = cell_interval([np.array([v]) for v in values if not math.isnan(v)], False, seed_text)
-    return dataclasses.replace(Cell.of(values), ci=ci, runs=ids)
+        return [np.asarray(x, dtype=np.float64) for x in rollouts], True
+    return [np.array([r.metrics[key]], dtype=np.float64) for r in runs], False
 
 
 def overrides_note(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:
