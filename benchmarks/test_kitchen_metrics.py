@@ -97,6 +97,20 @@ def test_state_wasserstein_protocol_error(benchmark, demos, evaluation):
     x = fake_all[rng.choice(len(fake_all), EXACT_SIZE, replace=False)]
     y = demos.states[rng.choice(len(demos.states), EXACT_SIZE, replace=False)]
     exact = benchmark.pedantic(wasserstein_points, args=(x, y), rounds=1, iterations=1)
-    est = state_wasserstein(x, y)
+    est = state_wasserstein(x, y, protocol="subsample")
     benchmark.extra_info.update(exact=exact, protocol=est.value, protocol_sd=est.sd,
                                 relative_error=(est.value - exact) / exact, size=EXACT_SIZE)
+
+
+@pytest.mark.slow
+def test_state_wasserstein_exact_at_full_size(benchmark, demos, evaluation):
+    """The exact state W of one evaluation (28,000 rollout states against every demonstration state) by column
+    generation, with its certificate: seconds, rounds, candidate pairs and the certified gap."""
+    from harness.metrics.transport import emd_column_generation
+
+    x = evaluation[0].reshape(-1, STATE_DIM).astype(np.float64)
+    cert = benchmark.pedantic(emd_column_generation, args=(x, demos.states.astype(np.float64)), rounds=1,
+                              iterations=1)
+    assert cert.gap <= 1e-6 * cert.upper
+    benchmark.extra_info.update(value=cert.upper, gap=cert.gap, rounds=cert.rounds, pairs=cert.pairs,
+                                seconds=cert.seconds, size=(len(x), len(demos.states)))

@@ -9,9 +9,12 @@ and a second failure raises.
 A dense solve needs the full cost matrix: 8000 x 8000 points took about 60 s and 3 GB here, so the
 paper's sizes (28,000 rollout states against 130,000 demonstration states: 3.7e9 pairs) need another
 route. ``emd_column_generation`` solves them exactly without the matrix: a min-cost flow (OR-tools' cost
-scaling; POT's sparse network simplex where OR-tools is absent) on a set of candidate pairs (the pairs nearly tight under the dual potentials of a coarse problem
-between k-means centres, and a north-west-corner coupling along the first principal axis that makes
-the restricted problem feasible), then one pass over every pair prices them with the duals and
+scaling; POT's sparse network simplex where OR-tools is absent) on a set of candidate pairs (each row's and
+column's best pairs under first dual potentials, and a north-west-corner coupling along the first principal
+axis that makes the restricted problem feasible; the first potentials are, on large problems, the optimal
+duals of the same problem on a quarter of each side, solved the same way and lifted to every point by
+c-transforms, and on small ones those of a coarse problem between k-means centres), then one pass over every
+pair prices them with the duals and
 adds the violated ones, warm-starting the next solve from the last potentials, until the restricted
 optimum is certified: the c-transform of the duals (u_i = min_j c_ij - v_j over all pairs) is a feasible
 dual whose objective is a lower bound, and the restricted optimum an upper bound, so the value is
@@ -40,6 +43,11 @@ REPEATS = 5
 #: the largest problem solved with a dense cost matrix (4000 x 4000 points: 128 MB, seconds)
 DENSE_PAIRS = 16_000_000
 PROTOCOLS = ("exact", "subsample")
+#: column generation: above this many pairs its first duals come from the same solve on 1/SUBSAMPLE of each
+#: side (``_first_duals``); the first candidates are each row's POOL_ROW and each column's POOL_COL best pairs
+MULTISCALE_PAIRS = 40_000_000
+SUBSAMPLE = 4
+POOL_ROW, POOL_COL = 32, 8
 
 
 class SolverError(RuntimeError):
@@ -91,16 +99,22 @@ def emd_column_generation(x: np.ndarray, y: np.ndarray, rtol: float = 1e-6, max_
     """Exact W1 between point clouds ``x`` (n, d) and ``y`` (m, d) with uniform weights and Euclidean cost,
     never building the n x m matrix (module docstring); stops once the certified gap is at most ``rtol``
     times the value. ``progress(round, upper, lower)`` after each pricing pass."""
-    import torch
-
     t0 = time.perf_counter()
     mu = y.mean(0)
     x, y = np.ascontiguousarray(x - mu), np.ascontiguousarray(y - mu)  # smaller norms: less rounding
+    upper, lower, rounds, pairs, _, _ = _column_generation(x, y, rtol, max_rounds, progress, depth=0)
+    return Certificate(upper, lower, rounds, pairs, time.perf_counter() - t0)
+
+
+def _column_generation(x: np.ndarray, y: np.ndarray, rtol: float, max_rounds: int,
+                       progress: Callable[[int, float, float], None] | None, depth: int
+                       ) -> tuple[float, float, int, int, np.ndarray, np.ndarray]:
+    """``emd_column_generation`` on centred points: (upper, lower, rounds, pairs, u, v), the last duals."""
     n, m = len(x), len(y)
     a, b = np.full(n, 1.0 / n), np.full(m, 1.0 / m)
-    pricer = _Pricer(torch.from_numpy(x), torch.from_numpy(y))
-    u, v = _coarse_duals(x, y)
-    _, pool = pricer.run(u, v, keep_all=True)
+    pricer = _Pricer(x, y)
+    u, v = _first_duals(x, y, rtol, max_rounds, depth)
+    _, pool = _Pricer(x, y, k_row=POOL_ROW, k_col=POOL_COL).run(u, v, keep_all=True)
     pairs = np.union1d(pool, _north_west(x, y))
     potentials, upper, lower = None, math.inf, -math.inf
     for rnd in range(1, max_rounds + 1):
@@ -110,14 +124,32 @@ def emd_column_generation(x: np.ndarray, y: np.ndarray, rtol: float = 1e-6, max_
         row_min, new = pricer.run(u, v)
         # exact costs of each row's best pair: the c-transform's minimum up to the pricer's rounding bound
         lower = max(lower, float(a @ row_min + b @ v) - pricer.error)
-        if progress is not None:
+        if progress is not None and depth == 0:
             progress(rnd, upper, lower)
         new = np.setdiff1d(new, pairs, assume_unique=False)
         if upper - lower <= rtol * abs(upper) or len(new) == 0:
-            return Certificate(upper, min(lower, upper), rnd, len(pairs), time.perf_counter() - t0)
+            return upper, min(lower, upper), rnd, len(pairs), u, v
         pairs = np.union1d(pairs, new)
     raise SolverError(f"column generation did not certify its value in {max_rounds} rounds "
                       f"(upper {upper:.9g}, lower {lower:.9g})")
+
+
+def _first_duals(x: np.ndarray, y: np.ndarray, rtol: float, max_rounds: int, depth: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Where the first candidate pairs are looked for. Above ``MULTISCALE_PAIRS``: the optimal duals of the same
+    problem on a fixed-seed 1/``SUBSAMPLE`` of each side (solved the same way, to a 10x looser gap), lifted to
+    every point by c-transforms (v_j = min over the subsample's x of c_ij - u_i; u_i likewise over its y).
+    Below: the duals of the k-means coarse problem."""
+    n, m = len(x), len(y)
+    if n * m <= MULTISCALE_PAIRS or min(n, m) < 2 * SUBSAMPLE:
+        return _coarse_duals(x, y)
+    rng = np.random.default_rng(depth)
+    sx = np.sort(rng.choice(n, n // SUBSAMPLE, replace=False))
+    sy = np.sort(rng.choice(m, m // SUBSAMPLE, replace=False))
+    *_, us, vs = _column_generation(x[sx], y[sy], min(1e-4, 10 * rtol), max_rounds, None, depth + 1)
+    v = _Pricer(y, x[sx], k_row=1, k_col=1).run(np.zeros(m), us)[0]
+    u = _Pricer(x, y[sy], k_row=1, k_col=1).run(np.zeros(n), vs)[0]
+    return u, v
 
 
 def _solve_restricted(n: int, m: int, rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
@@ -206,57 +238,34 @@ def _tree_potentials(n: int, m: int, rows: np.ndarray, cols: np.ndarray, cost: n
 
 
 class _Pricer:
-    """One pass over every pair in (rows x 8192) tiles, float64: per row the minimum of c_ij - v_j (the
-    c-transform) and its ``k_row`` best pairs, per column the ``k_col`` best of c_ij - u_i; the pairs whose
+    """One pass over every pair (``harness.metrics.pricing``), float64: per row the minimum of c_ij - v_j (the
+    c-transform) and its ``k_row`` best pairs, per column the ``k_col`` best of c_ij - u_i - v_j; the pairs whose
     reduced cost c_ij - u_i - v_j is negative become candidates (all of the best ones with ``keep_all``)."""
 
-    ROWS, COLS = 256, 8192
-
-    def __init__(self, x, y, k_row: int = 8, k_col: int = 2) -> None:
-        import torch
-
-        self.torch = torch
-        self.x, self.y, self.yt = x, y, y.T.contiguous()
-        self.xn, self.yn = (x * x).sum(1), (y * y).sum(1)
-        self.k_row, self.k_col = k_row, min(k_col, len(x))
+    def __init__(self, x: np.ndarray, y: np.ndarray, k_row: int = 8, k_col: int = 2) -> None:
+        self.x, self.yt = np.ascontiguousarray(x, np.float64), np.ascontiguousarray(np.asarray(y, np.float64).T)
+        self.xn, self.yn = (self.x * self.x).sum(1), (self.yt * self.yt).sum(0)
+        self.k_row, self.k_col = k_row, k_col
         # |fl(d^2) - d^2| <= gamma (|x| + |y|)^2 for d^2 = |x|^2 + |y|^2 - 2 x.y (d + 3 roundings), so
         # |fl(d) - d| <= sqrt of it: the bound on every distance the pass compares
-        bound = (float(self.xn.max().sqrt()) + float(self.yn.max().sqrt())) ** 2
-        self.error = math.sqrt((x.shape[1] + 3) * 2.0**-53 * bound)
+        bound = (math.sqrt(float(self.xn.max())) + math.sqrt(float(self.yn.max()))) ** 2
+        self.error = math.sqrt((self.x.shape[1] + 3) * 2.0**-53 * bound)
 
     def run(self, u: np.ndarray, v: np.ndarray, keep_all: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        torch = self.torch
-        n, m = len(self.x), len(self.y)
-        U, V = torch.from_numpy(np.asarray(u, np.float64)), torch.from_numpy(np.asarray(v, np.float64))
-        kr, kc = min(self.k_row, m), self.k_col
-        row_min = torch.empty(n, dtype=torch.float64)
-        col_val = torch.full((kc, m), math.inf, dtype=torch.float64)
-        col_idx = torch.zeros((kc, m), dtype=torch.long)
-        keys = []
-        for s in range(0, n, self.ROWS):
-            xb, us = self.x[s : s + self.ROWS], U[s : s + self.ROWS, None]
-            vals, idx = [], []
-            for c in range(0, m, self.COLS):
-                d = torch.addmm(self.yn[None, c : c + self.COLS], xb, self.yt[:, c : c + self.COLS], alpha=-2)
-                d.add_(self.xn[s : s + self.ROWS, None]).clamp_(min=0).sqrt_().sub_(V[None, c : c + self.COLS])
-                tv, ti = d.topk(min(kr, d.shape[1]), dim=1, largest=False)
-                vals.append(tv)
-                idx.append(ti + c)
-                d.sub_(us)  # now the reduced cost: the columns' best rows
-                cv, ci = d.topk(min(kc, len(d)), dim=0, largest=False)
-                both_v, both_i = torch.cat([col_val[:, c : c + self.COLS], cv]), torch.cat([col_idx[:, c : c + self.COLS], ci + s])
-                order = both_v.argsort(0)[:kc]
-                col_val[:, c : c + self.COLS], col_idx[:, c : c + self.COLS] = both_v.gather(0, order), both_i.gather(0, order)
-            tv, order = torch.cat(vals, 1).topk(kr, dim=1, largest=False)
-            ti = torch.cat(idx, 1).gather(1, order)
-            row_min[s : s + len(xb)] = tv[:, 0]
-            take = torch.ones_like(tv, dtype=torch.bool) if keep_all else (tv - us) < 0
-            rows = torch.arange(s, s + len(xb))[:, None].expand_as(ti)
-            keys.append(rows[take].numpy().astype(np.int64) * m + ti[take].numpy())
-        take = torch.ones_like(col_val, dtype=torch.bool) if keep_all else col_val < 0
-        cols = torch.arange(m)[None, :].expand_as(col_idx)
-        keys.append(col_idx[take].numpy().astype(np.int64) * m + cols[take].numpy())
-        return row_min.numpy(), np.unique(np.concatenate(keys))
+        import torch
+
+        from harness.metrics.pricing import price
+
+        n, m = len(self.x), self.yt.shape[1]
+        u = np.asarray(u, np.float64)
+        row_val, row_idx, col_val, col_idx = price(self.x, self.yt, self.xn, self.yn, u, v, self.k_row,
+                                                   self.k_col, torch.get_num_threads())
+        take = np.ones(row_val.shape, bool) if keep_all else (row_val - u[:, None]) < 0
+        rows = np.broadcast_to(np.arange(n)[:, None], row_idx.shape)
+        take_col = np.ones(col_val.shape, bool) if keep_all else col_val < 0
+        cols = np.broadcast_to(np.arange(m)[None, :], col_idx.shape)
+        keys = np.r_[rows[take].astype(np.int64) * m + row_idx[take], col_idx[take_col] * m + cols[take_col]]
+        return row_val[:, 0].copy(), np.unique(keys)
 
 
 def _coarse_duals(x: np.ndarray, y: np.ndarray, per_cluster: int = 30) -> tuple[np.ndarray, np.ndarray]:

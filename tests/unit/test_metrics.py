@@ -204,6 +204,39 @@ def test_column_generation_equals_the_dense_exact_emd(shift, sizes):
     assert cert.pairs < len(x) * len(y) / 3  # a sparse problem, not the dense one in disguise
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_pricing_pass_keeps_each_rows_and_columns_best_pairs(threads):
+    from harness.metrics.pricing import price
+
+    rng = np.random.default_rng(9)
+    x, y = rng.normal(size=(300, 7)), rng.normal(size=(2500, 7))  # several row blocks and column tiles
+    u, v = rng.normal(0, 0.3, 300), rng.normal(0, 0.3, 2500)
+    row_val, row_idx, col_val, col_idx = price(x, np.ascontiguousarray(y.T), (x * x).sum(1), (y * y).sum(1),
+                                               u, v, 5, 3, threads)
+    c = np.sqrt(((x[:, None] - y[None]) ** 2).sum(-1))
+    by_row = c - v[None]
+    np.testing.assert_array_equal(row_idx, np.argsort(by_row, 1, kind="stable")[:, :5])
+    np.testing.assert_allclose(row_val, np.sort(by_row, 1)[:, :5], atol=1e-12)
+    by_col = by_row - u[:, None]
+    np.testing.assert_array_equal(col_idx, np.argsort(by_col, 0, kind="stable")[:3])
+    np.testing.assert_allclose(col_val, np.sort(by_col, 0)[:3], atol=1e-12)
+
+
+def test_column_generation_from_lifted_subsample_duals_equals_the_dense_exact_emd(monkeypatch):
+    from harness.metrics import transport
+
+    x = trajectories(9, 100, 30, seed=7, shift=0.8)
+    y = trajectories(21, 100, 30, seed=8)
+    calls = []
+    first_duals = transport._first_duals
+    monkeypatch.setattr(transport, "_first_duals", lambda *a: calls.append(len(a[0])) or first_duals(*a))
+    monkeypatch.setattr(transport, "MULTISCALE_PAIRS", 100_000)  # two subsample levels above the k-means one
+    cert = transport.emd_column_generation(x, y)
+    assert calls == [900, 225, 56]
+    dense = wasserstein_points(x, y)
+    assert cert.lower - 1e-12 <= dense <= cert.upper + 1e-12 and cert.gap <= 1e-6 * dense
+
+
 def test_state_wasserstein_is_exact_above_the_dense_size(monkeypatch):
     from harness.metrics import transport
 
