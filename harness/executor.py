@@ -200,7 +200,7 @@ class _Scheduler:
         """Once a task is claimed, read the store again: a RUNNING run of its jobs is ended FAILED (under the claim
         no live grid is logging it: its grid was killed while logging); without ``--rerun``, jobs another grid
         finished meanwhile are dropped and a model another grid stored since is loaded; with it, the task's
-        resume file is removed (it trains from the start). False when nothing is left to run."""
+        resume file and its jobs' sealed staging directories are removed (it trains and evaluates from the start). False when nothing is left to run."""
         task = self.tasks[i]
         runs: dict[str, list[tuple[str, str]]] = {}
         for suite in sorted({j.suite for j in task}):
@@ -211,6 +211,8 @@ class _Scheduler:
                     self.tracker.end_failed(run_id, "orphaned: the grid logging it stopped before the run was complete")
         if self.rerun:
             resume_path(self.staging_root, task[0]).unlink(missing_ok=True)
+            for job in task:  # and its jobs' evaluations a died process left sealed
+                shutil.rmtree(self.staging_root / job.id, ignore_errors=True)
             return True
         left = [job for job in task if "FINISHED" not in {status for _, status in runs.get(job.id, [])}]
         if len(left) < len(task):  # another grid finished them since this one started

@@ -108,14 +108,20 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
     t0 = time.perf_counter()
     start_ms = int(time.time() * 1000)  # the run's start time in the store: its task's start
     first = jobs[0]
-    records: list[JobRecord] = []
+    # a job this task evaluated before its process died (sealed, its record beside it) is not evaluated again
+    done = {job.id: rec for job in jobs if (rec := sealed_record(staging_root, job)) is not None}
+    if len(done) == len(jobs):
+        return [done[job.id] for job in jobs]
     stage = {}
     for job in jobs:
+        if job.id in done:
+            continue
         # written under a temporary name, moved to ``<job id>`` once complete: nothing reads a half-written one
         stage[job.id] = staging_root / f"{job.id}{PARTIAL}"
         for old in (stage[job.id], staging_root / job.id):
             shutil.rmtree(old, ignore_errors=True)
         stage[job.id].mkdir(parents=True)
+    todo = [job for job in jobs if job.id not in done]
     tags = {"arch": first.arch, "seed": str(first.seed), "budget": first.budget, "env": first.env,
             "trained_with": first.id, "device": device, "eval_seed": str(EVAL_SEED)}
     series: dict[str, dict[str, list[tuple[int, float]]]] = {job.id: {} for job in jobs}
@@ -142,7 +148,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
             cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
             model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
                             encoder_weights=first.encoder_weights, device=device, action_kinds=env.action_kinds)
-            curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
+            curves = _Curves(todo, model, env, series, min(budget.batch_size, len(train)), progress)
             resume = ResumeFile(resume_path(staging_root, first), extra=series)
             fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation,
                                        resume),
@@ -150,9 +156,10 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
             if resume.resumed_step:
                 fit_metrics["train/resumed_at_step"] = float(resume.resumed_step)
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
-        return [_failed(job, e, stage[job.id], tags, t0, start_ms) for job in jobs]
+        return [done.get(job.id) or _failed(job, e, stage[job.id], tags, t0, start_ms) for job in jobs]
     timed = suite.time_actions if (suite := _suite(first)) else 0
-    for job in jobs:
+    records: dict[str, JobRecord] = dict(done)
+    for job in todo:
         t_job = time.perf_counter()
         try:
             method = model.as_variant(METHODS.get(job.method))
@@ -169,14 +176,42 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
             if bad:
                 raise FloatingPointError(f"non-finite metric(s): {', '.join(bad)}")
             (stage[job.id] / "summary.json").write_text(json.dumps({"job_id": job.id, "metrics": metrics}, indent=1))
-            records.append(JobRecord(job.id, job.suite, "FINISHED", job.resolved(), metrics,
-                                     {**tags, **job_tags(job)}, _seal(stage[job.id]), series[job.id],
-                                     start_ms, int(time.time() * 1000)))
+            rec = JobRecord(job.id, job.suite, "FINISHED", job.resolved(), metrics, {**tags, **job_tags(job)},
+                            None, series[job.id], start_ms, int(time.time() * 1000))
+            _write_record(stage[job.id], rec)
+            records[job.id] = dataclasses.replace(rec, artifact_dir=_seal(stage[job.id]))
         except Exception as e:  # noqa: BLE001
-            records.append(_failed(job, e, stage[job.id], tags, t_job, start_ms))
-    if resume is not None and all(r.status == "FINISHED" for r in records):
+            records[job.id] = _failed(job, e, stage[job.id], tags, t_job, start_ms)
+    if resume is not None and all(r.status == "FINISHED" for r in records.values()):
         resume.remove()
-    return records
+    return [records[job.id] for job in jobs]
+
+
+#: a FINISHED job's record, written into its staging directory before the directory is sealed
+RECORD = "record.json"
+
+
+def _write_record(stage: Path, rec: JobRecord) -> None:
+    fields = {"job_id": rec.job_id, "params": rec.params, "metrics": rec.metrics, "tags": rec.tags,
+              "series": rec.series, "start_ms": rec.start_ms, "end_ms": rec.end_ms}
+    (stage / RECORD).write_text(json.dumps(fields, indent=1))
+
+
+def sealed_record(staging_root: Path, job: JobSpec) -> JobRecord | None:
+    """The FINISHED record of ``job`` left sealed in ``staging_root`` by a task whose process died before the
+    grid logged it (the other jobs of a task are evaluated after it, so a long one can outlive a session):
+    used when its job id and resolved config are this job's; tagged ``evaluation_from_staging``."""
+    path = staging_root / job.id / RECORD
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if saved.get("job_id") != job.id or saved.get("params") != json.loads(json.dumps(job.resolved())):
+        return None
+    series = {k: [tuple(p) for p in v] for k, v in saved["series"].items()}
+    return JobRecord(job.id, job.suite, "FINISHED", job.resolved(), saved["metrics"],
+                     {**saved["tags"], "evaluation_from_staging": "true"}, path.parent, series,
+                     saved["start_ms"], saved["end_ms"])
 
 
 #: suffix of a job's staging directory while it is being written

@@ -1,5 +1,7 @@
 """A training run killed part way goes on from its resume file and ends exactly where an unbroken run ends."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -103,3 +105,54 @@ def test_a_task_killed_mid_training_resumes_with_its_whole_curve(tmp_path, monke
         assert a.metrics["learnt_p_right_o1"] == b.metrics["learnt_p_right_o1"]
         assert a.metrics["train/final_loss"] == b.metrics["train/final_loss"]
         assert a.series == b.series
+
+
+class Died(BaseException):
+    """Stands for the worker process dying mid-evaluation: not an Exception, so nothing records it."""
+
+
+def test_a_task_that_died_after_one_evaluation_does_not_evaluate_it_again(tmp_path, monkeypatch):
+    """A task's jobs are evaluated one after another and logged together, so a process that dies in its second
+    evaluation leaves the first one sealed: the task run again takes that job's record from the staging
+    directory (tagged evaluation_from_staging) and evaluates only the second, with the same metrics as an
+    unbroken task."""
+    import harness.job as job_module
+
+    jobs = gridworld_jobs((0.25, 0.5))
+    plain = run_task(jobs, tmp_path / "plain")
+    real = job_module.env_and_data
+    calls = []
+
+    def dying(name):
+        env, data, validation = real(name)  # the env is cached between tasks: wrapped once
+        if getattr(env.evaluate, "wrapped", False):
+            return env, data, validation
+        evaluate = env.evaluate
+
+        def counted(policy, n, seed, out, *args, **kwargs):
+            if out.name.endswith(job_module.PARTIAL):  # a job's evaluation (not a learning-curve point)
+                calls.append(out.name)
+                if len(calls) == 2 and dying.die:
+                    raise Died
+            return evaluate(policy, n, seed, out, *args, **kwargs)
+        counted.wrapped = True
+        monkeypatch.setattr(env, "evaluate", counted)
+        return env, data, validation
+
+    dying.die = True
+    monkeypatch.setattr(job_module, "env_and_data", dying)
+    stage = tmp_path / "stage"
+    with pytest.raises(Died):
+        run_task(jobs, stage)
+    assert (stage / jobs[0].id / job_module.RECORD).exists()
+    dying.die, calls[:] = False, []
+    again = run_task(jobs, stage)
+    assert calls == [f"{jobs[1].id}{job_module.PARTIAL}"]  # the second job only
+    assert [r.status for r in again] == ["FINISHED", "FINISHED"]
+    assert again[0].tags["evaluation_from_staging"] == "true" and "evaluation_from_staging" not in again[1].tags
+    for a, b in zip(plain, again, strict=True):
+        assert a.metrics["learnt_p_right_o1"] == b.metrics["learnt_p_right_o1"]
+        assert a.series == b.series
+    # a job whose config changed since is evaluated again
+    changed = dataclasses.replace(jobs[0], budget_config={**jobs[0].budget_config, "n_eval": 7})
+    assert job_module.sealed_record(stage, changed) is None
