@@ -109,19 +109,15 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
     start_ms = int(time.time() * 1000)  # the run's start time in the store: its task's start
     first = jobs[0]
     # a job this task evaluated before its process died (sealed, its record beside it) is not evaluated again
+    # when the model it was evaluated with is, to the byte, the one this task trains again (or resumes)
     done = {job.id: rec for job in jobs if (rec := sealed_record(staging_root, job)) is not None}
-    if len(done) == len(jobs):
-        return [done[job.id] for job in jobs]
     stage = {}
     for job in jobs:
-        if job.id in done:
-            continue
         # written under a temporary name, moved to ``<job id>`` once complete: nothing reads a half-written one
         stage[job.id] = staging_root / f"{job.id}{PARTIAL}"
-        for old in (stage[job.id], staging_root / job.id):
+        for old in (stage[job.id], *(() if job.id in done else (staging_root / job.id,))):
             shutil.rmtree(old, ignore_errors=True)
         stage[job.id].mkdir(parents=True)
-    todo = [job for job in jobs if job.id not in done]
     tags = {"arch": first.arch, "seed": str(first.seed), "budget": first.budget, "env": first.env,
             "trained_with": first.id, "device": device, "eval_seed": str(EVAL_SEED)}
     series: dict[str, dict[str, list[tuple[int, float]]]] = {job.id: {} for job in jobs}
@@ -148,7 +144,7 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
             cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
             model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
                             encoder_weights=first.encoder_weights, device=device, action_kinds=env.action_kinds)
-            curves = _Curves(todo, model, env, series, min(budget.batch_size, len(train)), progress)
+            curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
             resume = ResumeFile(resume_path(staging_root, first), extra=series)
             fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation,
                                        resume),
@@ -156,14 +152,21 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
             if resume.resumed_step:
                 fit_metrics["train/resumed_at_step"] = float(resume.resumed_step)
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
-        return [done.get(job.id) or _failed(job, e, stage[job.id], tags, t0, start_ms) for job in jobs]
+        return [_failed(job, e, stage[job.id], tags, t0, start_ms) for job in jobs]
     timed = suite.time_actions if (suite := _suite(first)) else 0
-    records: dict[str, JobRecord] = dict(done)
-    for job in todo:
+    records: dict[str, JobRecord] = {}
+    for job in jobs:
         t_job = time.perf_counter()
         try:
             method = model.as_variant(METHODS.get(job.method))
             method.save(stage[job.id] / "model.pt")
+            if job.id in done:
+                sealed = done[job.id].artifact_dir
+                if _same_file(sealed / "model.pt", stage[job.id] / "model.pt"):
+                    shutil.rmtree(stage[job.id], ignore_errors=True)
+                    records[job.id] = done[job.id]
+                    continue
+                shutil.rmtree(sealed, ignore_errors=True)  # evaluated with another model: evaluated again
             n_eval = job.budget_config["n_eval"]  # a variant may evaluate on fewer samples than its task
             policy = BoundPolicy(method, dict(job.sampler))
             metrics = env.evaluate(policy, n_eval, EVAL_SEED, stage[job.id])
@@ -191,6 +194,13 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
 RECORD = "record.json"
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.stat().st_size == b.stat().st_size and a.read_bytes() == b.read_bytes()
+    except OSError:
+        return False
+
+
 def _write_record(stage: Path, rec: JobRecord) -> None:
     fields = {"job_id": rec.job_id, "params": rec.params, "metrics": rec.metrics, "tags": rec.tags,
               "series": rec.series, "start_ms": rec.start_ms, "end_ms": rec.end_ms}
@@ -200,7 +210,8 @@ def _write_record(stage: Path, rec: JobRecord) -> None:
 def sealed_record(staging_root: Path, job: JobSpec) -> JobRecord | None:
     """The FINISHED record of ``job`` left sealed in ``staging_root`` by a task whose process died before the
     grid logged it (the other jobs of a task are evaluated after it, so a long one can outlive a session):
-    used when its job id and resolved config are this job's; tagged ``evaluation_from_staging``."""
+    its job id and resolved config are this job's; tagged ``evaluation_from_staging``. ``run_task`` uses it
+    only when the sealed ``model.pt`` is byte-identical to the model it trains (or resumes) again."""
     path = staging_root / job.id / RECORD
     try:
         saved = json.loads(path.read_text())

@@ -146,7 +146,10 @@ def _first_duals(x: np.ndarray, y: np.ndarray, rtol: float, max_rounds: int, dep
     rng = np.random.default_rng(depth)
     sx = np.sort(rng.choice(n, n // SUBSAMPLE, replace=False))
     sy = np.sort(rng.choice(m, m // SUBSAMPLE, replace=False))
-    *_, us, vs = _column_generation(x[sx], y[sy], min(1e-4, 10 * rtol), max_rounds, None, depth + 1)
+    try:
+        *_, us, vs = _column_generation(x[sx], y[sy], min(1e-4, 10 * rtol), max_rounds, None, depth + 1)
+    except SolverError:  # only a start: the k-means one serves too
+        return _coarse_duals(x, y)
     v = _Pricer(y, x[sx], k_row=1, k_col=1).run(np.zeros(m), us)[0]
     u = _Pricer(x, y[sy], k_row=1, k_col=1).run(np.zeros(n), vs)[0]
     return u, v

@@ -1,6 +1,6 @@
 """A training run killed part way goes on from its resume file and ends exactly where an unbroken run ends."""
 
-import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -153,6 +153,19 @@ def test_a_task_that_died_after_one_evaluation_does_not_evaluate_it_again(tmp_pa
     for a, b in zip(plain, again, strict=True):
         assert a.metrics["learnt_p_right_o1"] == b.metrics["learnt_p_right_o1"]
         assert a.series == b.series
-    # a job whose config changed since is evaluated again
-    changed = dataclasses.replace(jobs[0], budget_config={**jobs[0].budget_config, "n_eval": 7})
-    assert job_module.sealed_record(stage, changed) is None
+
+    # a record whose config is not the job's is not used (the id alone would match)
+    record = stage / jobs[0].id / job_module.RECORD
+    saved = json.loads(record.read_text())
+    record.write_text(json.dumps({**saved, "params": {**saved["params"], "seed": 99}}))
+    assert job_module.sealed_record(stage, jobs[0]) is None
+    record.write_text(json.dumps(saved))
+    assert job_module.sealed_record(stage, jobs[0]) is not None
+
+    # a job evaluated with another model (here: its sealed weights changed) is evaluated again
+    (stage / jobs[0].id / "model.pt").write_bytes(b"another model")
+    calls[:] = []
+    third = run_task(jobs, stage)
+    assert calls == [f"{jobs[0].id}{job_module.PARTIAL}"]  # the second job's sealed record still matches
+    assert "evaluation_from_staging" not in third[0].tags and third[1].tags["evaluation_from_staging"] == "true"
+    assert third[0].metrics["learnt_p_right_o1"] == plain[0].metrics["learnt_p_right_o1"]
