@@ -19,7 +19,6 @@ from numba import njit
 ROWS, COLS = 64, 1024
 
 
-@njit(nogil=True, cache=True)
 def _price_rows(x, yt, xn, yn, u, v, start, stop, row_val, row_idx, col_val, col_idx):  # pragma: no cover - jit
     m = yt.shape[1]
     kr, kc = row_val.shape[1], col_val.shape[0]
@@ -51,6 +50,12 @@ def _price_rows(x, yt, xn, yn, u, v, start, stop, row_val, row_idx, col_val, col
                             col_val[k, j], col_idx[k, j] = col_val[k - 1, j], col_idx[k - 1, j]
                             k -= 1
                         col_val[k, j], col_idx[k, j] = r, i
+
+
+try:  # compiled once per machine into numba's cache (beside this file, else the user's cache folder)
+    _price_rows = njit(nogil=True, cache=True)(_price_rows)
+except RuntimeError:  # no writable cache folder (a read-only install and home): compiled in each process
+    _price_rows = njit(nogil=True)(_price_rows)
 
 
 def price(x: np.ndarray, yt: np.ndarray, xn: np.ndarray, yn: np.ndarray, u: np.ndarray, v: np.ndarray,
