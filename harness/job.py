@@ -9,6 +9,7 @@ record with its reason, so the grid goes on.
 from __future__ import annotations
 
 import dataclasses
+import filecmp
 import json
 import shutil
 import tempfile
@@ -196,8 +197,8 @@ RECORD = "record.json"
 
 def _same_file(a: Path, b: Path) -> bool:
     try:
-        return a.stat().st_size == b.stat().st_size and a.read_bytes() == b.read_bytes()
-    except OSError:
+        return filecmp.cmp(a, b, shallow=False)
+    except OSError:  # the sealed one is missing
         return False
 
 

@@ -114,7 +114,7 @@ def _column_generation(x: np.ndarray, y: np.ndarray, rtol: float, max_rounds: in
     a, b = np.full(n, 1.0 / n), np.full(m, 1.0 / m)
     pricer = _Pricer(x, y)
     u, v = _first_duals(x, y, rtol, max_rounds, depth)
-    _, pool = _Pricer(x, y, k_row=POOL_ROW, k_col=POOL_COL).run(u, v, keep_all=True)
+    _, pool = pricer.run(u, v, keep_all=True, k_row=POOL_ROW, k_col=POOL_COL)
     pairs = np.union1d(pool, _north_west(x, y))
     potentials, upper, lower = None, math.inf, -math.inf
     for rnd in range(1, max_rounds + 1):
@@ -150,8 +150,8 @@ def _first_duals(x: np.ndarray, y: np.ndarray, rtol: float, max_rounds: int, dep
         *_, us, vs = _column_generation(x[sx], y[sy], min(1e-4, 10 * rtol), max_rounds, None, depth + 1)
     except SolverError:  # only a start: the k-means one serves too
         return _coarse_duals(x, y)
-    v = _Pricer(y, x[sx], k_row=1, k_col=1).run(np.zeros(m), us)[0]
-    u = _Pricer(x, y[sy], k_row=1, k_col=1).run(np.zeros(n), vs)[0]
+    v = _Pricer(y, x[sx]).run(np.zeros(m), us, k_row=1, k_col=1)[0]
+    u = _Pricer(x, y[sy]).run(np.zeros(n), vs, k_row=1, k_col=1)[0]
     return u, v
 
 
@@ -245,24 +245,24 @@ class _Pricer:
     c-transform) and its ``k_row`` best pairs, per column the ``k_col`` best of c_ij - u_i - v_j; the pairs whose
     reduced cost c_ij - u_i - v_j is negative become candidates (all of the best ones with ``keep_all``)."""
 
-    def __init__(self, x: np.ndarray, y: np.ndarray, k_row: int = 8, k_col: int = 2) -> None:
+    def __init__(self, x: np.ndarray, y: np.ndarray) -> None:
         self.x, self.yt = np.ascontiguousarray(x, np.float64), np.ascontiguousarray(np.asarray(y, np.float64).T)
         self.xn, self.yn = (self.x * self.x).sum(1), (self.yt * self.yt).sum(0)
-        self.k_row, self.k_col = k_row, k_col
         # |fl(d^2) - d^2| <= gamma (|x| + |y|)^2 for d^2 = |x|^2 + |y|^2 - 2 x.y (d + 3 roundings), so
         # |fl(d) - d| <= sqrt of it: the bound on every distance the pass compares
         bound = (math.sqrt(float(self.xn.max())) + math.sqrt(float(self.yn.max()))) ** 2
         self.error = math.sqrt((self.x.shape[1] + 3) * 2.0**-53 * bound)
 
-    def run(self, u: np.ndarray, v: np.ndarray, keep_all: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, u: np.ndarray, v: np.ndarray, keep_all: bool = False, k_row: int = 8,
+            k_col: int = 2) -> tuple[np.ndarray, np.ndarray]:
         import torch
 
         from harness.metrics.pricing import price
 
         n, m = len(self.x), self.yt.shape[1]
         u = np.asarray(u, np.float64)
-        row_val, row_idx, col_val, col_idx = price(self.x, self.yt, self.xn, self.yn, u, v, self.k_row,
-                                                   self.k_col, torch.get_num_threads())
+        row_val, row_idx, col_val, col_idx = price(self.x, self.yt, self.xn, self.yn, u, v, k_row, k_col,
+                                                   torch.get_num_threads())
         take = np.ones(row_val.shape, bool) if keep_all else (row_val - u[:, None]) < 0
         rows = np.broadcast_to(np.arange(n)[:, None], row_idx.shape)
         take_col = np.ones(col_val.shape, bool) if keep_all else col_val < 0
