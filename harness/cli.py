@@ -97,6 +97,7 @@ class RescoreArgs:
     suite: str = option("", "the suite whose runs to rescore")
     budget: str = option("", "only runs of this budget (default: every budget)")
     force: bool = option(False, "rescore runs that are already exact too")
+    workers: int = option(1, "runs rescored at once, each in its own process (the CPU's threads split between them)")
     tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
 
 
@@ -430,9 +431,11 @@ def cmd_rescore(args: RescoreArgs) -> int:
     if not args.suite:
         raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
     SUITES.get(args.suite)
+    if args.workers < 1:
+        raise CLIError(f"--workers must be at least 1, not {args.workers}")
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
-    s = rescore_runs(tracker, args.suite, budget=args.budget or None, force=args.force)
+    s = rescore_runs(tracker, args.suite, budget=args.budget or None, force=args.force, workers=args.workers)
     if s.seconds:
         print(f"{s.rescored} runs rescored ({min(s.seconds):.0f}-{max(s.seconds):.0f} s each), {s.skipped} already exact")
     else:

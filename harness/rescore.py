@@ -4,14 +4,19 @@ A metric made exact after runs were scored (the kitchen's state Wasserstein: the
 before, exact at the full size now) is recomputed from each run's stored rollouts by its env
 (``Env.rescore``), never from a formula: the new values are logged to the same run (its value before
 is kept as ``<metric>_before_rescore``, and the tag ``rescored`` says when and what), so a table built
-afterwards names the same runs. Runs already exact are skipped unless forced.
+afterwards names the same runs. Runs already exact are skipped unless forced. Each run is logged as soon
+as it is done, so an interrupted rescore keeps what it finished; ``workers`` > 1 scores that many runs at once
+in spawned processes (the store is written by this process only), splitting the CPU's threads between them.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import tempfile
 import time
 from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,28 +37,65 @@ class RescoreSummary:
 
 
 def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force: bool = False,
-                 echo: Callable[[str], None] = print) -> RescoreSummary:
+                 echo: Callable[[str], None] = print, workers: int = 1) -> RescoreSummary:
     """Rescore the suite's FINISHED runs (of ``budget``) from their stored ``rollouts.npz``."""
     out = RescoreSummary()
     runs = [r for r in tracker.runs(suite) if budget is None or r.tags.get("budget") == budget]
     todo = [r for r in runs if force or r.metrics.get(EXACT_FLAG) != 1.0]
     out.skipped = len(runs) - len(todo)
-    for i, run in enumerate(todo, 1):
-        if not tracker.has_artifact(run.run_id, STORED):
+    stored = []
+    for run in todo:
+        if tracker.has_artifact(run.run_id, STORED):
+            stored.append(run)
+        else:
             out.missing.append(run.tags.get("job_id", run.run_id))
-            continue
-        env = ENVS.get(run.tags["env"])()
-        t0 = time.perf_counter()
-        with tempfile.TemporaryDirectory(prefix="harness-rescore-") as tmp:
-            tracker.download(run.run_id, STORED, Path(tmp))
-            new = env.rescore(Path(tmp), run.tags.get("dataset_fingerprint", ""))
+
+    def log(run, new: dict[str, float], seconds: float) -> None:
         before = {f"{k}_before_rescore": run.metrics[k] for k in new if k in run.metrics
                   and not k.startswith("metrics/") and k != EXACT_FLAG and run.metrics[k] != new[k]}
         tracker.log_metrics(run.run_id, {**new, **before})
         tracker.set_tag(run.run_id, "rescored", f"{time.strftime('%Y-%m-%d')}: {', '.join(sorted(new))}")
-        tracker.set_tag(run.run_id, "eval_protocol", env.rescored_protocol())
+        tracker.set_tag(run.run_id, "eval_protocol", ENVS.get(run.tags["env"])().rescored_protocol())
         out.rescored += 1
-        out.seconds.append(time.perf_counter() - t0)
+        out.seconds.append(seconds)
         shown = ", ".join(f"{k} {v:.6g}" for k, v in new.items() if not k.startswith("metrics/"))
-        echo(f"[{i}/{len(todo)}] {run.tags.get('job_id', run.run_id)}: {shown} ({out.seconds[-1]:.0f} s)")
+        echo(f"[{out.rescored}/{len(stored)}] {run.tags.get('job_id', run.run_id)}: {shown} ({seconds:.0f} s)")
+
+    with tempfile.TemporaryDirectory(prefix="harness-rescore-") as tmp:
+        def fetch(run) -> Path:
+            folder = Path(tmp) / run.run_id
+            folder.mkdir()
+            tracker.download(run.run_id, STORED, folder)
+            return folder
+
+        if workers <= 1:
+            for run in stored:
+                new, seconds = _score(run.tags["env"], fetch(run), run.tags.get("dataset_fingerprint", ""))
+                log(run, new, seconds)
+            return out
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_worker_threads, initargs=(threads,)) as pool:
+            queue, running = list(stored), {}
+            while queue or running:
+                while queue and len(running) < workers:  # fetch each run's rollouts only when a worker is free
+                    run = queue.pop(0)
+                    running[pool.submit(_score, run.tags["env"], fetch(run),
+                                        run.tags.get("dataset_fingerprint", ""))] = run
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    log(running.pop(future), *future.result())
     return out
+
+
+def _worker_threads(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def _score(env_name: str, folder: Path, fingerprint: str) -> tuple[dict[str, float], float]:
+    """One run's new metrics from its rollouts in ``folder`` (in a worker process or this one), and the seconds."""
+    t0 = time.perf_counter()
+    new = ENVS.get(env_name)().rescore(folder, fingerprint)
+    return new, time.perf_counter() - t0

@@ -87,3 +87,15 @@ def test_report_skips_runs_of_an_unregistered_suite_with_a_warning(workdir):
     index = build_reports(tracker, workdir / "reports", results=workdir / "results", warn=warnings.append)
     assert index.is_file()
     assert len(warnings) == 1 and "1 runs of suite 'gone'" in warnings[0] and "unknown suite" in warnings[0]
+
+
+@pytest.mark.parametrize(("argv", "expect"), [
+    (["rescore"], "--suite is required; valid suites:"),
+    (["rescore", "--suite", "kitchn"], "did you mean 'kitchen'"),
+    (["rescore", "--suite", "kitchen", "--workers", "0"], "--workers must be at least 1, not 0"),
+])
+def test_rescore_errors_are_one_line_and_touch_no_store(workdir, capsys, argv, expect):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0]
+    assert not (workdir / "results").exists()

@@ -159,10 +159,11 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     assert dart.returncode == 0, dart.stderr[-3000:]
     assert "3 finished, 0 failed" in dart.stdout
     # at smoke both sides are small, so every state W is already exact; forced, rescoring recomputes it from
-    # the stored rollouts (the values are checked below against a direct exact solve)
+    # the stored rollouts, two runs at once in worker processes (the values are checked below against a direct
+    # exact solve)
     again = harness("rescore", "--suite", "kitchen-dart", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
     assert "0 runs rescored, 3 already exact" in again.stdout
-    rescore = harness("rescore", "--suite", "kitchen-dart", "--force", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
+    rescore = harness("rescore", "--suite", "kitchen-dart", "--force", "--workers", "2", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
     assert rescore.returncode == 0, rescore.stderr[-3000:]
     assert "3 runs rescored" in rescore.stdout
     # the cost-against-quality samplers evaluate the models the kitchen suite stored, timed at batch 1
