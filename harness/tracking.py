@@ -45,6 +45,10 @@ def sqlite_path(uri: str) -> Path | None:
     return None
 
 
+#: the tag of an imported run naming its id in the export it came from (``harness.transfer``)
+IMPORTED_FROM = "imported_from"
+
+
 @dataclass
 class RunRecord:
     """A tracked run, flattened: what ``results/runs.csv`` and the reports are built from."""
@@ -56,6 +60,13 @@ class RunRecord:
     metrics: dict[str, float]
     tags: dict[str, str]
     artifact_uri: str = ""
+
+    @property
+    def origin(self) -> str:
+        """The run's id where it was made: the export's id of a run imported from one (``imported_from``), else
+        this store's. Reports name runs by it, so a page built from an export names the runs that export
+        lists, and the same runs give the same report (its intervals are seeded by these ids)."""
+        return self.tags.get(IMPORTED_FROM) or self.run_id
 
 
 @dataclass

@@ -22,7 +22,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from harness.tracking import Tracker
+from harness.tracking import IMPORTED_FROM, Tracker
 
 FORMAT = 1
 RUNS_FILE = "runs.jsonl"
@@ -30,7 +30,6 @@ MANIFEST = "manifest.json"
 #: default size limit of an exported artifact: keeps summaries and per-rollout logs, leaves out
 #: checkpoints and raw rollout states (megabytes per run)
 MAX_ARTIFACT_BYTES = 512 * 1024
-IMPORTED_FROM = "imported_from"
 
 
 class TransferError(ValueError):

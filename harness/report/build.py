@@ -21,13 +21,14 @@ from harness.report.claims import claims_report
 from harness.report.context import Context, Item
 from harness.report.html import write_html
 from harness.report.manifest import mixed_fields
-from harness.tracking import RunRecord, Tracker
+from harness.tracking import IMPORTED_FROM, RunRecord, Tracker
 
 
 def export_runs(tracker: Tracker, path: Path, suite: str | None = None) -> Path:
     """The tidy per-run table of the FINISHED runs (of one suite, or all), from ``mlflow.search_runs`` as a
     pandas frame: ``path`` (CSV) and its Parquet twin; each run's row has its MLflow columns (``run_id``,
-    ``start_time``, ``metrics.*``, ``params.*``, ``tags.*``) and ``experiment``, its suite. Both files are
+    ``start_time``, ``metrics.*``, ``params.*``, ``tags.*``), ``experiment`` (its suite) and ``origin`` (the id
+    the reports name it by: its export's id where it was imported, ``RunRecord.origin``). Both files are
     written under temporary names and moved into place."""
     import mlflow
     import pandas as pd
@@ -48,9 +49,11 @@ def export_runs(tracker: Tracker, path: Path, suite: str | None = None) -> Path:
     if len(frame):
         names = {e.experiment_id: e.name for e in exps}
         frame.insert(1, "experiment", frame["experiment_id"].map(names))
-        frame = frame.sort_values(["experiment", "run_id"]).reset_index(drop=True)
+        imported = frame.get(f"tags.{IMPORTED_FROM}", pd.Series(None, index=frame.index, dtype=object))
+        frame.insert(2, "origin", imported.fillna(frame["run_id"]))  # RunRecord.origin: the id the pages name
+        frame = frame.sort_values(["experiment", "origin"]).reset_index(drop=True)
     else:
-        frame = pd.DataFrame(columns=["run_id", "experiment", "status"])
+        frame = pd.DataFrame(columns=["run_id", "experiment", "origin", "status"])
     path.parent.mkdir(parents=True, exist_ok=True)
     for target, write in ((path, lambda f, p: f.to_csv(p, index=False)),
                           (path.with_suffix(".parquet"), lambda f, p: f.to_parquet(p, index=False))):
@@ -72,7 +75,8 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results
     with a warning and a line on the index naming the field, unless ``allow_mixed`` names it. The runs table
     (``runs.csv`` and its Parquet twin) is written beside the page, which links it, and to ``results`` unless
     that is None (a report built from an export leaves the results folder's own table alone)."""
-    runs = tracker.runs(suite)
+    # in a fixed order (a store lists runs of equal start time in any order): the same runs, the same report
+    runs = sorted(tracker.runs(suite), key=lambda r: (r.experiment, r.tags.get("job_id", ""), r.origin))
     export_runs(tracker, out / "runs.csv", suite)
     if results is not None:
         results.mkdir(parents=True, exist_ok=True)

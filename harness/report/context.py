@@ -96,10 +96,10 @@ def write_table(ctx: Context, table: Table, runs: list[RunRecord]) -> Item:
     md, tex = ctx.out_dir / f"{table.name}.md", ctx.out_dir / f"{table.name}.tex"
     md.write_text(markdown(table))
     tex.write_text(latex(table))
-    return Item(table.title, [md, tex], ctx.suite.name, ctx.budget, datasets_of(runs), [r.run_id for r in runs],
+    return Item(table.title, [md, tex], ctx.suite.name, ctx.budget, datasets_of(runs), [r.origin for r in runs],
                 table)
 
 
 def figure_item(ctx: Context, title: str, files: list[Path], runs: list[RunRecord]) -> Item:
     """The index entry of a figure drawn from ``runs``."""
-    return Item(title, files, ctx.suite.name, ctx.budget, datasets_of(runs), [r.run_id for r in runs])
+    return Item(title, files, ctx.suite.name, ctx.budget, datasets_of(runs), [r.origin for r in runs])

@@ -78,7 +78,7 @@ def metric_cell(runs: Sequence[RunRecord], key: str, ctx: Context | None = None)
     the runs' ids. The interval is over seeds and rollouts where ``ctx`` is given and every run's rollouts
     hold the metric (``Env.per_rollout``), over seeds otherwise."""
     values = [r.metrics.get(key, float("nan")) for r in runs]
-    ids = tuple(r.run_id for r in runs)
+    ids = tuple(r.origin for r in runs)
     held = [r for r, v in zip(runs, values, strict=True) if not np.isnan(v)]  # a missing value is left out
     ci = cell_interval(*run_samples(held, key, ctx), f"{key}:{','.join(ids)}")
     return dataclasses.replace(Cell.of(values), ci=ci, runs=ids)

@@ -87,7 +87,7 @@ def _table_html(t: Table, linked: set[str]) -> str:
 def _run_html(r: RunRecord) -> str:
     esc = html.escape
     config = "; ".join(f"{k}={v}" for k, v in sorted(r.params.items()))
-    return (f'<li class="run" id="run-{esc(r.run_id)}"><code>{esc(r.run_id)}</code>: job <code>'
+    return (f'<li class="run" id="run-{esc(r.origin)}"><code>{esc(r.origin)}</code>: job <code>'
             f'{esc(r.tags.get("job_id", "?"))}</code> (experiment {esc(r.experiment)}, commit '
             f'{esc(r.tags.get("git_sha", "?")[:12])}, dataset {esc(r.tags.get("dataset_fingerprint", "?"))})'
             f"<details><summary>config</summary><code>{esc(config)}</code></details></li>")
@@ -120,7 +120,7 @@ def write_html(out: Path, items: Sequence[Item], source: str, n_runs: int, refus
                     f"{esc('; '.join(it.datasets))}</summary><p>Run ids (their params and tags are the rows of "
                     f'<a href="runs.csv">runs.csv</a>): ' + ", ".join(
                         f"<code>{esc(r)}</code>" for r in it.run_ids) + "</p></details>")
-    listed = [r for r in runs if r.run_id in linked]
+    listed = [r for r in runs if r.origin in linked]
     if listed:
         body.append(f'<h2 id="runs">MLflow runs</h2><p>The {len(listed)} runs the tables link to, with the config each '
                     'recorded (all runs: <a href="runs.csv">runs.csv</a>, beside this page).</p><ul>'

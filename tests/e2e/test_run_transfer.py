@@ -55,8 +55,19 @@ def test_export_import_resume_and_report_from_the_export(workdir, capsys):
     assert code == 0, err
     assert (workdir / "published/claw/smoke/claw_metrics.md").read_text() == table
     assert (workdir / "results/runs.csv").read_bytes() == own
-    assert len(pd.read_csv(workdir / "published/runs.csv")) == n
+    published = pd.read_csv(workdir / "published/runs.csv")
+    assert len(published) == n
     assert "the export `ref`" in (workdir / "published/index.md").read_text()
+    # the page names the runs by the export's ids (its temporary store's are new each time), so building it
+    # again from the same export gives the same page, intervals included (they are seeded by those ids)
+    ids = {r["run_id"] for r in runs}
+    assert set(published["origin"]) == ids and not ids & set(published["run_id"])
+    page = (workdir / "published/index.html").read_text()
+    assert all(f'id="run-{i}"' in page for i in ids)
+    code, _, err = cli(capsys, "report", "--from", "ref", "--out", "again")
+    assert code == 0, err
+    assert (workdir / "again/index.html").read_text() == page
+    assert (workdir / "again/index.md").read_text() == (workdir / "published/index.md").read_text()
 
 
 def test_bad_transfer_input_is_one_line(workdir, capsys):
