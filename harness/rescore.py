@@ -4,7 +4,8 @@ A metric made exact after runs were scored (the kitchen's state Wasserstein: the
 before, exact at the full size now) is recomputed from each run's stored rollouts by its env
 (``Env.rescore``), never from a formula: the new values are logged to the same run (its value before
 is kept as ``<metric>_before_rescore``, and the tag ``rescored`` says when and what), so a table built
-afterwards names the same runs. Runs already exact are skipped unless forced. Each run is logged as soon
+afterwards names the same runs. Until every run of a suite's budget is rescored, its tables show the rescored
+runs' values before (``one_protocol``): a column never mixes protocols. Runs already exact are skipped unless forced. Each run is logged as soon
 as it is done, so an interrupted rescore keeps what it finished; ``workers`` > 1 scores that many runs at once
 in spawned processes (the store is written by this process only), splitting the CPU's threads between them.
 """
@@ -17,15 +18,16 @@ import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from harness.registry import ENVS
-from harness.tracking import Tracker
+from harness.tracking import RunRecord, Tracker
 
 #: the flag an env's rescored metrics carry: a run with it set is skipped
 EXACT_FLAG = "state_wasserstein_exact"
 STORED = "rollouts.npz"
+BEFORE = "_before_rescore"
 
 
 @dataclass
@@ -51,10 +53,12 @@ def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force:
             out.missing.append(run.tags.get("job_id", run.run_id))
 
     def log(run, new: dict[str, float], seconds: float) -> None:
-        before = {f"{k}_before_rescore": run.metrics[k] for k in new if k in run.metrics
+        before = {f"{k}{BEFORE}": run.metrics[k] for k in new if k in run.metrics
                   and not k.startswith("metrics/") and k != EXACT_FLAG and run.metrics[k] != new[k]}
         tracker.log_metrics(run.run_id, {**new, **before})
         tracker.set_tag(run.run_id, "rescored", f"{time.strftime('%Y-%m-%d')}: {', '.join(sorted(new))}")
+        if run.tags.get("eval_protocol"):
+            tracker.set_tag(run.run_id, f"eval_protocol{BEFORE}", run.tags["eval_protocol"])
         tracker.set_tag(run.run_id, "eval_protocol", ENVS.get(run.tags["env"])().rescored_protocol())
         out.rescored += 1
         out.seconds.append(seconds)
@@ -85,6 +89,25 @@ def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force:
                 done, _ = wait(running, return_when=FIRST_COMPLETED)
                 for future in done:
                     log(running.pop(future), *future.result())
+    return out
+
+
+def one_protocol(runs: list[RunRecord]) -> list[RunRecord]:
+    """``runs`` (one table's) as the table shows them: where some were rescored and others are not exact yet, the
+    rescored ones carry their values before the rescore again (``<metric>_before_rescore``, and the evaluation
+    protocol tag they had, or none where they recorded none; the tag ``rescored`` stays), so that no column mixes
+    the exact protocol with the earlier one; once all are exact, as they are."""
+    if all(r.metrics.get(EXACT_FLAG) == 1.0 for r in runs):
+        return runs
+    out = []
+    for r in runs:
+        if r.metrics.get(EXACT_FLAG) == 1.0 and "rescored" in r.tags:
+            before = {k[: -len(BEFORE)]: v for k, v in r.metrics.items() if k.endswith(BEFORE)}
+            tags = {k: v for k, v in r.tags.items() if k != "eval_protocol"}
+            if r.tags.get(f"eval_protocol{BEFORE}"):
+                tags["eval_protocol"] = r.tags[f"eval_protocol{BEFORE}"]
+            r = replace(r, metrics={**r.metrics, **before, EXACT_FLAG: 0.0}, tags=tags)
+        out.append(r)
     return out
 
 

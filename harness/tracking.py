@@ -49,6 +49,14 @@ def sqlite_path(uri: str) -> Path | None:
 IMPORTED_FROM = "imported_from"
 
 
+def superseding(runs: list) -> dict[str, str]:
+    """Job id -> run id of its latest FINISHED run (by start time, then run id) among MLflow ``runs``: the one
+    that supersedes the job's earlier FINISHED runs (a ``--rerun``)."""
+    done = sorted((r for r in runs if r.info.status == "FINISHED" and "job_id" in r.data.tags),
+                  key=lambda r: (r.info.start_time or 0, r.info.run_id))
+    return {r.data.tags["job_id"]: r.info.run_id for r in done}
+
+
 @dataclass
 class RunRecord:
     """A tracked run, flattened: what ``results/runs.csv`` and the reports are built from."""
@@ -264,8 +272,7 @@ class Tracker:
         exp = self.experiment_id(suite, create=False)
         if exp is None:
             return {}
-        runs = sorted(self._runs(exp, "attributes.status = 'FINISHED'"), key=lambda r: r.info.start_time or 0)
-        return {r.data.tags["job_id"]: r.info.run_id for r in runs if "job_id" in r.data.tags}
+        return superseding(list(self._runs(exp, "attributes.status = 'FINISHED'")))
 
     def job_runs(self, suite: str, job_ids: list[str]) -> dict[str, list[tuple[str, str]]]:
         """Job id -> [(run id, status)] of the suite's runs of these jobs, oldest first (one small query per job:
@@ -370,17 +377,21 @@ class Tracker:
         self.client.set_terminated(rid, status=status, end_time=end_time)
         return rid
 
-    def runs(self, suite: str | None = None, status: str | None = "FINISHED") -> list[RunRecord]:
-        """Every run (of one suite, or all), flattened."""
+    def runs(self, suite: str | None = None, status: str | None = "FINISHED",
+             superseded: bool = False) -> list[RunRecord]:
+        """Every run (of one suite, or all), flattened. Of a job with several FINISHED runs (``--rerun``) only the
+        latest (by start time) is listed unless ``superseded``: the earlier ones stay in the store, superseded."""
         exps = self.client.search_experiments()
         out = []
         for exp in exps:
             if suite is not None and exp.name != suite:
                 continue
             filt = f"attributes.status = '{status}'" if status else ""
-            for r in self._runs(exp.experiment_id, filt):
-                if "job_id" not in r.data.tags:
-                    continue
+            found = [r for r in self._runs(exp.experiment_id, filt) if "job_id" in r.data.tags]
+            if not superseded:
+                latest = superseding(found)
+                found = [r for r in found if r.info.status != "FINISHED" or latest[r.data.tags["job_id"]] == r.info.run_id]
+            for r in found:
                 # a curve's latest point is no result of the run: curves are read with curve()
                 metrics = {k: v for k, v in r.data.metrics.items() if not k.startswith(CURVE)}
                 out.append(RunRecord(r.info.run_id, exp.name, r.info.status, dict(r.data.params),

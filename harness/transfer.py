@@ -52,7 +52,8 @@ class ImportSummary:
 
 def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: str | None = None,
                 max_artifact_bytes: int = MAX_ARTIFACT_BYTES) -> ExportSummary:
-    """Write the FINISHED runs of ``tracker`` (of one suite, one budget, or all) to ``dest``.
+    """Write the FINISHED runs of ``tracker`` (of one suite, one budget, or all) to ``dest``: each job's latest
+    (``Tracker.runs``), as the reports read them.
 
     The folder is written beside ``dest`` and moved into place at the end, so an interrupted export
     leaves the previous one untouched."""
@@ -155,7 +156,7 @@ def import_runs(tracker: Tracker, src: Path) -> ImportSummary:
         suite = run["experiment"]
         if suite not in done:
             done[suite] = tracker.finished_job_ids(suite) | {
-                r.tags.get(IMPORTED_FROM, "") for r in tracker.runs(suite, status=None)}
+                r.tags.get(IMPORTED_FROM, "") for r in tracker.runs(suite, status=None, superseded=True)}
         job_id = run["tags"].get("job_id", "")
         if run["run_id"] in done[suite] or (run["status"] == "FINISHED" and job_id in done[suite]):
             skipped += 1

@@ -137,9 +137,14 @@ def state_w_note(runs: Sequence[RunRecord]) -> tuple[str, str]:
                          "column generation, harness/metrics/transport.py)"
                          + (f"; {rescored} runs rescored from their stored rollouts (`harness rescore`)."
                             if rescored else "."))
+    exact_ids = {r.run_id for r in exact}
+    held = sum("rescored" in r.tags for r in runs if r.run_id not in exact_ids)
     return "subsample", (f"State W follows the subsample protocol for {len(runs) - len(exact)} of {len(runs)} runs "
                          "(5 exact EMDs between 2000-state subsamples, biased upwards); `harness rescore` makes "
-                         "them exact from their stored rollouts.")
+                         "them exact from their stored rollouts"
+                         + (f" ({held} {'is' if held == 1 else 'are'} rescored already: the values before are "
+                            "shown until every run is)."
+                            if held else "."))
 
 
 def _reference_rows(ctx: Context, columns: Sequence[Column]) -> tuple[list[Row], list[str]]:
@@ -510,7 +515,7 @@ def kitchen_cost_quality(ctx: Context) -> list[Item]:
                                                                                  for r in kv[1]])))))
     table = Table(name="kitchen_cost_quality", title="Kitchen: sampling cost against quality",
                   label_columns=("Architecture", "Method"), columns=COST_COLS,
-                  notes=[COST_NOTE, *overrides_note(ctx, ctx.runs)])
+                  notes=[COST_NOTE, state_w_note(ctx.runs)[1], *overrides_note(ctx, ctx.runs)])
     for key, rs in groups.items():
         row = {c.key: metric_cell(rs, c.key, ctx) for c in COST_COLS[:-2]}  # the logged metrics; then derived, count
         row["tasks_ge_4_per_ms"] = Cell.of([r.metrics["tasks_ge_4"] / r.metrics["sampling_ms"] for r in rs])
@@ -520,8 +525,10 @@ def kitchen_cost_quality(ctx: Context) -> list[Item]:
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     colors = {"mse": "black", "diffusion_bc": "tab:blue", "diffusion_x": "tab:orange", "diffusion_kde": "tab:green"}
+    protocol = state_w_note(runs)[0]
     for ax, (metric, title) in zip(axes, (("tasks_ge_4", "Tasks>=4 (higher is better)"),
-                                          ("state_wasserstein", "State W (lower is better)")), strict=True):
+                                          ("state_wasserstein", f"State W, {protocol} (lower is better)")),
+                                   strict=True):
         for key, rs in groups.items():
             x = np.array([r.metrics["sampling_ms"] for r in rs])
             y = np.array([r.metrics.get(metric, math.nan) for r in rs])

@@ -21,12 +21,13 @@ from harness.report.claims import claims_report
 from harness.report.context import Context, Item
 from harness.report.html import write_html
 from harness.report.manifest import mixed_fields
+from harness.rescore import one_protocol
 from harness.tracking import IMPORTED_FROM, RunRecord, Tracker
 
 
 def export_runs(tracker: Tracker, path: Path, suite: str | None = None) -> Path:
-    """The tidy per-run table of the FINISHED runs (of one suite, or all), from ``mlflow.search_runs`` as a
-    pandas frame: ``path`` (CSV) and its Parquet twin; each run's row has its MLflow columns (``run_id``,
+    """The tidy per-run table of the FINISHED runs (of one suite, or all; each job's latest), from
+    ``mlflow.search_runs`` as a pandas frame: ``path`` (CSV) and its Parquet twin; each run's row has its MLflow columns (``run_id``,
     ``start_time``, ``metrics.*``, ``params.*``, ``tags.*``), ``experiment`` (its suite) and ``origin`` (the id
     the reports name it by: its export's id where it was imported, ``RunRecord.origin``). Both files are
     written under temporary names and moved into place."""
@@ -46,6 +47,8 @@ def export_runs(tracker: Tracker, path: Path, suite: str | None = None) -> Path:
                                        filter_string="attributes.status = 'FINISHED'")
         finally:
             mlflow.set_tracking_uri(before)
+    if len(frame):
+        frame = frame[frame["run_id"].isin({r.run_id for r in tracker.runs(suite)})]  # superseded runs left out
     if len(frame):
         names = {e.experiment_id: e.name for e in exps}
         frame.insert(1, "experiment", frame["experiment_id"].map(names))
@@ -96,6 +99,7 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results
             except RegistryError as e:
                 warn(f"{len(group)} runs of suite {suite_name!r} (budget {budget}) skipped: {e.args[0]}")
                 continue
+            group = one_protocol(group)  # a partly rescored table shows one protocol
             mixed = mixed_fields(group)
             blocked = [m for m in mixed if m.field not in allow_mixed]
             if blocked:

@@ -29,3 +29,27 @@ def test_a_logged_job_carries_times_sources_dataset_and_curves(tmp_path):
     assert inputs[0].tags[0].key == "mlflow.data.context" and inputs[0].tags[0].value == "training"
     history = client.get_metric_history(run_id, f"{CURVE}train/loss")
     assert [(m.step, m.value) for m in history] == [(32, 1.0), (64, 0.5), (96, 0.25)]
+
+
+def test_a_rerun_job_is_read_as_its_latest_run_everywhere_the_reports_look(tmp_path):
+    """A job run twice (``--rerun``) keeps both runs in the store; the reports, the runs table, and the rescore and
+    the export read through ``Tracker.runs``, only the later one, whatever order the store lists them in."""
+    from harness.report.build import export_runs
+
+    uri = "sqlite:///" + str(tmp_path / "mlflow.db")
+    tracker = Tracker(uri)
+    job = "timing__timing-kitchen-v0__mse__mlp_sieve__default__s0__quick__abcdef12"
+    later = tracker.log_job(JobRecord(job, "timing", "FINISHED", {}, {"sampling_ms": 0.4}, {"job_id": job},
+                                      start_ms=1_700_000_500_000, end_ms=1_700_000_600_000))
+    tracker.log_job(JobRecord(job, "timing", "FINISHED", {}, {"sampling_ms": 9.0}, {"job_id": job},
+                              start_ms=1_700_000_000_000, end_ms=1_700_000_100_000))  # logged second, started first
+    other = job.replace("mse", "kmeans")
+    tracker.log_job(JobRecord(other, "timing", "FINISHED", {}, {"sampling_ms": 0.5}, {"job_id": other},
+                              start_ms=1_700_000_000_000, end_ms=1_700_000_100_000))
+    assert sorted(r.metrics["sampling_ms"] for r in tracker.runs("timing")) == [0.4, 0.5]
+    assert sorted(r.metrics["sampling_ms"] for r in tracker.runs("timing", superseded=True)) == [0.4, 0.5, 9.0]
+    assert tracker.finished_runs("timing")[job] == later
+    import pandas as pd
+
+    table = pd.read_csv(export_runs(tracker, tmp_path / "runs.csv", "timing"))
+    assert sorted(table["metrics.sampling_ms"]) == [0.4, 0.5]
