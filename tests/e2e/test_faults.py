@@ -30,7 +30,7 @@ def grid(tmp_path):
 
 def by_status(uri: str, status: str) -> dict[str, list]:
     out: dict[str, list] = {}
-    for run in Tracker(uri).runs("faults", status=status):
+    for run in Tracker(uri).runs("faults", status=status, superseded=True):  # a --rerun job: every run
         out.setdefault(run.tags["job_id"], []).append(run)
     return out
 

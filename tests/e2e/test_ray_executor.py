@@ -47,7 +47,7 @@ def cluster(tmp_path_factory):
 
 def metrics_by_job(uri: str, suite: str) -> dict[str, list[dict[str, float]]]:
     out: dict[str, list[dict[str, float]]] = {}
-    for run in sorted(Tracker(uri).runs(suite), key=lambda r: r.run_id):
+    for run in sorted(Tracker(uri).runs(suite, superseded=True), key=lambda r: r.run_id):  # reruns too
         out.setdefault(run.tags["job_id"], []).append(results(run.metrics))
     return out
 
