@@ -5,9 +5,10 @@ before, exact at the full size now) is recomputed from each run's stored rollout
 (``Env.rescore``), never from a formula: the new values are logged to the same run (its value before
 is kept as ``<metric>_before_rescore``, and the tag ``rescored`` says when and what), so a table built
 afterwards names the same runs. Until every run of a suite's budget is rescored, its tables show the rescored
-runs' values before (``one_protocol``): a column never mixes protocols. Runs already exact are skipped unless forced. Each run is logged as soon
-as it is done, so an interrupted rescore keeps what it finished; ``workers`` > 1 scores that many runs at once
-in spawned processes (the store is written by this process only), splitting the CPU's threads between them.
+runs' values before (``one_protocol``): a column never mixes protocols. Runs already exact are skipped unless
+forced. Each run is logged as soon as it is done, so an interrupted rescore keeps what it finished;
+``workers`` > 1 scores that many runs at once in spawned processes (the store is written by this process only),
+splitting the CPU's threads between them.
 """
 
 from __future__ import annotations

@@ -25,12 +25,13 @@ from harness.rescore import one_protocol
 from harness.tracking import IMPORTED_FROM, RunRecord, Tracker
 
 
-def export_runs(tracker: Tracker, path: Path, suite: str | None = None) -> Path:
-    """The tidy per-run table of the FINISHED runs (of one suite, or all; each job's latest), from
-    ``mlflow.search_runs`` as a pandas frame: ``path`` (CSV) and its Parquet twin; each run's row has its MLflow columns (``run_id``,
-    ``start_time``, ``metrics.*``, ``params.*``, ``tags.*``), ``experiment`` (its suite) and ``origin`` (the id
-    the reports name it by: its export's id where it was imported, ``RunRecord.origin``). Both files are
-    written under temporary names and moved into place."""
+def export_runs(tracker: Tracker, path: Path, suite: str | None = None,
+                runs: Sequence[RunRecord] | None = None) -> Path:
+    """The tidy per-run table of the FINISHED runs (of one suite, or all; each job's latest: ``runs``, read from
+    ``tracker`` where not given), from ``mlflow.search_runs`` as a pandas frame: ``path`` (CSV) and its Parquet
+    twin; each run's row has its MLflow columns (``run_id``, ``start_time``, ``metrics.*``, ``params.*``,
+    ``tags.*``), ``experiment`` (its suite) and ``origin`` (the id the reports name it by: its export's id where
+    it was imported, ``RunRecord.origin``). Both files are written under temporary names and moved into place."""
     import mlflow
     import pandas as pd
 
@@ -47,8 +48,8 @@ def export_runs(tracker: Tracker, path: Path, suite: str | None = None) -> Path:
                                        filter_string="attributes.status = 'FINISHED'")
         finally:
             mlflow.set_tracking_uri(before)
-    if len(frame):
-        frame = frame[frame["run_id"].isin({r.run_id for r in tracker.runs(suite)})]  # superseded runs left out
+    if len(frame):  # superseded runs left out
+        frame = frame[frame["run_id"].isin({r.run_id for r in (tracker.runs(suite) if runs is None else runs)})]
     if len(frame):
         names = {e.experiment_id: e.name for e in exps}
         frame.insert(1, "experiment", frame["experiment_id"].map(names))
@@ -80,7 +81,7 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None, results
     that is None (a report built from an export leaves the results folder's own table alone)."""
     # in a fixed order (a store lists runs of equal start time in any order): the same runs, the same report
     runs = sorted(tracker.runs(suite), key=lambda r: (r.experiment, r.tags.get("job_id", ""), r.origin))
-    export_runs(tracker, out / "runs.csv", suite)
+    export_runs(tracker, out / "runs.csv", suite, runs)
     if results is not None:
         results.mkdir(parents=True, exist_ok=True)
         for name in ("runs.csv", "runs.parquet"):

@@ -34,6 +34,8 @@ def test_a_logged_job_carries_times_sources_dataset_and_curves(tmp_path):
 def test_a_rerun_job_is_read_as_its_latest_run_everywhere_the_reports_look(tmp_path):
     """A job run twice (``--rerun``) keeps both runs in the store; the reports, the runs table, and the rescore and
     the export read through ``Tracker.runs``, only the later one, whatever order the store lists them in."""
+    import pandas as pd
+
     from harness.report.build import export_runs
 
     uri = "sqlite:///" + str(tmp_path / "mlflow.db")
@@ -49,7 +51,5 @@ def test_a_rerun_job_is_read_as_its_latest_run_everywhere_the_reports_look(tmp_p
     assert sorted(r.metrics["sampling_ms"] for r in tracker.runs("timing")) == [0.4, 0.5]
     assert sorted(r.metrics["sampling_ms"] for r in tracker.runs("timing", superseded=True)) == [0.4, 0.5, 9.0]
     assert tracker.finished_runs("timing")[job] == later
-    import pandas as pd
-
     table = pd.read_csv(export_runs(tracker, tmp_path / "runs.csv", "timing"))
     assert sorted(table["metrics.sampling_ms"]) == [0.4, 0.5]
