@@ -29,6 +29,8 @@ from harness.tracking import RunRecord, Tracker
 EXACT_FLAG = "state_wasserstein_exact"
 STORED = "rollouts.npz"
 BEFORE = "_before_rescore"
+#: a run scored exactly at birth also keeps its values by the earlier protocol, as ``<metric>_subsample``
+SUBSAMPLE = "_subsample"
 
 
 @dataclass
@@ -94,20 +96,24 @@ def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force:
 
 
 def one_protocol(runs: list[RunRecord]) -> list[RunRecord]:
-    """``runs`` (one table's) as the table shows them: where some were rescored and others are not exact yet, the
-    rescored ones carry their values before the rescore again (``<metric>_before_rescore``, and the evaluation
-    protocol tag they had, or none where they recorded none; the tag ``rescored`` stays), so that no column mixes
-    the exact protocol with the earlier one; once all are exact, as they are."""
+    """``runs`` (one table's) as the table shows them: where some are exact and others are not exact yet, the exact
+    ones carry their values by the earlier protocol again, so that no column mixes the exact protocol with it: a
+    rescored run its values before the rescore (``<metric>_before_rescore``, and the evaluation protocol tag it
+    had, or none where it recorded none; the tag ``rescored`` stays), a run scored exactly at birth the values its
+    evaluation also computed by the earlier protocol (``<metric>_subsample``; its ``eval_protocol`` tag, which names
+    the exact one, is left out); once all are exact, as they are. An exact run with neither is shown as it is."""
     if all(r.metrics.get(EXACT_FLAG) == 1.0 for r in runs):
         return runs
     out = []
     for r in runs:
-        if r.metrics.get(EXACT_FLAG) == 1.0 and "rescored" in r.tags:
-            before = {k[: -len(BEFORE)]: v for k, v in r.metrics.items() if k.endswith(BEFORE)}
-            tags = {k: v for k, v in r.tags.items() if k != "eval_protocol"}
-            if r.tags.get(f"eval_protocol{BEFORE}"):
-                tags["eval_protocol"] = r.tags[f"eval_protocol{BEFORE}"]
-            r = replace(r, metrics={**r.metrics, **before, EXACT_FLAG: 0.0}, tags=tags)
+        if r.metrics.get(EXACT_FLAG) == 1.0:
+            suffix = BEFORE if "rescored" in r.tags else SUBSAMPLE
+            earlier = {k[: -len(suffix)]: v for k, v in r.metrics.items() if k.endswith(suffix)}
+            if earlier:
+                tags = {k: v for k, v in r.tags.items() if k != "eval_protocol"}
+                if suffix == BEFORE and r.tags.get(f"eval_protocol{BEFORE}"):
+                    tags["eval_protocol"] = r.tags[f"eval_protocol{BEFORE}"]
+                r = replace(r, metrics={**r.metrics, **earlier, EXACT_FLAG: 0.0}, tags=tags)
         out.append(r)
     return out
 

@@ -36,6 +36,7 @@ from harness.report.context import Context, Item, figure_item, write_table
 from harness.report.figures import pyplot, save_figure
 from harness.report.grid import Key, cell_order, cells, method_label, metric_cell, overrides_note
 from harness.report.table import Cell, Column, Row, Table
+from harness.rescore import SUBSAMPLE
 from harness.tracking import RunRecord
 
 PAPER_DIR = Path(__file__).parent / "paper"
@@ -138,13 +139,16 @@ def state_w_note(runs: Sequence[RunRecord]) -> tuple[str, str]:
                          + (f"; {rescored} runs rescored from their stored rollouts (`harness rescore`)."
                             if rescored else "."))
     exact_ids = {r.run_id for r in exact}
-    held = sum("rescored" in r.tags for r in runs if r.run_id not in exact_ids)
+    shown = [r for r in runs if r.run_id not in exact_ids]
+    held = sum("rescored" in r.tags for r in shown)
+    born = sum("rescored" not in r.tags and f"state_wasserstein{SUBSAMPLE}" in r.metrics for r in shown)
+    already = [f"{held} {'is' if held == 1 else 'are'} rescored already"] if held else []
+    already += [f"{born} {'was' if born == 1 else 'were'} scored exactly at birth"] if born else []
     return "subsample", (f"State W follows the subsample protocol for {len(runs) - len(exact)} of {len(runs)} runs "
                          "(5 exact EMDs between 2000-state subsamples, biased upwards); `harness rescore` makes "
                          "them exact from their stored rollouts"
-                         + (f" ({held} {'is' if held == 1 else 'are'} rescored already: the values before are "
-                            "shown until every run is)."
-                            if held else "."))
+                         + (f" ({' and '.join(already)}: {'its' if held + born == 1 else 'their'} values by the "
+                            "subsample protocol are shown until every run is exact)." if already else "."))
 
 
 def _reference_rows(ctx: Context, columns: Sequence[Column]) -> tuple[list[Row], list[str]]:

@@ -54,3 +54,17 @@ def test_subsample_reference_is_cached_by_fingerprint(data, monkeypatch):
     assert saved["key"]["fingerprint"] == data.fingerprint
     monkeypatch.setattr(scoring, "score", lambda *a: pytest.fail("recomputed a cached reference"))
     assert subsample_scores(data, n=3, draws=2) == first
+
+
+def test_an_exact_score_also_keeps_the_subsample_protocols_values(data):
+    """A run scored exactly at birth keeps the subsample protocol's values too (``<metric>_subsample``), which a
+    table of runs not all exact yet shows (``harness.rescore.one_protocol``)."""
+    rng = np.random.default_rng(1)
+    states = data.states[rng.integers(0, 200, 2500)] + rng.normal(0, 0.3, (2500, 30))  # > 2000: a subsample
+    exact = score(states, [[]], reference(data), "exact")
+    sub = score(states, [[]], reference(data), "subsample")
+    assert exact["state_wasserstein_exact"] == 1 and sub["state_wasserstein_exact"] == 0
+    assert exact["state_wasserstein_subsample"] == sub["state_wasserstein"] != exact["state_wasserstein"]
+    assert exact["state_wasserstein_sd_subsample"] == sub["state_wasserstein_sd"] > 0
+    assert exact["state_wasserstein"] == pytest.approx(wasserstein_points(states, data.states))
+    assert not any(k.endswith("_subsample") for k in sub)

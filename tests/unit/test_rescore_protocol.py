@@ -37,3 +37,20 @@ def test_a_run_rescored_without_its_earlier_protocol_tag_is_not_compared_on_it()
     del old.tags["eval_protocol_before_rescore"]  # rescored before the tag was kept
     shown = one_protocol([old, _run("b", 0.78, False)])
     assert "eval_protocol" not in shown[0].tags and not mixed_fields(shown)
+
+
+def test_a_run_scored_exactly_at_birth_shows_its_subsample_values_until_all_are_exact():
+    born = _run("a", 0.40, True)
+    born.metrics |= {"state_wasserstein_subsample": 0.47, "state_wasserstein_sd_subsample": 0.01,
+                     "state_wasserstein_sd": 0.0}
+    partly = [born, _run("b", 0.78, False), _run("c", 0.39, True, before=0.45)]
+    shown = one_protocol(partly)
+    assert [r.metrics["state_wasserstein"] for r in shown] == [0.47, 0.78, 0.45]
+    assert shown[0].metrics["state_wasserstein_sd"] == 0.01 and "eval_protocol" not in shown[0].tags
+    assert not mixed_fields(shown) and mixed_fields(partly)
+    protocol, note = state_w_note(shown)
+    assert protocol == "subsample" and "3 of 3 runs" in note
+    assert "1 is rescored already and 1 was scored exactly at birth" in note
+    alone = _run("d", 0.41, True)  # exact, with no value by the earlier protocol: shown as it is (and mixed)
+    assert one_protocol([alone, _run("b", 0.78, False)])[0] == alone
+    assert one_protocol([born, _run("e", 0.39, True)]) == [born, _run("e", 0.39, True)]
