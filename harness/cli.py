@@ -35,6 +35,8 @@ class RunArgs:
     methods: str = option("", "comma-separated subset of the suite's methods (default: all)")
     archs: str = option("", "comma-separated subset of the suite's architectures (default: all)")
     seeds: int = option(0, "number of training seeds (default: the budget's protocol, 3)")
+    seed_ids: str = option("", "comma-separated training seeds to run, of the grid's (0 to --seeds - 1): e.g. 2, or "
+                               "1,2 (default: all of them)")
     workers: int = option(0, "worker processes of the local executor (default: the number of CPU cores)")
     executor: str = option("local", "where tasks run: local (a pool of --workers processes) or ray (a Ray "
                                     "cluster: --address, else a local one with this machine's cores)")
@@ -150,6 +152,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _only_seeds(jobs: list, text: str) -> list:
+    """The jobs of the seeds ``--seed-ids`` names; an id that is not a seed of the grid is an error naming them."""
+    have = sorted({job.seed for job in jobs})
+    wanted = []
+    for part in _csv(text):
+        if not part.isdigit() or int(part) not in have:
+            raise CLIError(f"--seed-ids: {part!r} is not a seed of this grid; its seeds: "
+                           f"{', '.join(map(str, have))} (--seeds sets how many)")
+        wanted.append(int(part))
+    return [job for job in jobs if job.seed in wanted]
+
+
 def _csv(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
@@ -208,6 +222,8 @@ def cmd_run(args: RunArgs) -> int:
     suite = SUITES.get(args.suite)
     jobs = expand(suite, args.budget, methods=_csv(args.methods) or None, archs=_csv(args.archs) or None,
                   seeds=args.seeds or None, encoder_weights=args.encoder_weights)
+    if args.seed_ids:
+        jobs = _only_seeds(jobs, args.seed_ids)
     if args.dry_run:
         return _dry_run(jobs, as_json=args.json)
     from harness.backends import ExecutorError

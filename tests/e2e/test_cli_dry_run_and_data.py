@@ -35,6 +35,20 @@ def test_dry_run_json_gives_each_jobs_resolved_config(workdir, capsys):
     assert not (workdir / "results").exists()
 
 
+def test_seed_ids_run_some_seeds_of_the_grid(workdir, capsys):
+    argv = ["run", "--suite", "kitchen", "--budget", "paper", "--methods", "mse,diffusion_bc", "--dry-run"]
+    assert main([*argv, "--seed-ids", "2, 0"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    every = expand(SUITES.get("kitchen"), "paper", methods=["mse", "diffusion_bc"])
+    assert out[:-1] == [j.id for j in every if j.seed in (0, 2)] and len(out) - 1 == 2 * len(every) // 3
+    for bad in ("3", "x", "-1"):
+        assert main([*argv, "--seed-ids", bad]) == 2
+        assert f"--seed-ids: {bad!r} is not a seed of this grid; its seeds: 0, 1, 2" in capsys.readouterr().err
+    assert main([*argv, "--seeds", "4", "--seed-ids", "3"]) == 0
+    assert all("__s3__" in line for line in capsys.readouterr().out.splitlines()[:-1])
+    assert not (workdir / "results").exists()
+
+
 def test_json_without_dry_run_is_refused(workdir, capsys):
     assert main(["run", "--suite", "claw", "--json"]) == 2
     assert "--json goes with --dry-run" in capsys.readouterr().err
