@@ -109,16 +109,16 @@ def score(states: np.ndarray, completions: Completions, ref: Reference, protocol
     fake = np.asarray(states, dtype=np.float64).reshape(-1, STATE_DIM)
     out.update(state_w_metrics(fake, ref, protocol))
     t2 = time.perf_counter()
-    out["metrics/state_wasserstein_seconds"] = t2 - t1
     if protocol == "exact":  # and by the subsample protocol: a table of runs not all exact yet shows these
         out.update({f"{k}{SUBSAMPLE}": v for k, v in state_w_metrics(fake, ref, "subsample").items()
                     if k != "state_wasserstein_exact"})
-        out[f"metrics/state_wasserstein{SUBSAMPLE}_seconds"] = time.perf_counter() - t2
-        t2 = time.perf_counter()
-    out["density"], out["coverage"] = density_coverage(ref.states, fake, K, radii=ref.radii)
     t3 = time.perf_counter()
-    out.update({"metrics/tasks_seconds": t1 - t0,
-                "metrics/density_coverage_seconds": t3 - t2, "metrics/seconds": t3 - t0})
+    out["density"], out["coverage"] = density_coverage(ref.states, fake, K, radii=ref.radii)
+    t4 = time.perf_counter()
+    out.update({"metrics/tasks_seconds": t1 - t0, "metrics/state_wasserstein_seconds": t2 - t1,
+                "metrics/density_coverage_seconds": t4 - t3, "metrics/seconds": t4 - t0})
+    if protocol == "exact":
+        out[f"metrics/state_wasserstein{SUBSAMPLE}_seconds"] = t3 - t2
     return out
 
 
