@@ -9,22 +9,25 @@ demonstration state. States are the 30-d state before each action (28,000 per ev
 ``subsample_scores`` is the reference row "demonstrations sub-sampled": 100 demonstrations drawn
 without replacement, 5 draws, each scored as if it were a method's rollouts. It is computed once
 per dataset and cached beside it (``reference_scores.json``, keyed by the dataset fingerprint and
-``SCORES_VERSION``).
+``SCORES_VERSION``); with the exact state Wasserstein (minutes a draw) the draws are scored one per core.
 """
 
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from envs.kitchen.dataset import KitchenData, data_dir
 from envs.kitchen.tasks import EPISODE_STEPS, STATE_DIM, TASKS
+from harness.executor import available_cores
 from harness.metrics import (
     density_coverage,
     first_task_shares,
@@ -122,6 +125,19 @@ def score(states: np.ndarray, completions: Completions, ref: Reference, protocol
     return out
 
 
+def _draw_score(data: KitchenData, idx: np.ndarray, protocol: str) -> dict[str, float]:
+    """One reference draw's scores: the demonstrations ``idx`` scored like a method's rollouts (in a worker
+    process or this one)."""
+    states = np.concatenate([data.episode(int(i))[0] for i in idx])
+    return score(states, demo_completions(data, idx), reference(data), protocol)
+
+
+def _worker_threads(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+
+
 def state_w_metrics(states: np.ndarray, ref: Reference, protocol: str = "exact") -> dict[str, float]:
     """The state Wasserstein of rollout states against every demonstration state: its value, spread (the
     subsample protocol's), certified error bound (``gap``; 0 for a dense exact solve) and whether it is exact."""
@@ -141,9 +157,12 @@ def demo_completions(data: KitchenData, idx: np.ndarray) -> list[list[tuple[str,
 
 
 def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = SUBSAMPLE_DRAWS, seed: int = 0,
-                     cache: bool = True, protocol: str = "subsample") -> list[dict[str, float]]:
+                     cache: bool = True, protocol: str = "subsample", workers: int | None = None
+                     ) -> list[dict[str, float]]:
     """The reference row: ``draws`` fixed-seed draws of ``n`` demonstrations (without replacement),
-    each scored against the whole set like a method's rollouts; cached beside the dataset."""
+    each scored against the whole set like a method's rollouts; cached beside the dataset. ``workers``
+    processes score the draws (by default one per core where the state Wasserstein is an exact
+    column-generation solve, minutes a draw, else none: this process)."""
     key = {"version": SCORES_VERSION, "fingerprint": data.fingerprint, "n": n, "draws": draws, "seed": seed}
     if protocol != "subsample":  # (the subsample protocol's caches predate the field)
         key["state_w"] = protocol
@@ -156,17 +175,24 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
                 return saved["scores"]
         except (OSError, ValueError):
             pass  # a damaged cache is recomputed
-    ref = reference(data)
     n = min(n, len(data.lengths))
     draw_states = len(data.states) * n // len(data.lengths)  # about: a draw's demonstrations' states
-    if protocol == "exact" and draw_states * len(data.states) > DENSE_PAIRS:  # column generation: minutes
+    slow = protocol == "exact" and draw_states * len(data.states) > DENSE_PAIRS  # column generation: minutes a draw
+    if workers is None:
+        workers = available_cores() if slow else 1
+    workers = max(1, min(workers, draws))
+    if slow:
         print(f"scoring the reference row of {data.name} with the exact state Wasserstein ({draws} draws of {n} "
-              "demonstrations against all; minutes, once per dataset: cached beside it)", file=sys.stderr, flush=True)
-    scores = []
-    for d in range(draws):
-        idx = np.sort(np.random.default_rng([seed, d]).choice(len(data.lengths), n, replace=False))
-        states = np.concatenate([data.episode(int(i))[0] for i in idx])
-        scores.append(score(states, demo_completions(data, idx), ref, protocol))
+              f"demonstrations against all, {workers} at a time; minutes, once per dataset: cached beside it)",
+              file=sys.stderr, flush=True)
+    draw_idx = [np.sort(np.random.default_rng([seed, d]).choice(len(data.lengths), n, replace=False))
+                for d in range(draws)]
+    if workers == 1:
+        scores = [_draw_score(data, idx, protocol) for idx in draw_idx]
+    else:  # the same scores, in draw order, from worker processes of one thread each
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_worker_threads, initargs=(1,)) as pool:
+            scores = list(pool.map(_draw_score, [data] * draws, draw_idx, [protocol] * draws))
     if cache and path.parent.is_dir():
         tmp = path.with_suffix(f".tmp{os.getpid()}")
         tmp.write_text(json.dumps({"key": key, "scores": scores}, indent=1))

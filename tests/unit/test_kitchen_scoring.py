@@ -68,3 +68,13 @@ def test_an_exact_score_also_keeps_the_subsample_protocols_values(data):
     assert exact["state_wasserstein_sd_subsample"] == sub["state_wasserstein_sd"] > 0
     assert exact["state_wasserstein"] == pytest.approx(wasserstein_points(states, data.states))
     assert not any(k.endswith("_subsample") for k in sub)
+
+
+def test_reference_draws_scored_in_worker_processes_equal_those_scored_here(data):
+    """The exact reference row's draws (minutes each at the full size) are scored one per core: the same scores,
+    in draw order, as in this process (the timings aside)."""
+    here = subsample_scores(data, n=3, draws=3, cache=False, protocol="exact", workers=1)
+    pooled = subsample_scores(data, n=3, draws=3, cache=False, protocol="exact", workers=2)
+    values = [{k: v for k, v in s.items() if not k.startswith("metrics/")} for s in (*here, *pooled)]
+    assert values[:3] == values[3:]
+    assert len({v["state_wasserstein"] for v in values[:3]}) == 3  # three different draws
