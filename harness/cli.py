@@ -240,7 +240,8 @@ def cmd_run(args: RunArgs) -> int:
     if args.realtime:
         os.environ[REALTIME_ENV] = "1"  # read by the envs' evaluations, in this process and its workers
     _prepare_envs(sorted({job.env for job in jobs}))
-    print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} jobs on {device}; tracking {tracker.uri}")
+    print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} job{'' if len(jobs) == 1 else 's'} on {device}; "
+          f"tracking {tracker.uri}")
     # the jobs whose stored models this grid may load: its own suite's whole grid, and the suite it trains with
     siblings = expand(suite, args.budget, archs=_csv(args.archs) or None, seeds=args.seeds or None,
                       encoder_weights=args.encoder_weights)
