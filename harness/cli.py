@@ -45,6 +45,9 @@ class RunArgs:
     cpus_per_task: int = option(1, "with --executor ray: CPUs each training task asks Ray for (its torch threads)")
     tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
     rerun: bool = option(False, "run every job again, even those with a FINISHED run")
+    reuse_models: bool = option(False, "with --rerun: a job whose training a FINISHED run stored (model.pt) is "
+                                       "evaluated again with that model, not trained again (e.g. to score it "
+                                       "by a new protocol)")
     encoder_weights: str = option("", "local file of weights for the suite's pixel encoder (e.g. ResNet-18); "
                                       "nothing is downloaded")
     device: str = option("auto", "where models train and sample: cpu, cuda, or auto (cuda when PyTorch sees one, "
@@ -219,6 +222,9 @@ def cmd_run(args: RunArgs) -> int:
         raise CLIError(f"--cpus-per-task must be at least 1, not {args.cpus_per_task}")
     if args.json and not args.dry_run:
         raise CLIError("--json goes with --dry-run (a run logs its results to the tracking store)")
+    if args.reuse_models and not args.rerun:
+        raise CLIError("--reuse-models goes with --rerun (without it, a job with a FINISHED run is skipped and "
+                       "one without loads a stored model of its training anyway)")
     suite = SUITES.get(args.suite)
     jobs = expand(suite, args.budget, methods=_csv(args.methods) or None, archs=_csv(args.archs) or None,
                   seeds=args.seeds or None, encoder_weights=args.encoder_weights)
@@ -253,7 +259,7 @@ def cmd_run(args: RunArgs) -> int:
     options = ExecutorOptions(args.executor, args.address or None, args.cpus_per_task)
     try:
         summary = run_grid(jobs, tracker, workers=args.workers or None, rerun=args.rerun, device=device,
-                           siblings=siblings, options=options)
+                           siblings=siblings, options=options, reuse_models=args.reuse_models)
     except ExecutorError as e:
         raise CLIError(f"--executor {args.executor}: {e}") from None
     print(f"{summary.finished} finished, {summary.failed} failed, {summary.skipped} skipped")

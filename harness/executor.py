@@ -97,10 +97,11 @@ def make_backend(options: ExecutorOptions, workers: int, staging_root: Path, dev
 def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, rerun: bool = False,
              staging_root: Path | None = None, echo: Callable[[str], None] = print,
              device: str = "cpu", siblings: list[JobSpec] | None = None,
-             options: ExecutorOptions = ExecutorOptions()) -> GridSummary:
-    """Run every job not yet FINISHED in the store on ``device`` (cpu, cuda); returns how many finished
-    and failed. A task loads the model of a FINISHED job among ``jobs`` and ``siblings`` (the jobs of the
-    suite it trains with) that trained it, where that run stored one."""
+             options: ExecutorOptions = ExecutorOptions(), reuse_models: bool = False) -> GridSummary:
+    """Run every job not yet FINISHED in the store (every job with ``rerun``) on ``device`` (cpu, cuda); returns
+    how many finished and failed. A task loads the model of a FINISHED job among ``jobs`` and ``siblings`` (the
+    jobs of the suite it trains with) that trained it, where that run stored one; with ``rerun`` it trains
+    again, unless ``reuse_models``."""
     done: set[str] = set()
     if not rerun:
         for s in sorted({j.suite for j in jobs}):
@@ -115,7 +116,7 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
     tasks = group_tasks(todo)
     models = staging_root / f"_models-{os.getpid()}"  # this grid's own: another may stage beside it
     candidates = [*jobs, *(siblings or [])]
-    trained = {} if rerun else _stored_models(tasks, candidates, tracker, models)
+    trained = {} if rerun and not reuse_models else _stored_models(tasks, candidates, tracker, models)
     if trained:
         echo(f"{len(trained)} of {len(tasks)} trainings loaded from finished runs: "
              + ", ".join(sorted({m.job_id for m in trained.values()})))

@@ -53,3 +53,24 @@ def test_a_suite_must_train_with_a_suite_of_its_env():
     bad = dataclasses.replace(SUITES.get("claw"), name="claw-bad", trains_with="kitchen")
     with pytest.raises(ProtocolError, match="same env"):
         check_suite(bad)
+
+
+def test_rerun_with_reuse_models_evaluates_the_stored_model_again(workdir, capsys):
+    """``--rerun --reuse-models`` evaluates a finished job again with the model its run stored (the same scores:
+    the same model, the same evaluation seed); a plain ``--rerun`` trains again; alone it is an error."""
+    grid = ("run", "--suite", "claw", "--methods", "diffusion_bc", "--budget", "smoke", "--archs", "mlp_sieve",
+            "--workers", "1", "--seeds", "1")
+    assert main([*grid]) == 0
+    (first,) = Tracker().runs("claw")
+    capsys.readouterr()
+    assert main([*grid, "--rerun", "--reuse-models"]) == 0
+    out = capsys.readouterr().out
+    assert "1 of 1 trainings loaded from finished runs" in out and "1 finished, 0 failed" in out
+    (again,) = [r for r in Tracker().runs("claw") if r.run_id != first.run_id]
+    assert again.tags["model_from_run"] == first.run_id and again.metrics["train/reused_model"] == 1.0
+    scored = [k for k in first.metrics if not k.startswith(("train/", "eval/", "job/"))]
+    assert scored and all(again.metrics[k] == first.metrics[k] for k in scored)
+    assert main([*grid, "--rerun"]) == 0
+    assert "loaded from finished runs" not in capsys.readouterr().out
+    assert main([*grid, "--reuse-models"]) == 2
+    assert "--reuse-models goes with --rerun" in capsys.readouterr().err
