@@ -45,9 +45,13 @@ class RunArgs:
     cpus_per_task: int = option(1, "with --executor ray: CPUs each training task asks Ray for (its torch threads)")
     tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
     rerun: bool = option(False, "run every job again, even those with a FINISHED run")
-    reuse_models: bool = option(False, "with --rerun: a job whose training a FINISHED run stored (model.pt) is "
-                                       "evaluated again with that model, not trained again (e.g. to score it "
-                                       "by a new protocol)")
+    rerun_before: str = option("", "run again every job without a FINISHED run started at this time or later "
+                                   "(ISO 8601, e.g. 2026-12-18T02:45; UTC unless it gives an offset): a --rerun "
+                                   "that, stopped part way and started again with the same time, goes on where "
+                                   "it stopped (resume files and sealed evaluations written since are kept)")
+    reuse_models: bool = option(False, "with --rerun or --rerun-before: a job whose training a FINISHED run stored "
+                                       "(model.pt) is evaluated again with that model, not trained again (e.g. to "
+                                       "score it by a new protocol)")
     encoder_weights: str = option("", "local file of weights for the suite's pixel encoder (e.g. ResNet-18); "
                                       "nothing is downloaded")
     device: str = option("auto", "where models train and sample: cpu, cuda, or auto (cuda when PyTorch sees one, "
@@ -155,6 +159,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _time_ms(text: str, flag: str) -> int:
+    """An ISO 8601 time (UTC unless it gives an offset) in ms since the epoch."""
+    import datetime
+
+    try:
+        t = datetime.datetime.fromisoformat(text)
+    except ValueError:
+        raise CLIError(f"{flag}: {text!r} is not an ISO 8601 time (e.g. 2026-12-18T02:45 or "
+                       "2026-12-18T02:45:00+01:00)") from None
+    if t.tzinfo is None:
+        t = t.replace(tzinfo=datetime.UTC)
+    return int(t.timestamp() * 1000)
+
+
 def _only_seeds(jobs: list, text: str) -> list:
     """The jobs of the seeds ``--seed-ids`` names; an id that is not a seed of the grid is an error naming them."""
     have = sorted({job.seed for job in jobs})
@@ -222,9 +240,13 @@ def cmd_run(args: RunArgs) -> int:
         raise CLIError(f"--cpus-per-task must be at least 1, not {args.cpus_per_task}")
     if args.json and not args.dry_run:
         raise CLIError("--json goes with --dry-run (a run logs its results to the tracking store)")
-    if args.reuse_models and not args.rerun:
-        raise CLIError("--reuse-models goes with --rerun (without it, a job with a FINISHED run is skipped and "
-                       "one without loads a stored model of its training anyway)")
+    if args.rerun and args.rerun_before:
+        raise CLIError("--rerun and --rerun-before: give one (--rerun runs everything again from scratch, "
+                       "--rerun-before what has no FINISHED run since that time)")
+    rerun_before = _time_ms(args.rerun_before, "--rerun-before") if args.rerun_before else None
+    if args.reuse_models and not (args.rerun or args.rerun_before):
+        raise CLIError("--reuse-models goes with --rerun or --rerun-before (without them, a job with a FINISHED run "
+                       "is skipped and one without loads a stored model of its training anyway)")
     suite = SUITES.get(args.suite)
     jobs = expand(suite, args.budget, methods=_csv(args.methods) or None, archs=_csv(args.archs) or None,
                   seeds=args.seeds or None, encoder_weights=args.encoder_weights)
@@ -259,7 +281,8 @@ def cmd_run(args: RunArgs) -> int:
     options = ExecutorOptions(args.executor, args.address or None, args.cpus_per_task)
     try:
         summary = run_grid(jobs, tracker, workers=args.workers or None, rerun=args.rerun, device=device,
-                           siblings=siblings, options=options, reuse_models=args.reuse_models)
+                           siblings=siblings, options=options, reuse_models=args.reuse_models,
+                           rerun_before=rerun_before)
     except ExecutorError as e:
         raise CLIError(f"--executor {args.executor}: {e}") from None
     print(f"{summary.finished} finished, {summary.failed} failed, {summary.skipped} skipped")

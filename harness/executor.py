@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from harness.claims import Claims, claims_root
 from harness.config import stable_hash
-from harness.job import PARTIAL, TrainedModel, job_tags, resume_path, train_key, trainer_name
+from harness.job import PARTIAL, TrainedModel, job_tags, resume_path, sealed_record, train_key, trainer_name
 from harness.registry import METHODS
 from harness.specs import JobSpec
 from harness.tracking import ArtifactError, JobRecord, Tracker
@@ -97,15 +97,21 @@ def make_backend(options: ExecutorOptions, workers: int, staging_root: Path, dev
 def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, rerun: bool = False,
              staging_root: Path | None = None, echo: Callable[[str], None] = print,
              device: str = "cpu", siblings: list[JobSpec] | None = None,
-             options: ExecutorOptions = ExecutorOptions(), reuse_models: bool = False) -> GridSummary:
-    """Run every job not yet FINISHED in the store (every job with ``rerun``) on ``device`` (cpu, cuda); returns
+             options: ExecutorOptions = ExecutorOptions(), reuse_models: bool = False,
+             rerun_before: int | None = None) -> GridSummary:
+    """Run every job not yet FINISHED in the store (every job with ``rerun``; with ``rerun_before``, in ms since
+    the epoch, every job without a FINISHED run started at that time or later) on ``device`` (cpu, cuda); returns
     how many finished and failed. A task loads the model of a FINISHED job among ``jobs`` and ``siblings`` (the
-    jobs of the suite it trains with) that trained it, where that run stored one; with ``rerun`` it trains
-    again, unless ``reuse_models``."""
+    jobs of the suite it trains with) that trained it, where that run stored one (with ``rerun_before``, a run
+    started then or later); with ``rerun`` it trains again, and with either, ``reuse_models`` loads any.
+
+    ``rerun`` starts every task from scratch (its resume file and sealed evaluations removed); ``rerun_before``
+    keeps those written at that time or later, so that a grid stopped part way, started again with the same
+    time, goes on where it stopped."""
     done: set[str] = set()
     if not rerun:
         for s in sorted({j.suite for j in jobs}):
-            done |= tracker.finished_job_ids(s)
+            done |= tracker.finished_job_ids(s, rerun_before)
     todo = [j for j in jobs if rerun or j.id not in done]
     echo(f"{len(jobs) - len(todo)} done, {len(todo)} to run")
     summary = GridSummary(len(jobs), len(jobs) - len(todo), 0, 0, [])
@@ -116,13 +122,14 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
     tasks = group_tasks(todo)
     models = staging_root / f"_models-{os.getpid()}"  # this grid's own: another may stage beside it
     candidates = [*jobs, *(siblings or [])]
-    trained = {} if rerun and not reuse_models else _stored_models(tasks, candidates, tracker, models)
+    since = None if reuse_models else rerun_before
+    trained = {} if rerun and not reuse_models else _stored_models(tasks, candidates, tracker, models, since)
     if trained:
         echo(f"{len(trained)} of {len(tasks)} trainings loaded from finished runs: "
              + ", ".join(sorted({m.job_id for m in trained.values()})))
     workers = max(1, min(workers or available_cores(), len(tasks)))
     scheduler = _Scheduler(tasks, tracker, Claims(claims_root(tracker.uri, staging_root)), rerun, trained,
-                           candidates, models, staging_root, summary, len(todo), echo)
+                           candidates, models, staging_root, summary, len(todo), echo, rerun_before, since)
     backend = make_backend(options, workers, staging_root, device)
     try:
         scheduler.run(backend)
@@ -145,8 +152,10 @@ class _Scheduler:
 
     def __init__(self, tasks: list[list[JobSpec]], tracker: Tracker, claims: Claims, rerun: bool,
                  trained: dict[int, TrainedModel], candidates: list[JobSpec], models: Path, staging_root: Path,
-                 summary: GridSummary, n_todo: int, echo: Callable[[str], None]) -> None:
+                 summary: GridSummary, n_todo: int, echo: Callable[[str], None], rerun_before: int | None = None,
+                 models_since: int | None = None) -> None:
         self.tasks, self.tracker, self.claims, self.rerun = tasks, tracker, claims, rerun
+        self.rerun_before, self.models_since = rerun_before, models_since
         self.trained, self.models, self.staging_root = trained, models, staging_root
         self.summary, self.n_todo, self.echo = summary, n_todo, echo
         self.keys = [_claim_key(task) for task in tasks]
@@ -201,13 +210,15 @@ class _Scheduler:
         """Once a task is claimed, read the store again: a RUNNING run of its jobs is ended FAILED (under the claim
         no live grid is logging it: its grid was killed while logging); without ``--rerun``, jobs another grid
         finished meanwhile are dropped and a model another grid stored since is loaded; with it, the task's
-        resume file and its jobs' sealed staging directories are removed (it trains and evaluates from the start). False when nothing is left to run."""
+        resume file and its jobs' sealed staging directories are removed (it trains and evaluates from the start);
+        with ``rerun_before``, only FINISHED runs started at that time or later count, and only a resume file and
+        sealed evaluations written before it are removed. False when nothing is left to run."""
         task = self.tasks[i]
         runs: dict[str, list[tuple[str, str]]] = {}
         for suite in sorted({j.suite for j in task}):
             runs.update(self.tracker.job_runs(suite, [j.id for j in task if j.suite == suite]))
         for job in task:
-            for run_id, status in runs.get(job.id, []):
+            for run_id, status, _ in runs.get(job.id, []):
                 if status == "RUNNING":
                     self.tracker.end_failed(run_id, "orphaned: the grid logging it stopped before the run was complete")
         if self.rerun:
@@ -215,7 +226,11 @@ class _Scheduler:
             for job in task:  # and its jobs' evaluations a died process left sealed
                 shutil.rmtree(self.staging_root / job.id, ignore_errors=True)
             return True
-        left = [job for job in task if "FINISHED" not in {status for _, status in runs.get(job.id, [])}]
+        if self.rerun_before is not None:
+            _drop_stale(self.staging_root, task, self.rerun_before)
+        since = self.rerun_before or 0
+        left = [job for job in task
+                if not any(status == "FINISHED" and start >= since for _, status, start in runs.get(job.id, []))]
         if len(left) < len(task):  # another grid finished them since this one started
             n = len(task) - len(left)
             self.summary.skipped += n
@@ -225,7 +240,7 @@ class _Scheduler:
         if left and i not in self.trained:  # a model of this training stored since (by a job outside this task)
             mine = {j.id for j in left}
             others = [c for c in self.by_key.get(train_key(left[0]), []) if c.id not in mine]
-            found = _stored_models([left], others, self.tracker, self.models) if others else {}
+            found = _stored_models([left], others, self.tracker, self.models, self.models_since) if others else {}
             if found:
                 self.trained[i] = found[0]
         return bool(left)
@@ -249,10 +264,25 @@ def _log(tracker: Tracker, rec: JobRecord) -> JobRecord:
     return rec
 
 
+def _drop_stale(staging_root: Path, task: list[JobSpec], before_ms: int) -> None:
+    """Remove the task's resume file and its jobs' sealed evaluations where written before ``before_ms``: what a
+    rerun from that time must not go on from (an older grid's, perhaps of other code)."""
+    path = resume_path(staging_root, task[0])
+    try:
+        if path.stat().st_mtime * 1000 < before_ms:
+            path.unlink()
+    except FileNotFoundError:
+        pass
+    for job in task:
+        rec = sealed_record(staging_root, job)
+        if rec is not None and rec.end_ms < before_ms:
+            shutil.rmtree(staging_root / job.id, ignore_errors=True)
+
+
 def _stored_models(tasks: list[list[JobSpec]], candidates: list[JobSpec], tracker: Tracker,
-                   dst: Path) -> dict[int, TrainedModel]:
-    """Task index -> the stored model of a FINISHED job with the task's training key (its checkpoint
-    downloaded into ``dst``); tasks with none are trained."""
+                   dst: Path, since_ms: int | None = None) -> dict[int, TrainedModel]:
+    """Task index -> the stored model of a FINISHED job with the task's training key (of a run started at
+    ``since_ms`` or later, where given; its checkpoint downloaded into ``dst``); tasks with none are trained."""
     by_key: dict[tuple, list[JobSpec]] = {}
     for job in candidates:
         by_key.setdefault(train_key(job), []).append(job)
@@ -261,7 +291,7 @@ def _stored_models(tasks: list[list[JobSpec]], candidates: list[JobSpec], tracke
     for i, task in enumerate(tasks):
         for job in by_key.get(train_key(task[0]), []):
             if job.suite not in finished:
-                finished[job.suite] = tracker.finished_runs(job.suite)
+                finished[job.suite] = tracker.finished_runs(job.suite, since_ms)
             run_id = finished[job.suite].get(job.id)
             if run_id and tracker.has_artifact(run_id, "model.pt"):
                 path = tracker.download(run_id, "model.pt", dst / run_id)

@@ -264,27 +264,29 @@ class Tracker:
             if not token:
                 return
 
-    def finished_job_ids(self, suite: str) -> set[str]:
-        return set(self.finished_runs(suite))
+    def finished_job_ids(self, suite: str, since_ms: int | None = None) -> set[str]:
+        return set(self.finished_runs(suite, since_ms))
 
-    def finished_runs(self, suite: str) -> dict[str, str]:
-        """Job id -> run id of the suite's FINISHED runs (the latest, where a job ran twice)."""
+    def finished_runs(self, suite: str, since_ms: int | None = None) -> dict[str, str]:
+        """Job id -> run id of the suite's FINISHED runs (the latest, where a job ran twice); only those that
+        started at ``since_ms`` (ms since the epoch) or later, where given."""
         exp = self.experiment_id(suite, create=False)
         if exp is None:
             return {}
-        return superseding(list(self._runs(exp, "attributes.status = 'FINISHED'")))
+        since = f" and attributes.start_time >= {int(since_ms)}" if since_ms is not None else ""
+        return superseding(list(self._runs(exp, f"attributes.status = 'FINISHED'{since}")))
 
-    def job_runs(self, suite: str, job_ids: list[str]) -> dict[str, list[tuple[str, str]]]:
-        """Job id -> [(run id, status)] of the suite's runs of these jobs, oldest first (one small query per job:
-        a grid asks this before each task it starts)."""
+    def job_runs(self, suite: str, job_ids: list[str]) -> dict[str, list[tuple[str, str, int]]]:
+        """Job id -> [(run id, status, start time in ms)] of the suite's runs of these jobs, oldest first (one small
+        query per job: a grid asks this before each task it starts)."""
         exp = self.experiment_id(suite, create=False)
         if exp is None:
             return {}
-        out: dict[str, list[tuple[str, str]]] = {}
+        out: dict[str, list[tuple[str, str, int]]] = {}
         for job_id in job_ids:
             quoted = job_id.replace("'", "\\'")
             for r in sorted(self._runs(exp, f"tags.job_id = '{quoted}'"), key=lambda r: r.info.start_time or 0):
-                out.setdefault(job_id, []).append((r.info.run_id, r.info.status))
+                out.setdefault(job_id, []).append((r.info.run_id, r.info.status, r.info.start_time or 0))
         return out
 
     def end_failed(self, run_id: str, reason: str) -> None:
