@@ -170,6 +170,9 @@ def _time_ms(text: str, flag: str) -> int:
                        "2026-12-18T02:45:00+01:00)") from None
     if t.tzinfo is None:
         t = t.replace(tzinfo=datetime.UTC)
+    if t > datetime.datetime.now(datetime.UTC):  # every run and file would stay older than it: never done
+        raise CLIError(f"{flag}: {text!r} is in the future (UTC now: "
+                       f"{datetime.datetime.now(datetime.UTC):%Y-%m-%dT%H:%M})")
     return int(t.timestamp() * 1000)
 
 

@@ -214,7 +214,7 @@ class _Scheduler:
         with ``rerun_before``, only FINISHED runs started at that time or later count, and only a resume file and
         sealed evaluations written before it are removed. False when nothing is left to run."""
         task = self.tasks[i]
-        runs: dict[str, list[tuple[str, str]]] = {}
+        runs: dict[str, list[tuple[str, str, int]]] = {}
         for suite in sorted({j.suite for j in task}):
             runs.update(self.tracker.job_runs(suite, [j.id for j in task if j.suite == suite]))
         for job in task:

@@ -56,3 +56,6 @@ def test_rerun_before_takes_an_iso_time_and_not_with_rerun(workdir, capsys):
     assert "--rerun-before: 'yesterday' is not an ISO 8601 time" in capsys.readouterr().err
     assert main([*grid, "--rerun-before", "2026-12-18T02:45", "--rerun"]) == 2
     assert "--rerun and --rerun-before: give one" in capsys.readouterr().err
+    assert main([*grid, "--rerun-before", "9999-01-01T00:00"]) == 2  # nothing would ever be done
+    assert "--rerun-before: '9999-01-01T00:00' is in the future" in capsys.readouterr().err
+    assert main([*grid, "--rerun-before", "2026-01-01T00:00+01:00"]) == 0
