@@ -146,8 +146,8 @@ def state_w_note(runs: Sequence[RunRecord]) -> tuple[str, str]:
     already += [f"{born} {'was' if born == 1 else 'were'} scored exactly at birth"] if born else []
     return "subsample", (f"State W follows the subsample protocol for {len(runs) - len(exact)} of {len(runs)} runs "
                          "(5 exact EMDs between 2000-state subsamples, biased upwards); `harness rescore` makes "
-                         "them exact from their stored rollouts (a run imported from an export has none: "
-                         "`HARNESS_STATE_W=exact harness run --rerun` trains it again, scored exactly)"
+                         "them exact from their stored rollouts, and `HARNESS_STATE_W=exact harness run --rerun` "
+                         "one imported from an export, which has none"
                          + (f" ({' and '.join(already)}: {'its' if held + born == 1 else 'their'} values by the "
                             "subsample protocol are shown until every run is exact)." if already else "."))
 
