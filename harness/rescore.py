@@ -82,7 +82,7 @@ def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force:
             return out
         threads = max(1, (os.cpu_count() or 1) // workers)
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_worker_threads, initargs=(threads,)) as pool:
+                                 initializer=worker_threads, initargs=(threads,)) as pool:
             queue, running = list(stored), {}
             while queue or running:
                 while queue and len(running) < workers:  # fetch each run's rollouts only when a worker is free
@@ -118,7 +118,8 @@ def one_protocol(runs: list[RunRecord]) -> list[RunRecord]:
     return out
 
 
-def _worker_threads(threads: int) -> None:
+def worker_threads(threads: int) -> None:
+    """A worker process's initializer: ``threads`` torch threads (a pool of workers shares the cores)."""
     import torch
 
     torch.set_num_threads(threads)

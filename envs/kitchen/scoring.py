@@ -40,7 +40,7 @@ from harness.metrics import (
     time_wasserstein,
 )
 from harness.metrics.transport import DENSE_PAIRS
-from harness.rescore import SUBSAMPLE
+from harness.rescore import SUBSAMPLE, worker_threads
 
 #: bump when a score's definition changes (invalidates cached reference scores)
 SCORES_VERSION = "kitchen-scores-2"  # 2: tasks_wasserstein_counts
@@ -132,12 +132,6 @@ def _draw_score(data: KitchenData, idx: np.ndarray, protocol: str) -> dict[str, 
     return score(states, demo_completions(data, idx), reference(data), protocol)
 
 
-def _worker_threads(threads: int) -> None:
-    import torch
-
-    torch.set_num_threads(threads)
-
-
 def state_w_metrics(states: np.ndarray, ref: Reference, protocol: str = "exact") -> dict[str, float]:
     """The state Wasserstein of rollout states against every demonstration state: its value, spread (the
     subsample protocol's), certified error bound (``gap``; 0 for a dense exact solve) and whether it is exact."""
@@ -191,7 +185,7 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
         scores = [_draw_score(data, idx, protocol) for idx in draw_idx]
     else:  # the same scores, in draw order, from worker processes of one thread each
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_worker_threads, initargs=(1,)) as pool:
+                                 initializer=worker_threads, initargs=(1,)) as pool:
             scores = list(pool.map(_draw_score, [data] * draws, draw_idx, [protocol] * draws))
     if cache and path.parent.is_dir():
         tmp = path.with_suffix(f".tmp{os.getpid()}")
