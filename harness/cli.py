@@ -49,6 +49,9 @@ class RunArgs:
                                    "(ISO 8601, e.g. 2026-12-18T02:45; UTC unless it gives an offset): a --rerun "
                                    "that, stopped part way and started again with the same time, goes on where "
                                    "it stopped (resume files and sealed evaluations written since are kept)")
+    allow_other_data: bool = option(False, "train even where the suite's finished runs of the same env and budget "
+                                           "used other demonstrations (another dataset fingerprint); `harness "
+                                           "report` then needs --allow-mixed dataset_fingerprint to show them")
     reuse_models: bool = option(False, "with --rerun or --rerun-before: a job whose training a FINISHED run stored "
                                        "(model.pt) is evaluated again with that model, not trained again (e.g. to "
                                        "score it by a new protocol)")
@@ -271,6 +274,8 @@ def cmd_run(args: RunArgs) -> int:
     if args.realtime:
         os.environ[REALTIME_ENV] = "1"  # read by the envs' evaluations, in this process and its workers
     _prepare_envs(sorted({job.env for job in jobs}))
+    if not args.allow_other_data:
+        _check_datasets(jobs, tracker, args.rerun, rerun_before)
     print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} job{'' if len(jobs) == 1 else 's'} on {device}; "
           f"tracking {tracker.uri}")
     # the jobs whose stored models this grid may load: its own suite's whole grid, and the suite it trains with
@@ -320,6 +325,51 @@ def _prepare_envs(names: list[str]) -> None:
 
     for name in names:
         ENVS.get(name)().prepare()
+
+
+def _check_datasets(jobs: list[Any], tracker: Any, rerun: bool, rerun_before: int | None) -> None:
+    """Refuse, before any training, to add runs to a suite whose finished runs of the same env and budget were
+    trained on other demonstrations than this machine has (another fingerprint: a dataset built again elsewhere,
+    e.g. on another CPU): their tables would mix datasets, which ``harness report`` refuses. The runs compared are
+    those this grid keeps, not those it runs again."""
+    from harness.job import env_and_data
+    from harness.specs import budget_of
+
+    suites = sorted({job.suite for job in jobs})
+    for suite in suites:
+        mine = [job for job in jobs if job.suite == suite]
+        if rerun:
+            done: set[str] = set()
+        else:
+            done = set(tracker.finished_runs(suite, since_ms=rerun_before))
+        to_run = {job.id for job in mine if job.id not in done}
+        if not to_run:
+            continue
+        kept = [r for r in tracker.runs(suite) if r.tags.get("job_id") not in to_run
+                and r.tags.get("dataset_fingerprint")]
+        for env_name, budget in sorted({(job.env, job.budget) for job in mine if job.id in to_run}):
+            theirs = [r for r in kept if r.tags.get("env") == env_name and r.tags.get("budget") == budget]
+            if not theirs:
+                continue
+            job = next(j for j in mine if j.env == env_name and j.budget == budget)
+            _, data, _ = env_and_data(env_name)
+            here = data.subset(budget_of(job.budget_config).max_train_examples, seed=0).fingerprint
+            other = sorted({r.tags["dataset_fingerprint"] for r in theirs} - {here})
+            if not other:
+                continue
+            from harness.device import cpu_model
+
+            cpus = sorted({r.tags["cpu_model"] for r in theirs
+                           if r.tags["dataset_fingerprint"] in other and r.tags.get("cpu_model")})
+            n = sum(r.tags["dataset_fingerprint"] in other for r in theirs)
+            where = f"on {'; '.join(cpus)}; " if cpus else ""
+            raise CLIError(
+                f"{env_name}, budget {budget}: the demonstrations here have fingerprint {here}, but {n} finished "
+                f"run{'' if n == 1 else 's'} of suite {suite} in {tracker.uri} trained on {', '.join(other)} "
+                f"({where}this CPU: {cpu_model()}); new runs could not share their tables "
+                "(`harness report` refuses mixed dataset fingerprints). Use the demonstrations those runs used "
+                "(the dataset built by `harness data` on their kind of CPU), run the suite's whole grid again "
+                "(--rerun), or pass --allow-other-data")
 
 
 def data_builders() -> dict[str, Any]:
