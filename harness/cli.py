@@ -275,7 +275,7 @@ def cmd_run(args: RunArgs) -> int:
         os.environ[REALTIME_ENV] = "1"  # read by the envs' evaluations, in this process and its workers
     _prepare_envs(sorted({job.env for job in jobs}))
     if not args.allow_other_data:
-        _check_datasets(jobs, tracker, args.rerun, rerun_before)
+        _check_datasets(suite.name, jobs, tracker, args.rerun, rerun_before)
     print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} job{'' if len(jobs) == 1 else 's'} on {device}; "
           f"tracking {tracker.uri}")
     # the jobs whose stored models this grid may load: its own suite's whole grid, and the suite it trains with
@@ -327,49 +327,38 @@ def _prepare_envs(names: list[str]) -> None:
         ENVS.get(name)().prepare()
 
 
-def _check_datasets(jobs: list[Any], tracker: Any, rerun: bool, rerun_before: int | None) -> None:
-    """Refuse, before any training, to add runs to a suite whose finished runs of the same env and budget were
+def _check_datasets(suite: str, jobs: list[Any], tracker: Any, rerun: bool, rerun_before: int | None) -> None:
+    """Refuse, before any training, to add runs to ``suite`` whose finished runs of the same env and budget were
     trained on other demonstrations than this machine has (another fingerprint: a dataset built again elsewhere,
     e.g. on another CPU): their tables would mix datasets, which ``harness report`` refuses. The runs compared are
     those this grid keeps, not those it runs again."""
-    from harness.job import env_and_data
+    from harness.device import cpu_model
+    from harness.job import budget_subset, env_and_data
     from harness.specs import budget_of
 
-    suites = sorted({job.suite for job in jobs})
-    for suite in suites:
-        mine = [job for job in jobs if job.suite == suite]
-        if rerun:
-            done: set[str] = set()
-        else:
-            done = set(tracker.finished_runs(suite, since_ms=rerun_before))
-        to_run = {job.id for job in mine if job.id not in done}
-        if not to_run:
+    done = set() if rerun else set(tracker.finished_runs(suite, since_ms=rerun_before))
+    to_run = {job.id: job for job in jobs if job.id not in done}
+    if not to_run:
+        return
+    kept = [r for r in tracker.runs(suite) if r.tags.get("job_id") not in to_run and r.tags.get("dataset_fingerprint")]
+    for job in {(job.env, job.budget): job for job in to_run.values()}.values():
+        theirs = [r for r in kept if r.tags.get("env") == job.env and r.tags.get("budget") == job.budget]
+        if not theirs:
             continue
-        kept = [r for r in tracker.runs(suite) if r.tags.get("job_id") not in to_run
-                and r.tags.get("dataset_fingerprint")]
-        for env_name, budget in sorted({(job.env, job.budget) for job in mine if job.id in to_run}):
-            theirs = [r for r in kept if r.tags.get("env") == env_name and r.tags.get("budget") == budget]
-            if not theirs:
-                continue
-            job = next(j for j in mine if j.env == env_name and j.budget == budget)
-            _, data, _ = env_and_data(env_name)
-            here = data.subset(budget_of(job.budget_config).max_train_examples, seed=0).fingerprint
-            other = sorted({r.tags["dataset_fingerprint"] for r in theirs} - {here})
-            if not other:
-                continue
-            from harness.device import cpu_model
-
-            cpus = sorted({r.tags["cpu_model"] for r in theirs
-                           if r.tags["dataset_fingerprint"] in other and r.tags.get("cpu_model")})
-            n = sum(r.tags["dataset_fingerprint"] in other for r in theirs)
-            where = f"on {'; '.join(cpus)}; " if cpus else ""
-            raise CLIError(
-                f"{env_name}, budget {budget}: the demonstrations here have fingerprint {here}, but {n} finished "
-                f"run{'' if n == 1 else 's'} of suite {suite} in {tracker.uri} trained on {', '.join(other)} "
-                f"({where}this CPU: {cpu_model()}); new runs could not share their tables "
-                "(`harness report` refuses mixed dataset fingerprints). Use the demonstrations those runs used "
-                "(the dataset built by `harness data` on their kind of CPU), run the suite's whole grid again "
-                "(--rerun), or pass --allow-other-data")
+        here = budget_subset(env_and_data(job.env)[1], budget_of(job.budget_config)).fingerprint
+        other = [r for r in theirs if r.tags["dataset_fingerprint"] != here]
+        if not other:
+            continue
+        prints = sorted({r.tags["dataset_fingerprint"] for r in other})
+        cpus = sorted({r.tags["cpu_model"] for r in other if r.tags.get("cpu_model")})
+        where = f"on {'; '.join(cpus)}; " if cpus else ""
+        raise CLIError(
+            f"{job.env}, budget {job.budget}: the demonstrations here have fingerprint {here}, but {len(other)} "
+            f"finished run{'' if len(other) == 1 else 's'} of suite {suite} in {tracker.uri} trained on "
+            f"{', '.join(prints)} ({where}this CPU: {cpu_model()}); new runs could not share their tables "
+            "(`harness report` refuses mixed dataset fingerprints). Use the demonstrations those runs used "
+            "(the dataset built by `harness data` on their kind of CPU), run the suite's whole grid again "
+            "(--rerun), or pass --allow-other-data")
 
 
 def data_builders() -> dict[str, Any]:

@@ -49,6 +49,12 @@ def env_and_data(env_name: str) -> tuple[Env, Dataset, Dataset | None]:
     return _DATASETS[env_name]
 
 
+def budget_subset(data: Dataset, budget: Any) -> Dataset:
+    """The part of ``data`` a job under ``budget`` uses: its fixed-seed cap (``max_train_examples``) of it. The
+    training set's fingerprint is the run's ``dataset_fingerprint``."""
+    return data.subset(budget.max_train_examples, seed=0)
+
+
 class BoundPolicy(Policy):
     """A trained method with the job's sampler options fixed: the ``harness.api.Policy`` an env scores."""
 
@@ -129,9 +135,9 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
         budget = dataclasses.replace(budget_of(first.budget_config), eval_fractions=tuple(fractions))
         env, data, validation = env_and_data(first.env)
         tags["eval_protocol"] = env.eval_protocol()
-        train = data.subset(budget.max_train_examples, seed=0)
+        train = budget_subset(data, budget)
         if validation is not None:  # a budget that caps the training set caps the held-out one too
-            validation = validation.subset(budget.max_train_examples, seed=0)
+            validation = budget_subset(validation, budget)
         tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
         tags["device"] = describe_device(device)
         tags.update(compute_tags())
