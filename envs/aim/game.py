@@ -24,6 +24,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from harness.portable import atan
+
 EYE = 1.6  # eye height (m)
 BODY_TOP, HEAD_TOP = 1.55, 1.8  # an enemy's neck and crown (m)
 BODY_HALF, HEAD_HALF = 0.25, 0.12  # half widths (m)
@@ -51,10 +53,10 @@ class Enemy:
     def angles(self) -> dict[str, float]:
         """The enemy's angular extent seen from the player: half widths and elevations (deg)."""
         d = max(self.distance, 1e-3)
-        deg = math.degrees
-        return {"body_half": deg(math.atan(BODY_HALF / d)), "head_half": deg(math.atan(HEAD_HALF / d)),
-                "feet": -deg(math.atan(EYE / d)), "neck": deg(math.atan((BODY_TOP - EYE) / d)),
-                "crown": deg(math.atan((HEAD_TOP - EYE) / d))}
+        deg = math.degrees  # portable.atan, not math.atan: libm's varies with the CPU, and these reach the data
+        return {"body_half": deg(atan(BODY_HALF / d)), "head_half": deg(atan(HEAD_HALF / d)),
+                "feet": -deg(atan(EYE / d)), "neck": deg(atan((BODY_TOP - EYE) / d)),
+                "crown": deg(atan((HEAD_TOP - EYE) / d))}
 
 
 @dataclass

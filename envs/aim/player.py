@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from envs.aim.game import AimGame
+from harness.portable import norm
 
 STEP_MS = 1000 / 16
 PREFERENCES = ("nearest", "central", "dangerous")
@@ -125,9 +126,9 @@ class ScriptedPlayer:
             self._flick = err * (1.0 + rng.normal(*c.overshoot))
             self._saccade = False
         if np.abs(self._flick).max() > 0:
-            move = self._flick * min(1.0, self.top_speed / float(np.hypot(*self._flick)))
+            move = self._flick * min(1.0, self.top_speed / norm(self._flick))
             self._flick = self._flick - move
-            if np.hypot(*self._flick) < 1e-3:
+            if norm(self._flick) < 1e-3:
                 self._flick = np.zeros(2)
         else:
             move = err * rng.uniform(*c.correction)

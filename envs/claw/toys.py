@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness.portable import cos, sin
+
 
 @dataclass(frozen=True)
 class Star:
@@ -23,10 +25,20 @@ class Star:
     rot: float = 0.0
 
     def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        dx, dy = x - self.cx, y - self.cy
-        theta = np.arctan2(dy, dx)
-        rad = self.r * (1 - self.depth * (1 - np.cos(self.k * (theta - self.rot))) / 2)
-        return dx * dx + dy * dy <= rad * rad
+        # cos(k (theta - rot)) without np.arctan2 / np.cos (other implementations on AVX-512 CPUs): the real
+        # part of ((dx + i dy) / rho)^k e^(-i k rot), by products in a fixed order
+        dx, dy = np.asarray(x - self.cx, dtype=np.float64), np.asarray(y - self.cy, dtype=np.float64)
+        d2 = dx * dx + dy * dy
+        rho = np.sqrt(d2)
+        centre = rho == 0  # arctan2(0, 0) = 0
+        safe = np.where(centre, 1.0, rho)
+        u, v = np.where(centre, 1.0, dx / safe), np.where(centre, 0.0, dy / safe)
+        re, im = u, v
+        for _ in range(self.k - 1):
+            re, im = re * u - im * v, re * v + im * u
+        cos_k = re * cos(self.k * self.rot) + im * sin(self.k * self.rot)
+        rad = self.r * (1 - self.depth * (1 - cos_k) / 2)
+        return d2 <= rad * rad
 
 
 @dataclass(frozen=True)
@@ -71,7 +83,7 @@ class Cross:
     rot: float = 0.0
 
     def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        c, s = np.cos(self.rot), np.sin(self.rot)
+        c, s = cos(self.rot), sin(self.rot)
         u = c * (x - self.cx) + s * (y - self.cy)
         v = -s * (x - self.cx) + c * (y - self.cy)
         bar1 = (np.abs(u) <= self.arm) & (np.abs(v) <= self.half_w)

@@ -21,6 +21,11 @@ expert's action plus Gaussian noise of that deviation (clipped to the box), whil
 clean action for the state it reached is what is recorded. The recorded trajectories then drift
 off the expert's own path and show how the expert comes back, which a noise-free scripted
 expert's data never does.
+
+CPU-independent: a dataset must be the same bytes on every machine, and this closed loop is chaotic
+(one different rounding changes whole demonstrations), so its arithmetic avoids what varies with the
+CPU: the least-squares solve, the small matrix products and norms are MuJoCo's ``mju_*`` routines
+(no BLAS), and its sines, cosines and arc tangents are :mod:`harness.portable`'s (no libm).
 """
 
 from __future__ import annotations
@@ -33,8 +38,10 @@ import mujoco
 import numpy as np
 
 from envs.kitchen.sim import EPISODE_STEPS, TASKS, KitchenSim
+from harness.portable import atan2, cos, matmul, matvec, norm, sin
 
-GENERATOR_VERSION = "kitchen-demo-2"  # 2: a fixed set of 25 task orders
+#: 2: a fixed set of 25 task orders; 3: no BLAS or libm in the expert (the same bytes on every CPU)
+GENERATOR_VERSION = "kitchen-demo-3"
 
 #: the gripper pointing forward (+y), fingers closing along world x (the initial posture's orientation)
 R_FORWARD = np.column_stack([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -75,12 +82,22 @@ APPROACH = {
 
 
 def rot_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
-    q = np.zeros(4)
-    mujoco.mju_axisAngle2Quat(q, axis, angle)
+    """The rotation by ``angle`` (rad) about ``axis``, as a 3x3 matrix."""
+    axis = np.array(axis, dtype=np.float64)
+    mujoco.mju_normalize3(axis)
+    q = np.concatenate([[cos(angle / 2)], sin(angle / 2) * axis])
     m = np.zeros(9)
     mujoco.mju_quat2Mat(m, q)
     return m.reshape(3, 3)
+
+
+def quat2vel(q: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis times angle in (-pi, pi]) of a unit quaternion (mju_quat2Vel at dt = 1)."""
+    axis = np.array(q[1:], dtype=np.float64)
+    angle = 2.0 * atan2(mujoco.mju_normalize3(axis), float(q[0]))
+    if angle > np.pi:
+        angle -= 2.0 * np.pi
+    return axis * angle
 
 
 def _preferred_order(rng: np.random.Generator, first: str, n_tasks: int = 4) -> tuple[str, ...]:
@@ -157,8 +174,8 @@ class Demonstrator:
         self.noise = np.zeros(3)
         self.speed = 1.0
         self.state = None
-        self.orientations = {"forward": R_FORWARD, "pitched": rot_about([1, 0, 0], BURNER_PITCH) @ R_FORWARD,
-                             "kettle": rot_about([1, 0, 0], KETTLE_TILT) @ R_DOWN}
+        self.orientations = {"forward": R_FORWARD, "pitched": matmul(rot_about([1, 0, 0], BURNER_PITCH), R_FORWARD),
+                             "kettle": matmul(rot_about([1, 0, 0], KETTLE_TILT), R_DOWN)}
         self.postures: dict[str, np.ndarray] = {}
 
     def solve_postures(self) -> None:
@@ -215,7 +232,7 @@ class Demonstrator:
         q = d.qpos[:7]
         mujoco.mj_jacSite(m, d, self.jac_p, self.jac_r, self.ee)
         ep = target - d.site_xpos[self.ee]
-        n = np.linalg.norm(ep)
+        n = norm(ep)
         if n > vmax:
             ep = ep * vmax / n
         qc, qt, qe = np.zeros(4), np.zeros(4), np.zeros(4)
@@ -223,9 +240,8 @@ class Demonstrator:
         mujoco.mju_mat2Quat(qt, np.ascontiguousarray(R).ravel())
         mujoco.mju_negQuat(qc, qc)
         mujoco.mju_mulQuat(qe, qt, qc)
-        er = np.zeros(3)
-        mujoco.mju_quat2Vel(er, qe, 1.0)
-        self.turn_left = nr = float(np.linalg.norm(er))
+        er = quat2vel(qe)
+        self.turn_left = nr = norm(er)
         if nr > wmax:
             er *= wmax / nr
         J = np.vstack([self.jac_p[:, :7], self.jac_r[:, :7]])
@@ -234,15 +250,30 @@ class Demonstrator:
         dq = np.zeros(7)
         rest = REST_GAIN * (REST_POSTURE - q)  # the redundant joint's motion drifts toward a comfortable posture
         for _ in range(4):
-            Jf = J[:, free]
             dq[:] = 0.0
-            pinv = Jf.T @ np.linalg.inv(Jf @ Jf.T + 1e-4 * np.eye(6))
-            dq[free] = pinv @ e + (np.eye(int(free.sum())) - pinv @ Jf) @ rest[free]
+            dq[free] = self._damped_step(np.ascontiguousarray(J[:, free]), e, rest[free])
             crossing = ((q + dq < self.lo) & (dq < 0)) | ((q + dq > self.hi) & (dq > 0))
             if not (crossing & free).any():
                 break
             free &= ~crossing
         return dq
+
+    @staticmethod
+    def _damped_step(J: np.ndarray, e: np.ndarray, rest: np.ndarray) -> np.ndarray:
+        """``pinv e + (I - pinv J) rest`` with ``pinv = J' (J J' + 1e-4 I)^-1``, by a Cholesky solve:
+        ``rest + J' (J J' + 1e-4 I)^-1 (e - J rest)``."""
+        m, n = J.shape
+        A = np.zeros((m, m))
+        mujoco.mju_mulMatMatT(A, J, J)
+        A[np.diag_indices(m)] += 1e-4
+        mujoco.mju_cholFactor(A, 0.0)
+        Jr = np.zeros(m)
+        mujoco.mju_mulMatVec(Jr, J, rest)
+        y = np.zeros(m)
+        mujoco.mju_cholSolve(y, A, e - Jr)
+        out = np.zeros(n)
+        mujoco.mju_mulMatTVec(out, J, y)
+        return rest + out
 
     def command(self, arm_q: np.ndarray, grip: float) -> None:
         """One env step toward joint positions ``arm_q`` (7) and finger opening ``grip``; records it."""
@@ -273,7 +304,7 @@ class Demonstrator:
             turn = self.act(target + self.noise, R, grip, v * self.speed)
             if until is not None and until():
                 return True
-            if until is None and np.linalg.norm(self.pos - target) < tol and turn < 0.1:
+            if until is None and norm(self.pos - target) < tol and turn < 0.1:
                 return True
         return False
 
@@ -301,7 +332,7 @@ class Demonstrator:
         r = handle - anchor
         for i in range(1, n + 1):
             Ri = rot_about(axis, angle * i / n)
-            self.go(anchor + Ri @ r, Ri @ R if rotate_gripper else R, grip, max_steps=steps_per, v=0.05)
+            self.go(anchor + matvec(Ri, r), matmul(Ri, R) if rotate_gripper else R, grip, max_steps=steps_per, v=0.05)
             if self.done(task) and i >= n * 0.6:
                 return
 
@@ -328,7 +359,7 @@ class Demonstrator:
     def kettle(self) -> None:
         h = self.site("kettle_site")
         dx = self.rng.choice([-0.035, 0.025]) + self.rng.normal(0, 0.005)  # nearer which end of the handle
-        R = rot_about([1, 0, 0], KETTLE_TILT) @ R_DOWN  # down and a little forward: the wrist stays clear of the knobs
+        R = matmul(rot_about([1, 0, 0], KETTLE_TILT), R_DOWN)  # down and a little forward: the wrist stays clear of the knobs
         grasp = h + np.array([dx, 0.0, 0.0]) - 0.02 * R[:, 2]
         if self.rng.random() < 0.5:  # from above
             self.go(grasp + np.array([0.0, -0.03, 0.14]), R, tol=0.03, max_steps=15)
@@ -347,7 +378,7 @@ class Demonstrator:
 
     def _knob(self, site: str, task: str, pitch: float = 0.0) -> None:
         k = self.site(site)
-        R = rot_about([1, 0, 0], pitch) @ R_FORWARD
+        R = matmul(rot_about([1, 0, 0], pitch), R_FORWARD)
         grasp = k - 0.02 * R[:, 2]
         self.go(grasp - 0.12 * R[:, 2], R, tol=0.03, max_steps=15)
         self.go(grasp - 0.06 * R[:, 2], R, tol=0.006, max_steps=15)
@@ -355,10 +386,10 @@ class Demonstrator:
         self.grasp(R)
         turn = 1.0 + self.rng.normal(0, 0.05)
         for i in range(1, 9):
-            self.go(grasp, rot_about([0, 1, 0], turn * i / 8) @ R, CLOSED, max_steps=2)
+            self.go(grasp, matmul(rot_about([0, 1, 0], turn * i / 8), R), CLOSED, max_steps=2)
             if self.done(task) and i >= 6:
                 break
-        self.hold(2, rot_about([0, 1, 0], turn) @ R, OPEN)
+        self.hold(2, matmul(rot_about([0, 1, 0], turn), R), OPEN)
         self.go(self.pos + np.array([0.0, -0.1, 0.0]), R, OPEN, tol=0.03, max_steps=8)
 
     def bottom_burner(self) -> None:

@@ -19,6 +19,8 @@ from harness.api import Dataset, Env, Policy, fingerprint
 from harness.registry import ENVS
 from harness.timing import WARMUP_CALLS, time_sampling
 
+#: 2: actions squashed without np.tanh (the same bytes on every CPU)
+GENERATOR_VERSION = "timing-random-2"
 #: training pairs of the kitchen's default demonstration set (566 demonstrations, history 2)
 KITCHEN_PAIRS = 130_876
 
@@ -40,8 +42,12 @@ class KitchenTimingEnv(Env):
         if self._data is None:
             rng = np.random.default_rng(0)
             obs = rng.normal(size=(self.n_pairs, *self.obs_shape)).astype(np.float32)
-            acts = np.tanh(rng.normal(size=(self.n_pairs, self.action_dim))).astype(np.float32)
-            self._data = Dataset(f"random-kitchen-shaped-{self.n_pairs}", obs, acts, fingerprint(obs, acts))
+            # squashed into (-1, 1) by x / sqrt(1 + x^2): np.tanh has other implementations on AVX-512 CPUs,
+            # and the data must be the same bytes on every machine
+            z = rng.normal(size=(self.n_pairs, self.action_dim))
+            acts = (z / np.sqrt(1.0 + z * z)).astype(np.float32)
+            self._data = Dataset(f"random-kitchen-shaped-{self.n_pairs}", obs, acts,
+                                 fingerprint(obs, acts, salt=GENERATOR_VERSION))
         return self._data
 
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
