@@ -14,6 +14,7 @@ import platform
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -97,3 +98,27 @@ def test_fingerprints_are_the_pinned_ones():
     means a generator depends on it; a failure after a change of a generator means its version must be bumped and
     these values updated (with the old datasets then no longer comparable)."""
     assert fingerprints() == PINNED
+
+
+@pytest.mark.ci
+@x86_64
+def test_mujoco_and_libm_carry_no_cpu_dispatch():
+    """What cannot be run here (an AVX-512 CPU) is checked in the machine code: MuJoCo's library has no AVX-512
+    instruction, no cpuid (so no dispatch of its own) and no FMA, and the libm it calls has no AVX-512 variant; so
+    every x86-64 CPU with AVX2 and FMA runs the same instructions for the simulator."""
+    import shutil
+
+    import mujoco
+
+    if shutil.which("objdump") is None:
+        pytest.skip("objdump (binutils) is not installed")
+    lib = next(p for p in Path(mujoco.__file__).parent.glob("libmujoco.so*"))
+    code = subprocess.run(["objdump", "-d", "--no-show-raw-insn", str(lib)], capture_output=True, text=True,
+                          check=True).stdout
+    assert "%zmm" not in code and "cpuid" not in code and "vfmadd" not in code
+    needed = subprocess.run(["objdump", "-p", str(lib)], capture_output=True, text=True, check=True).stdout
+    libm = next(line.split()[-1] for line in needed.splitlines() if "NEEDED" in line and "libm.so" in line)
+    path = subprocess.run(["ldd", str(lib)], capture_output=True, text=True, check=True).stdout
+    libm_path = next(line.split("=>")[1].split()[0] for line in path.splitlines() if libm in line)
+    assert "%zmm" not in subprocess.run(["objdump", "-d", "--no-show-raw-insn", libm_path], capture_output=True,
+                                        text=True, check=True).stdout
