@@ -69,18 +69,24 @@ def pytest_terminal_summary(terminalreporter, config):
 
 
 def _training_summary(terminalreporter, benches):
-    """Per method and architecture: ms per step and samples/s in float32 and bfloat16, and their ratio."""
+    """Per method and architecture: ms per step and samples/s in float32 and bfloat16 side by side, the
+    bfloat16 step's time over float32's, and (in the heading) the CPU and whether it computes bfloat16 natively."""
     by = {b.name: b.extra_info for b in benches}
-    terminalreporter.write_sep("-", "training step at the paper's batch, one thread (bfloat16 speed-up in this run)")
+    some = next(iter(by.values()))
+    native = "yes" if some.get("cpu_native_bfloat16") else "no (emulated)"
+    terminalreporter.write_sep("-", f"training step at the paper's batch, one thread, on {some.get('cpu_model', '?')}; "
+                                    f"native bfloat16 (AMX-BF16 or AVX512-BF16): {native}")
     for name, info in sorted(by.items()):
-        if "-float32]" not in name:
+        if info.get("precision") != "float32":
             continue
-        bf = by.get(name.replace("-float32]", "-bfloat16]"))
-        case = name.split("[", 1)[1].replace("-float32]", "")
-        line = f"{case:28s} batch {info['batch']:5d}  float32 {info['ms_per_step']:7.1f} ms ({info['samples_per_second']:8.0f}/s)"
+        # the same case in bfloat16: its name with the precision parameter swapped
+        bf = next((i for n, i in by.items() if i.get("precision") == "bfloat16"
+                   and n.replace("bfloat16", "float32") == name), None)
+        case = name.split("[", 1)[1].rstrip("]").replace("-float32", "")
+        line = f"{case:36s} batch {info['batch']:5d}  float32 {info['ms_per_step']:7.1f} ms ({info['samples_per_second']:6.0f}/s)"
         if bf:
-            line += (f"  bfloat16 {bf['ms_per_step']:7.1f} ms ({bf['samples_per_second']:8.0f}/s)  "
-                     f"x{info['ms_per_step'] / bf['ms_per_step']:.2f}")
+            line += (f"  bfloat16 {bf['ms_per_step']:7.1f} ms ({bf['samples_per_second']:6.0f}/s, "
+                     f"{int(bf.get('steps', 0))} steps)  bfloat16/float32 x{bf['ms_per_step'] / info['ms_per_step']:.2f}")
         terminalreporter.write_line(line)
 
 

@@ -1,9 +1,13 @@
 """Training speed on the CPU: samples per second per architecture at the paper's kitchen batch size,
-float32 against bfloat16 autocast (``Budget.precision``), mse and diffusion_bc.
+float32 (every budget's precision) against bfloat16 autocast (``harness run --precision bfloat16``),
+mse and diffusion_bc, side by side for the machine it runs on, with whether its CPU computes bfloat16
+natively (``harness.precision.cpu_native_bfloat16``: AMX-BF16 or AVX512-BF16) in each case's extra_info
+and the printed table's heading.
 
 Kitchen shapes (observation (2, 30), action 9), random data (speed does not depend on it), one torch
 thread (a job's share of the cores in a grid). Each case: a short warm-up fit, then ``STEPS`` timed
-optimiser steps (``train/seconds`` times the loop only: batches, forward, loss, backward, Adam).
+optimiser steps (``train/seconds`` times the loop only: batches, forward, loss, backward, Adam); bfloat16
+on a CPU that only emulates it (about 20x slower) times ``EMULATED_STEPS`` after a one-step warm-up.
 float32 is the training loop as it was before the precision option (the same code path);
 ``optimizer=loop`` is the previous commit's Adam (one kernel per parameter), ``fused`` today's;
 ``attention=sdpa`` is the previous commit's attention (PyTorch's fused CPU kernel), ``math`` today's
@@ -17,12 +21,16 @@ import pytest
 import torch
 
 from harness.api import Dataset
+from harness.device import cpu_model
+from harness.precision import cpu_native_bfloat16
 from harness.registry import METHODS
 from harness.specs import Budget
 
 OBS_SHAPE, ACTION_DIM = (2, 30), 9
 PAPER_BATCH = {"basic_mlp": 512, "mlp_sieve": 512, "transformer": 1024}
 STEPS = 40
+#: timed steps of bfloat16 where the CPU emulates it (a transformer step at batch 1024 takes seconds)
+EMULATED_STEPS = 4
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -66,11 +74,14 @@ def test_training_samples_per_second(benchmark, monkeypatch, data, method, arch,
         return model.fit(data, Budget(name="paper", epochs=1000, batch_size=bs, lr=1e-3, max_steps=steps,
                                       precision=precision))
 
-    fit(5)  # warm-up: allocator, kernels
-    out = benchmark.pedantic(fit, args=(STEPS,), rounds=1, iterations=1)
+    native = cpu_native_bfloat16()
+    emulated = precision == "bfloat16" and not native
+    fit(1 if emulated else 5)  # warm-up: allocator, kernels
+    out = benchmark.pedantic(fit, args=(EMULATED_STEPS if emulated else STEPS,), rounds=1, iterations=1)
     per_step = out["train/seconds"] / out["train/steps"]
     benchmark.extra_info.update({"ms_per_step": per_step * 1e3, "samples_per_second": bs / per_step,
-                                 "batch": bs})
+                                 "batch": bs, "steps": out["train/steps"], "precision": precision,
+                                 "cpu_model": cpu_model(), "cpu_native_bfloat16": native})
     assert np.isfinite(out["train/final_loss"])
 
 

@@ -34,10 +34,11 @@ class RunArgs:
     budget: str = option("quick", "training budget: smoke, quick or paper")
     methods: str = option("", "comma-separated subset of the suite's methods (default: all)")
     archs: str = option("", "comma-separated subset of the suite's architectures (default: all)")
-    seeds: int = option(0, "number of training seeds (default: the budget's protocol, 3)")
+    seeds: int | None = option(None, "number of training seeds, at least 1 (default: the budget's protocol, 3)")
     seed_ids: str = option("", "comma-separated training seeds to run, of the grid's (0 to --seeds - 1): e.g. 2, or "
                                "1,2 (default: all of them)")
-    workers: int = option(0, "worker processes of the local executor (default: the number of CPU cores)")
+    workers: int | None = option(None, "worker processes of the local executor, at least 1 (default: the number "
+                                       "of CPU cores)")
     executor: str = option("local", "where tasks run: local (a pool of --workers processes) or ray (a Ray "
                                     "cluster: --address, else a local one with this machine's cores)")
     address: str = option("", "with --executor ray: the address of a running Ray cluster (e.g. "
@@ -59,6 +60,13 @@ class RunArgs:
                                       "nothing is downloaded")
     device: str = option("auto", "where models train and sample: cpu, cuda, or auto (cuda when PyTorch sees one, "
                                  "else cpu); recorded with every run, not part of its id")
+    precision: str = option("", "training precision: float32, bfloat16 (autocast around the forward pass and "
+                                "loss), or auto (bfloat16 where the device computes it natively: a CUDA device "
+                                "with bfloat16, a CPU with AMX-BF16 or AVX512-BF16; else float32); default: the "
+                                "budget's, float32. Part of each job's config and id")
+    allow_slow_precision: bool = option(False, "train in bfloat16 even where the device only emulates it (a CPU "
+                                               "without AMX-BF16 or AVX512-BF16: a step 5-22x as long as in "
+                                               "float32, measured)")
     dry_run: bool = option(False, "expand the grid and print each job id; train nothing, touch no store")
     json: bool = option(False, "with --dry-run: one JSON object per job with its fully resolved config")
     realtime: bool = option(False, "envs that play at a fixed rate (aim) charge each decision its wall-clock time "
@@ -140,9 +148,9 @@ def _add_options(p: argparse.ArgumentParser, cls: type, positional: Sequence[str
         if f.type in (bool, "bool"):
             p.add_argument(flag, dest=f.name, action="store_true", default=f.default, help=help_)
         else:
-            typ = {int: int, "int": int, float: float, "float": float}.get(f.type, str)
+            typ = {int: int, "int": int, "int | None": int, float: float, "float": float}.get(f.type, str)
             p.add_argument(flag, dest=f.name, type=typ, default=f.default, metavar=f.name.strip("_").upper(),
-                           help=help_ + (f" (default: {f.default})" if f.default not in ("", 0) else ""))
+                           help=help_ + (f" (default: {f.default})" if f.default not in ("", 0, None) else ""))
 
 
 def _parse(cls: type, ns: argparse.Namespace) -> Any:
@@ -231,15 +239,16 @@ def cmd_run(args: RunArgs) -> int:
 
     if not args.suite:
         raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
-    if args.workers < 0:
-        raise CLIError(f"--workers must be positive, not {args.workers}")
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers must be at least 1, not {args.workers} (leave it out for one worker per CPU "
+                       "core)")
     from harness.executor import EXECUTORS
 
     if args.executor not in EXECUTORS:
         raise CLIError(f"--executor: unknown executor {args.executor!r}; valid executors: {', '.join(EXECUTORS)}")
     if args.executor != "ray" and (args.address or args.cpus_per_task != 1):
         raise CLIError("--address and --cpus-per-task go with --executor ray")
-    if args.executor == "ray" and args.workers:
+    if args.executor == "ray" and args.workers is not None:
         raise CLIError("--workers goes with the local executor; Ray runs as many tasks at once as the cluster's CPUs "
                        "allow (--cpus-per-task each)")
     if args.cpus_per_task < 1:
@@ -254,21 +263,24 @@ def cmd_run(args: RunArgs) -> int:
         raise CLIError("--reuse-models goes with --rerun or --rerun-before (without them, a job with a FINISHED run "
                        "is skipped and one without loads a stored model of its training anyway)")
     suite = SUITES.get(args.suite)
+    precision = _precision(args.precision, args.device)
     jobs = expand(suite, args.budget, methods=_csv(args.methods) or None, archs=_csv(args.archs) or None,
-                  seeds=args.seeds or None, encoder_weights=args.encoder_weights)
+                  seeds=args.seeds, encoder_weights=args.encoder_weights, precision=precision)
     if args.seed_ids:
         jobs = _only_seeds(jobs, args.seed_ids)
     if args.dry_run:
         return _dry_run(jobs, as_json=args.json)
     from harness.backends import ExecutorError
-    from harness.device import resolve_device
     from harness.executor import ExecutorOptions, run_grid
+    from harness.precision import slow_precision
     from harness.tracking import Tracker
 
-    try:
-        device = resolve_device(args.device)
-    except ValueError as e:
-        raise CLIError(f"--device: {e}") from None
+    device = _device(args.device)
+    precisions = {job.budget_config["precision"] for job in jobs}
+    slow = slow_precision(precisions, device)
+    if slow and not args.allow_slow_precision:
+        raise CLIError(f"{slow}; train in float32 (--precision float32, every budget's), or pass "
+                       "--allow-slow-precision to train in bfloat16 anyway")
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
     if args.realtime:
@@ -276,25 +288,47 @@ def cmd_run(args: RunArgs) -> int:
     _prepare_envs(sorted({job.env for job in jobs}))
     if not args.allow_other_data:
         _check_datasets(suite.name, jobs, tracker, args.rerun, rerun_before)
-    print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} job{'' if len(jobs) == 1 else 's'} on {device}; "
-          f"tracking {tracker.uri}")
+    chosen = f" (--precision {args.precision})" if args.precision == "auto" else ""
+    print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} job{'' if len(jobs) == 1 else 's'} on {device}, "
+          f"in {', '.join(sorted(precisions))}{chosen}; tracking {tracker.uri}")
     # the jobs whose stored models this grid may load: its own suite's whole grid, and the suite it trains with
-    siblings = expand(suite, args.budget, archs=_csv(args.archs) or None, seeds=args.seeds or None,
-                      encoder_weights=args.encoder_weights)
+    siblings = expand(suite, args.budget, archs=_csv(args.archs) or None, seeds=args.seeds,
+                      encoder_weights=args.encoder_weights, precision=precision)
     if suite.trains_with:
         other = SUITES.get(suite.trains_with)
         siblings += expand(other, args.budget, archs=[a for a in (_csv(args.archs) or suite.archs())
                                                        if a in other.archs()] or None,
-                           seeds=args.seeds or None, encoder_weights=args.encoder_weights)
+                           seeds=args.seeds, encoder_weights=args.encoder_weights, precision=precision)
     options = ExecutorOptions(args.executor, args.address or None, args.cpus_per_task)
     try:
-        summary = run_grid(jobs, tracker, workers=args.workers or None, rerun=args.rerun, device=device,
+        summary = run_grid(jobs, tracker, workers=args.workers, rerun=args.rerun, device=device,
                            siblings=siblings, options=options, reuse_models=args.reuse_models,
                            rerun_before=rerun_before)
     except ExecutorError as e:
         raise CLIError(f"--executor {args.executor}: {e}") from None
     print(f"{summary.finished} finished, {summary.failed} failed, {summary.skipped} skipped")
     return min(summary.failed, 100)
+
+
+def _device(device: str) -> str:
+    """``--device`` resolved (``auto``: cuda where PyTorch sees one), or a CLIError."""
+    from harness.device import resolve_device
+
+    try:
+        return resolve_device(device)
+    except ValueError as e:
+        raise CLIError(f"--device: {e}") from None
+
+
+def _precision(choice: str, device: str) -> str | None:
+    """``--precision`` resolved on ``--device`` (``auto``: bfloat16 where it computes it natively, else
+    float32); None: each budget's own."""
+    from harness.precision import resolve_precision
+
+    if not choice:
+        return None
+    # the device is resolved only for auto: a dry run of float32 or bfloat16 jobs needs no device
+    return resolve_precision(choice, _device(device) if choice == "auto" else "cpu")
 
 
 def _dry_run(jobs: list[Any], as_json: bool) -> int:
@@ -315,7 +349,8 @@ def _dry_run(jobs: list[Any], as_json: bool) -> int:
                           "trains_as": trainer_name(job), "env_config": envs[job.env]}))
     if not as_json:
         trainings = len({train_key(j) for j in jobs})
-        print(f"{len(jobs)} jobs, {trainings} trainings (dry run: nothing trained, nothing logged)")
+        precisions = ", ".join(sorted({j.budget_config["precision"] for j in jobs}))
+        print(f"{len(jobs)} jobs, {trainings} trainings in {precisions} (dry run: nothing trained, nothing logged)")
     return 0
 
 

@@ -13,7 +13,7 @@ from typing import Any
 
 from harness.config import replace_checked, to_dict
 from harness.registry import ENVS, METHODS, REPORTS, SUITES, RegistryError, did_you_mean
-from harness.specs import Budget, GridEntry, JobSpec, Suite, parse_job_id
+from harness.specs import PRECISIONS, Budget, GridEntry, JobSpec, Suite, parse_job_id
 
 
 class ProtocolError(ValueError):
@@ -73,8 +73,9 @@ def check_suite(suite: Suite) -> None:
 
 
 def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] | None, seeds: int | None,
-                encoder_weights: str) -> list[JobSpec]:
-    """The jobs of one grid entry under budget ``b`` (every field checked)."""
+                encoder_weights: str, precision: str | None = None) -> list[JobSpec]:
+    """The jobs of one grid entry under budget ``b`` (every field checked); ``precision``, when given, is
+    every job's training precision (``harness run --precision``: it wins over the budget's)."""
     where = f"suite {suite.name}, method {entry.method}"
     overrides, changes = entry.overrides_for(b.name)
     cfg = resolve_method_config(entry.method, overrides, where)
@@ -83,8 +84,9 @@ def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] 
         sampler_options(entry.method, sampler, where)
     jobs = []
     for arch in entry.archs:
-        # the entry's own budget overrides win over its architecture's
-        budget = to_dict(replace_checked(b, {**suite.arch_changes(b.name, arch), **changes},
+        # the entry's own budget overrides win over its architecture's, and a chosen precision over both
+        budget = to_dict(replace_checked(b, {**suite.arch_changes(b.name, arch), **changes,
+                                             **({"precision": precision} if precision else {})},
                                          f"{where}, architecture {arch}, budget {b.name}"))
         if archs and arch not in archs:
             continue
@@ -100,8 +102,9 @@ def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] 
 
 def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
            archs: Sequence[str] | None = None, seeds: int | None = None,
-           encoder_weights: str = "") -> list[JobSpec]:
-    """Every job of ``suite`` under ``budget``, optionally restricted to some methods/archs."""
+           encoder_weights: str = "", precision: str | None = None) -> list[JobSpec]:
+    """Every job of ``suite`` under ``budget``, optionally restricted to some methods/archs; ``precision``
+    (float32 or bfloat16; None: the budget's) is every job's training precision, so part of its id."""
     b = suite.budget(budget)  # an unknown budget names the valid ones
     check_suite(suite)
     if methods:
@@ -109,12 +112,15 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
     if archs:
         _check_subset("architecture", archs, suite.archs(), suite.name)
     if seeds is not None and seeds < 1:
-        raise ProtocolError(f"--seeds must be at least 1, not {seeds}")
+        raise ProtocolError(f"--seeds must be at least 1, not {seeds} (leave it out for the budget's own "
+                            "seed count)")
+    if precision is not None and precision not in PRECISIONS:
+        raise ProtocolError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
     if encoder_weights:
         _check_encoder_weights(suite, encoder_weights)
     # every entry is resolved (so checked), then the selection applies
     jobs = [job for entry in suite.grid
-            for job in _entry_jobs(suite, entry, b, archs, seeds, encoder_weights)
+            for job in _entry_jobs(suite, entry, b, archs, seeds, encoder_weights, precision)
             if not methods or entry.method in methods]
     ids = [j.id for j in jobs]
     if len(set(ids)) != len(ids):
@@ -138,8 +144,10 @@ def job_from_id(job_id: str) -> JobSpec:
     """The job spec a job id names, rebuilt from the registries; fails if its config changed."""
     p = parse_job_id(job_id)
     suite = SUITES.get(p.suite)
-    for job in expand(suite, p.budget, methods=[p.method], archs=[p.arch], seeds=p.seed + 1):
-        if job.id == job_id:
-            return job
+    for precision in (None, *PRECISIONS):  # the budget's, or one ``harness run --precision`` chose
+        for job in expand(suite, p.budget, methods=[p.method], archs=[p.arch], seeds=p.seed + 1,
+                          precision=precision):
+            if job.id == job_id:
+                return job
     raise ProtocolError(f"job id {job_id!r} no longer matches suite {p.suite}: its resolved config "
                         f"(hash {p.config_hash}) changed or the cell left the grid")

@@ -27,10 +27,9 @@ def _budgets() -> tuple[Budget, ...]:
     return (
         Budget(name="smoke", epochs=1, batch_size=16, lr=1e-4, max_steps=3, max_train_examples=256, n_eval=1,
                n_seeds=1),
-        Budget(name="quick", epochs=20, batch_size=64, lr=3e-4, max_steps=600, n_eval=8, n_seeds=3,
-               precision="bfloat16"),
+        Budget(name="quick", epochs=20, batch_size=64, lr=3e-4, max_steps=600, n_eval=8, n_seeds=3),
         Budget(name="paper", epochs=500, batch_size=512, lr=1e-4, lr_schedule="cosine", n_eval=60, n_seeds=3,
-               precision="bfloat16", eval_fractions=(0.5,)),
+               eval_fractions=(0.5,)),
     )
 
 

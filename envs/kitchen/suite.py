@@ -37,17 +37,15 @@ def _budgets() -> tuple[Budget, ...]:
         Budget(name="quick", epochs=100, batch_size=256, lr=1e-3, max_steps=4000, n_eval=100, n_seeds=3),
         # The paper's kitchen appendix: 500 epochs, cosine decay; MLPs lr 1e-3 at batch 512 (the
         # transformer's lr 5e-4 at batch 1024: TRANSFORMER_PAPER; K-Means+residual: a fixed lr 1e-4).
-        # bfloat16 autocast: 1.9-2.35x faster MLP steps here, same loss (benchmarks/test_training_speed.py,
-        # tests/unit/test_precision.py)
+        # float32, as every budget (bfloat16: harness run --precision, harness/precision.py)
         # learning curves: also evaluated after 1/16, 1/8, 1/4 and 1/2 of the steps
         Budget(name="paper", epochs=500, batch_size=512, lr=1e-3, lr_schedule="cosine", n_eval=100, n_seeds=3,
-               precision="bfloat16", eval_fractions=(0.0625, 0.125, 0.25, 0.5)),
+               eval_fractions=(0.0625, 0.125, 0.25, 0.5)),
     )
 
 
 #: the paper's transformer budget in the kitchen (appendix: "transformer models used a learning rate
-#: of 5e-4 and batchsize of 1024"), in bfloat16 like the MLPs: with attention written out (methods/nets.py)
-#: its bfloat16 step is faster than float32 (1.25x; the fused attention kernel made it 0.71x, measured)
+#: of 5e-4 and batchsize of 1024")
 TRANSFORMER_PAPER = per_arch({"paper": {"transformer": {"lr": 5e-4, "batch_size": 1024}}})
 
 

@@ -1,9 +1,10 @@
 """The timing suite: every method x architecture of the kitchen grid, training and sampling times.
 
-Each job trains its method for a few hundred optimiser steps at the kitchen's paper batch size and
-precision (the transformer's own batch), and times sampling one action at batch 1 (``harness.api.Env``
-``timing-kitchen-v0``). Sampling variants (Diffusion-X, Diffusion-KDE) share diffusion_bc's training,
-as in the paper's table. The device is the run's (``harness run --suite timing --device cuda``).
+Each job trains its method for a few hundred optimiser steps at the kitchen's paper batch size (the
+transformer's own batch), in float32 like every budget (``harness run --precision bfloat16`` times
+bfloat16), and times sampling one action at batch 1 (``harness.api.Env`` ``timing-kitchen-v0``).
+Sampling variants (Diffusion-X, Diffusion-KDE) share diffusion_bc's training, as in the paper's table.
+The device is the run's (``harness run --suite timing --device cuda``).
 """
 
 import dataclasses
@@ -34,11 +35,9 @@ TIMING = SUITES.add("timing", Suite(
     grid=GRID,
     budgets=(
         Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=6, n_eval=3, n_seeds=1),
-        # the paper's kitchen batch and precision; the first 10 steps and 5 sampling calls are not timed
-        Budget(name="quick", epochs=500, batch_size=512, lr=1e-3, max_steps=60, n_eval=30, n_seeds=1,
-               precision="bfloat16"),
-        Budget(name="paper", epochs=500, batch_size=512, lr=1e-3, max_steps=200, n_eval=100, n_seeds=1,
-               precision="bfloat16"),
+        # the paper's kitchen batch, in float32; the first 10 steps and 5 sampling calls are not timed
+        Budget(name="quick", epochs=500, batch_size=512, lr=1e-3, max_steps=60, n_eval=30, n_seeds=1),
+        Budget(name="paper", epochs=500, batch_size=512, lr=1e-3, max_steps=200, n_eval=100, n_seeds=1),
     ),
     arch_budgets=per_arch({"quick": TRANSFORMER, "paper": TRANSFORMER}),
     feeds=("timing",),

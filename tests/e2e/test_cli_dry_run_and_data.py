@@ -113,3 +113,74 @@ def test_rescore_errors_are_one_line_and_touch_no_store(workdir, capsys, argv, e
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expect in err[0]
     assert not (workdir / "results").exists()
+
+
+@pytest.mark.parametrize(("argv", "expect"), [
+    (["--seeds", "0"], "--seeds must be at least 1, not 0 (leave it out for the budget's own seed count)"),
+    (["--seeds", "-2"], "--seeds must be at least 1, not -2"),
+    (["--workers", "0"], "--workers must be at least 1, not 0 (leave it out for one worker per CPU core)"),
+    (["--workers", "-1"], "--workers must be at least 1, not -1"),
+    (["--precision", "half"], "--precision: 'half' is not a precision; valid: auto, float32, bfloat16"),
+])
+def test_bad_run_options_are_one_line_and_write_nothing(workdir, capsys, argv, expect):
+    assert main(["run", "--suite", "claw", "--budget", "smoke", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0], err
+    assert not list(workdir.iterdir())
+
+
+def test_every_kitchen_paper_job_trains_in_float32_unless_told(workdir, capsys, monkeypatch):
+    import torch
+
+    from harness import precision
+
+    argv = ["run", "--suite", "kitchen", "--budget", "paper", "--dry-run", "--json"]
+    rows = {}
+    for choice in ("", "float32", "bfloat16", "auto"):
+        assert main([*argv, *(["--precision", choice] if choice else [])]) == 0
+        rows[choice] = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(rows[""]) == len(expand(SUITES.get("kitchen"), "paper"))
+    assert {r["budget"]["precision"] for r in rows[""]} == {"float32"}
+    assert [r["job_id"] for r in rows["float32"]] == [r["job_id"] for r in rows[""]]
+    # bfloat16 is another config, so other job ids
+    assert {r["budget"]["precision"] for r in rows["bfloat16"]} == {"bfloat16"}
+    assert not {r["job_id"] for r in rows["bfloat16"]} & {r["job_id"] for r in rows[""]}
+    # auto: bfloat16 only where the hardware computes it (the device here is the CPU unless CUDA is seen)
+    native = precision.native_bfloat16("cuda" if torch.cuda.is_available() else "cpu")
+    assert {r["budget"]["precision"] for r in rows["auto"]} == {"bfloat16" if native else "float32"}
+    monkeypatch.setattr(precision, "native_bfloat16", lambda device: True)
+    assert main([*argv[:-1], "--precision", "auto"]) == 0
+    assert "trainings in bfloat16" in capsys.readouterr().out.splitlines()[-1]
+    assert not (workdir / "results").exists()
+
+
+def test_bfloat16_on_a_cpu_without_it_is_refused_before_training(workdir, capsys, monkeypatch):
+    import dataclasses
+    from types import SimpleNamespace
+
+    from harness import executor, precision
+
+    monkeypatch.setattr(precision, "cpu_flags", lambda cpuinfo=None: frozenset({"avx", "avx2", "fma"}))
+    argv = ["run", "--suite", "claw", "--budget", "smoke", "--archs", "mlp_sieve", "--device", "cpu"]
+    assert main([*argv, "--precision", "bfloat16"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bfloat16 training on this CPU: it has no native bfloat16" in err[0], err
+    assert "about 20x slower than float32" in err[0] and "measured on an AVX2 CPU" in err[0]
+    assert "--allow-slow-precision" in err[0]
+    assert not list(workdir.iterdir())
+    # a budget that asks for bfloat16 is refused the same way
+    claw = SUITES.get("claw")
+    budgets = tuple(dataclasses.replace(b, precision="bfloat16") if b.name == "smoke" else b for b in claw.budgets)
+    monkeypatch.setitem(SUITES._entries, "claw", dataclasses.replace(claw, budgets=budgets))
+    assert main(argv) == 2
+    assert "it has no native bfloat16" in capsys.readouterr().err
+    assert not list(workdir.iterdir())
+    # --precision float32 wins over the budget; --allow-slow-precision trains in bfloat16 anyway (the grid
+    # itself is not run here: what it would train is)
+    ran = []
+    monkeypatch.setattr(executor, "run_grid", lambda jobs, *a, **kw: ran.append(jobs) or SimpleNamespace(
+        finished=len(jobs), failed=0, skipped=0))
+    for extra, trained in ((["--precision", "float32"], "float32"), (["--allow-slow-precision"], "bfloat16")):
+        assert main([*argv, *extra]) == 0
+        assert {j.budget_config["precision"] for j in ran[-1]} == {trained}
+        assert f"on cpu, in {trained}; tracking" in capsys.readouterr().out

@@ -96,3 +96,76 @@ def test_a_model_trains_and_samples_on_the_device_it_was_given():
         assert {t.device.type for t in tensors} == {torch.device(device).type}, name
         out = m.sample(obs[:3], n=2, seed=0)
         assert isinstance(out, np.ndarray) and out.shape == (3, 2, 2)
+
+
+#: the flags line of an AMD EPYC (Zen 3) and of an Intel Xeon with AMX, shortened
+AVX2_ONLY = "processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse2 avx avx2 fma bmi2\n"
+XEON_AMX = "processor\t: 0\nflags\t\t: fpu avx2 fma avx512f avx512_bf16 amx_bf16 amx_tile\n"
+
+
+def test_native_cpu_bfloat16_is_read_from_the_cpuinfo_flags():
+    from harness.precision import cpu_flags, cpu_native_bfloat16
+
+    assert cpu_flags(AVX2_ONLY) == {"fpu", "sse2", "avx", "avx2", "fma", "bmi2"}
+    assert cpu_flags("no flags here\n") == frozenset()
+    assert not cpu_native_bfloat16(cpu_flags(AVX2_ONLY))
+    assert cpu_native_bfloat16(cpu_flags(XEON_AMX))
+    assert cpu_native_bfloat16(frozenset({"avx512_bf16"})) and cpu_native_bfloat16(frozenset({"amx_bf16"}))
+    # this machine: its own /proc/cpuinfo
+    assert cpu_native_bfloat16() == bool({"amx_bf16", "avx512_bf16"} & cpu_flags())
+
+
+@pytest.mark.parametrize(("cpuinfo", "auto"), [(AVX2_ONLY, "float32"), (XEON_AMX, "bfloat16")])
+def test_auto_picks_bfloat16_only_on_a_cpu_that_computes_it_natively(monkeypatch, cpuinfo, auto):
+    from harness import precision
+
+    real = precision.cpu_flags
+    monkeypatch.setattr(precision, "cpu_flags", lambda text=None: real(cpuinfo if text is None else text))
+    assert precision.resolve_precision("auto", "cpu") == auto
+    assert precision.resolve_precision("float32", "cpu") == "float32"
+    assert precision.resolve_precision("bfloat16", "cpu") == "bfloat16"  # chosen, not checked here
+    slow = precision.slow_precision({"bfloat16"}, "cpu")
+    assert (slow is None) == (auto == "bfloat16")
+    assert precision.slow_precision({"float32"}, "cpu") is None
+    with pytest.raises(ValueError, match="--precision: 'half' is not a precision; valid: auto, float32, bfloat16"):
+        precision.resolve_precision("half", "cpu")
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_auto_on_cuda_asks_torch_whether_the_device_computes_bfloat16(monkeypatch, native):
+    from harness import precision
+
+    asked = []
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda including_emulation=True:
+                        asked.append(including_emulation) or native)
+    assert precision.resolve_precision("auto", "cuda") == ("bfloat16" if native else "float32")
+    assert asked == [False]  # emulated bfloat16 (an older GPU) is not native
+    slow = precision.slow_precision({"bfloat16"}, "cuda")
+    assert (slow is None) == native and (native or "does not compute bfloat16 natively" in slow)
+
+
+def test_the_chosen_precision_is_part_of_the_jobs_config_and_id():
+    from harness.protocol import expand, job_from_id
+    from harness.registry import SUITES
+
+    suite = SUITES.get("kitchen")
+    default = expand(suite, "paper", methods=["mse"])
+    fp32 = expand(suite, "paper", methods=["mse"], precision="float32")
+    bf16 = expand(suite, "paper", methods=["mse"], precision="bfloat16")
+    # every budget trains in float32: --precision float32 is the same jobs
+    assert {j.budget_config["precision"] for j in default} == {"float32"}
+    assert [j.id for j in fp32] == [j.id for j in default]
+    assert {j.budget_config["precision"] for j in bf16} == {"bfloat16"}
+    assert all(a.id != b.id and a.resolved()["budget"]["precision"] != b.resolved()["budget"]["precision"]
+               for a, b in zip(default, bf16, strict=True))
+    # the rest of the config is the same, and a bfloat16 job's id parses back
+    assert all({**a.budget_config, "precision": "bfloat16"} == b.budget_config for a, b in zip(default, bf16))
+    assert job_from_id(bf16[0].id) == bf16[0] and job_from_id(default[0].id) == default[0]
+
+
+def test_every_suites_budgets_train_in_float32():
+    from harness.registry import SUITES
+
+    for name in SUITES.names():
+        for budget in SUITES.get(name).budgets:
+            assert budget.precision == "float32", (name, budget.name)

@@ -118,7 +118,7 @@ def test_kitchen_paper_budget_is_the_papers_kitchen_appendix():
             assert (b["lr"], b["batch_size"], b["lr_schedule"]) == (5e-4, 1024, "cosine"), method
         else:
             assert (b["lr"], b["batch_size"], b["lr_schedule"]) == (1e-3, 512, "cosine"), (method, arch)
-        assert b["precision"] == "bfloat16", (method, arch)  # the faster on every architecture (README)
+        assert b["precision"] == "float32", (method, arch)  # every budget's (bfloat16: harness run --precision)
         # learning curves on every model, except Diffusion-KDE's costly samples (evaluated at the end)
         assert b["eval_fractions"] == ([] if method == "diffusion_kde" else [0.0625, 0.125, 0.25, 0.5]), method
     assert by[("kmeans_residual", "transformer")]["batch_size"] == 1024
