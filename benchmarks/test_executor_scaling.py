@@ -56,6 +56,8 @@ def _figure() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from harness.report.figures import savefig
+
     base = WALL["local-1"]
     fig, ax = plt.subplots(figsize=(5, 3))
     names = list(CASES)
@@ -68,5 +70,5 @@ def _figure() -> None:
     out = ROOT / "results" / "benchmarks" / "executor_scaling.png"
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(out, dpi=150)
+    savefig(fig, out, dpi=150)
     plt.close(fig)

@@ -491,7 +491,7 @@ def cmd_report(args: ReportArgs) -> int:
             n = import_runs(tracker, Path(args.from_)).imported
             print(f"{n} runs read from the export {args.from_}")
             index = build_reports(tracker, out, suite=args.suite or None, source=f"the export `{args.from_}`",
-                                  results=None, allow_mixed=allow)
+                                  results=None, allow_mixed=allow, export=Path(args.from_))
     else:
         tracker = Tracker(args.tracking_uri or None)
         tracker.check()
@@ -513,7 +513,7 @@ def _writable_dir(path: Path, what: str) -> None:
 def cmd_export(args: ExportArgs) -> int:
     from harness.registry import SUITES
     from harness.tracking import Tracker
-    from harness.transfer import export_runs
+    from harness.transfer import check_destination, export_runs
 
     if not args.to:
         raise CLIError("--to is required: the folder to write the export to (e.g. results/reference)")
@@ -522,7 +522,7 @@ def cmd_export(args: ExportArgs) -> int:
     if args.max_artifact_kb < 0:
         raise CLIError(f"--max-artifact-kb must be 0 or more, not {args.max_artifact_kb}")
     dest = Path(args.to)
-    _writable_dir(dest.parent, "the folder")
+    check_destination(dest)  # before the store is opened: a bad folder leaves nothing written
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
     s = export_runs(tracker, dest, suite=args.suite or None, budget=args.budget or None,

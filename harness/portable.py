@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 
 import mpmath
-import mujoco
 import numpy as np
 
 _CTX = mpmath.MPContext()  # a private context: 53-bit precision whatever other code sets on mpmath.mp
@@ -47,12 +46,16 @@ def atan2(y: float, x: float) -> float:
 
 def norm(v: np.ndarray) -> float:
     """The Euclidean norm of a vector (any length), its squares summed in MuJoCo's fixed order."""
+    import mujoco  # imported on first use: the claw and aim need no simulator loaded
+
     v = np.ascontiguousarray(v, dtype=np.float64).ravel()
     return math.sqrt(mujoco.mju_dot(v, v)) if v.size else 0.0
 
 
 def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a @ b`` for 2-d float64 matrices."""
+    import mujoco
+
     a = np.ascontiguousarray(a, dtype=np.float64)
     b = np.ascontiguousarray(b, dtype=np.float64)
     if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[0]:

@@ -4,7 +4,10 @@ An export is a plain folder that can be committed (``results/reference/``) or co
 machine: ``runs.jsonl`` (one run a line: its id, experiment, status, start and end times, params,
 tags, every metric with its full history, and which artifacts came along) and
 ``artifacts/<run id>/`` (the run's artifacts up to a size limit; checkpoints and raw rollouts are
-left out and listed as such). ``manifest.json`` says what was exported, from where and when.
+left out and listed as such), and ``datasets/<name>-<fingerprint>/`` (what the tables read from the runs'
+demonstrations, computed where they are on this machine: ``harness.report.carried``, so a report built from
+the export needs none). ``manifest.json`` says what was exported, from where and when, where each dataset's
+facts came from, and which runs are labelled (trained on data whose bytes depend on the CPU).
 
 Importing recreates each run in a store (with its original times, steps and tags, and a tag
 ``imported_from`` naming the original run id), so ``harness report`` reads it as any run and
@@ -50,29 +53,107 @@ class ImportSummary:
     skipped: int
 
 
+def check_destination(dest: Path) -> None:
+    """Refuse, before anything is read or written, a folder an export cannot go to: one that names no folder,
+    lies under a file, or is something other than a new folder, an empty one or an earlier export (an export
+    replaces its folder whole)."""
+    dest = Path(dest)
+    if dest.name in ("", ".", ".."):
+        raise TransferError(f"cannot export to {dest}: it names no folder of its own (an export replaces its "
+                            "folder whole); give a new one, e.g. results/reference")
+    if dest.exists() or dest.is_symlink():
+        if not dest.is_dir() or dest.is_symlink():
+            raise TransferError(f"cannot export to {dest}: it is a file or a link, not a folder")
+        if any(dest.iterdir()) and not ((dest / MANIFEST).is_file() and (dest / RUNS_FILE).is_file()):
+            raise TransferError(f"cannot export to {dest}: it is a folder that holds no export (no {MANIFEST} and "
+                                f"{RUNS_FILE}), and an export replaces its folder whole; give a new or empty one")
+    for parent in dest.parents:  # as given: the message names what the user typed
+        if parent.exists():
+            if not parent.is_dir():
+                raise TransferError(f"cannot export to {dest}: {parent} is a file, not a folder")
+            break
+    tmp = _partial(dest)
+    if not tmp.exists():  # what only the system knows (no such place, no permission): try, and take it back
+        made = _missing_parents(dest)
+        try:
+            tmp.mkdir(parents=True)
+        except OSError as e:
+            raise TransferError(f"cannot export to {dest}: {e.strerror or e} ({e.filename or tmp})") from None
+        else:
+            tmp.rmdir()
+        finally:
+            _remove_dirs(made)
+
+
+def _partial(dest: Path) -> Path:
+    """Where an export is written before it is moved to ``dest``."""
+    return dest.with_name(dest.name + ".partial")
+
+
+def _missing_parents(dest: Path) -> list[Path]:
+    """The folders above ``dest`` that do not exist yet, outermost first."""
+    return [p for p in reversed(dest.absolute().parents) if not p.exists()]
+
+
+def _remove_dirs(made: list[Path]) -> None:
+    """Remove the (empty) folders ``made``, innermost first."""
+    for p in reversed(made):
+        try:
+            p.rmdir()
+        except OSError:
+            pass
+
+
 def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: str | None = None,
                 max_artifact_bytes: int = MAX_ARTIFACT_BYTES) -> ExportSummary:
     """Write the FINISHED runs of ``tracker`` (of one suite, one budget, or all) to ``dest``: each job's latest
     (``Tracker.runs``), as the reports read them.
 
     The folder is written beside ``dest`` and moved into place at the end, so an interrupted export
-    leaves the previous one untouched."""
-    runs = [r for r in tracker.runs(suite) if budget is None or r.tags.get("budget") == budget]
+    leaves the previous one untouched; a folder that cannot be written (``check_destination``, or what the
+    system refuses: no such place, no permission) is a TransferError naming it, with nothing left behind.
+    Replacing an earlier export, the facts it carried for a dataset the runs still use that is not on this
+    machine (``harness.report.carried``) go into the new one as they were, source and all."""
+    from harness.report import carried
+
     dest = Path(dest)
-    tmp = dest.with_name(dest.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
+    check_destination(dest)
+    runs = [r for r in tracker.runs(suite) if budget is None or r.tags.get("budget") == budget]
+    previous = carried.read(dest) if (dest / MANIFEST).is_file() else {}  # an earlier export's dataset facts
+    tmp = _partial(dest)
+    old = dest.with_name(dest.name + ".replaced")
+    made = _missing_parents(dest)  # the folders this export creates (removed again if it fails)
     try:
-        n = _write_export(tracker, runs, tmp, suite, budget, max_artifact_bytes)
+        try:
+            shutil.rmtree(tmp, ignore_errors=True)
+            tmp.parent.mkdir(parents=True, exist_ok=True)
+            tmp.mkdir()
+        except OSError as e:
+            raise TransferError(f"cannot export to {dest}: {e.strerror or e} ({e.filename or tmp})") from None
+        n = _write_export(tracker, runs, tmp, suite, budget, max_artifact_bytes, previous)
+        try:  # the previous export goes only once the new one is in place
+            shutil.rmtree(old, ignore_errors=True)
+            if dest.exists():
+                dest.replace(old)
+            tmp.replace(dest)
+        except OSError as e:
+            if old.exists() and not dest.exists():
+                old.replace(dest)
+            raise TransferError(f"cannot export to {dest}: {e.strerror or e}") from None
+        shutil.rmtree(old, ignore_errors=True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)  # nothing half-written stays behind
+        _remove_dirs(made)  # nor the folders made for it
         raise
-    shutil.rmtree(dest, ignore_errors=True)
-    tmp.replace(dest)
     return ExportSummary(*n, dest)
 
 
 def _write_export(tracker: Tracker, runs: list, tmp: Path, suite: str | None, budget: str | None,
-                  max_artifact_bytes: int) -> tuple[int, int, int]:
+                  max_artifact_bytes: int, previous: dict) -> tuple[int, int, int]:
+    import tempfile
+
+    from harness.report import carried
+
     (tmp / "artifacts").mkdir(parents=True)
     n_files = n_left = 0
     client = tracker.client
@@ -90,11 +171,30 @@ def _write_export(tracker: Tracker, runs: list, tmp: Path, suite: str | None, bu
             "params": dict(sorted(info.data.params.items())), "tags": dict(sorted(tags.items())),
             "metrics": history, "artifacts": kept, "left_out": left}, sort_keys=True))
     (tmp / RUNS_FILE).write_text("".join(line + "\n" for line in lines))
+    with tempfile.TemporaryDirectory(prefix="harness-facts-") as scratch:
+        facts = carried.collect(runs, Path(scratch))
+        # a dataset not on this machine keeps the facts the export being replaced carried for it
+        facts += [f for k, f in previous.items() if k in {carried.key_of(r) for r in runs} - {f.key for f in facts}]
+        sources = carried.write(facts, tmp)
     (tmp / MANIFEST).write_text(json.dumps({
         "format": FORMAT, "exported_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "runs": len(lines), "suite": suite or "all", "budget": budget or "all",
-        "max_artifact_bytes": max_artifact_bytes, "artifacts": n_files, "left_out": n_left}, indent=1) + "\n")
+        "max_artifact_bytes": max_artifact_bytes, "artifacts": n_files, "left_out": n_left,
+        **manifest_facts(runs, {f.key: f for f in facts}, sources)}, indent=1) + "\n")
     return len(lines), n_files, n_left
+
+
+def manifest_facts(runs: list, facts: dict, sources: dict[str, str]) -> dict[str, Any]:
+    """The manifest's account of the datasets: where each one's facts came from (``datasets``), and the lines
+    that label runs trained on CPU-dependent data (``labels``, per suite and budget)."""
+    from harness.report import carried
+
+    out: dict[str, Any] = {"datasets": dict(sorted(sources.items()))}
+    labels = [f"suite {s}, budget {b}: {line}" for (s, b), group in sorted(carried.groups(runs).items())
+              for line in carried.labels(group, facts)]
+    if labels:
+        out["labels"] = labels
+    return out
 
 
 def _copy_artifacts(tracker: Tracker, run_id: str, dest: Path, limit: int) -> tuple[list[str], list[list[Any]]]:

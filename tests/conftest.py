@@ -27,7 +27,7 @@ def kitchen_data(tmp_path_factory):
     # the aim game: 2 episodes of demonstrations (not the 45,000-tuple default), 5-second evaluation episodes
     os.environ["HARNESS_AIM_TUPLES"] = "960"
     os.environ["HARNESS_AIM_EPISODE_SECONDS"] = "5"
-    from envs.kitchen.importers import import_dataset
+    from envs.kitchen.dataset import import_dataset
     from tests.kitchen_files import write_relay
 
     import_dataset(write_relay(root / "relay-src", demos=4, steps=30), name="kitchen-imported", root=root)

@@ -20,6 +20,17 @@ def episode_states(steps: int, rng: np.random.Generator, tasks: tuple[str, ...] 
     return s
 
 
+def store_arrays(lengths: tuple[int, ...] = (5, 3)) -> dict[str, np.ndarray]:
+    """The arrays of a small kitchen dataset as the store holds them (random states; two task sequences)."""
+    rng = np.random.default_rng(0)
+    t = sum(lengths)
+    return {"states": rng.normal(size=(t, 30)), "actions": rng.uniform(-1, 1, (t, 9)),
+            "lengths": np.array(lengths, dtype=np.int64),
+            "sequences": np.array([[0, 1, 2, 3], [1, 0, -1, -1]], dtype=np.int8)[:len(lengths)],
+            "steps": np.array([[3, 4, 5, 5], [2, 3, -1, -1]], dtype=np.int32)[:len(lengths)],
+            "reset_seeds": np.arange(len(lengths), dtype=np.int64)}
+
+
 def obs60(states: np.ndarray) -> np.ndarray:
     """The D4RL / relay 60-d observation: the 30-d state, then a 30-d goal."""
     return np.concatenate([states, np.full((len(states), 30), 7.0)], axis=1)

@@ -1,12 +1,14 @@
 """The aim game's demonstrations: the scripted human-like player's episodes, cached and fingerprinted.
 
-On disk (one directory per dataset under ``$HARNESS_DATA_DIR``, default ``results/data``):
-``demos.npz`` with ``frames`` (every frame once, each episode's first frame repeated ``HISTORY - 1``
+The sets live in the harness's one dataset store (``harness.datastore``: a directory per set under
+``$HARNESS_DATA_DIR``, default ``results/data``, checked on load, exported and imported as one HDF5 file).
+The aim's arrays: ``frames`` (every frame once, each episode's first frame repeated ``HISTORY - 1``
 times before it, as a reset shows it; uint8 (F, 3, h, w)), ``starts`` (each tuple's first frame),
 ``actions`` (N, 3: mouse dx, dy in degrees, click 0/1), ``lengths`` (tuples per episode) and
-per-episode ``seeds``, ``kills``, ``shots``, ``head_hits``, ``body_hits``, ``hurts``, ``preference``; and
-``manifest.json`` (the generator's settings, the arrays' sha256, the fingerprint). The directory is
-written under a temporary name and moved into place, so a killed build leaves nothing half-written.
+per-episode ``seeds``, ``kills``, ``shots``, ``head_hits``, ``body_hits``, ``hurts``, ``preference``; the
+manifest holds the generator's settings. The fingerprint covers what a model trains on (``frames``, ``starts``,
+``actions``: the same value as before the store). An export's observations are each step's newest frame (the
+windows are rebuilt from them and the lengths).
 
 The default set: 45,000 tuples (the paper's count) from episodes of 30 game seconds (480 steps); the
 last episode is cut to make the count exact. Held-out episodes (another generator seed) give the
@@ -16,11 +18,6 @@ validation loss and the table's human row.
 from __future__ import annotations
 
 import itertools
-import json
-import os
-import re
-import shutil
-import tempfile
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,10 +26,12 @@ from typing import Any
 
 import numpy as np
 
+from envs.aim import importers
 from envs.aim.game import AimGame
 from envs.aim.player import PREFERENCES, ScriptedPlayer
-from harness.api import DataBuilder, DataResult, file_sha256, fingerprint
 from harness.config import option
+from harness.datastore import DatasetError  # noqa: F401  (the store's: callers name it ad.DatasetError)
+from harness.datastore import Store, StoreBuilder, StoredSet, StoreOptions, card_path, data_dir, progress_bar
 
 HISTORY = 4
 DEFAULT_TUPLES = 45_000
@@ -45,27 +44,15 @@ ARRAYS = ("frames", "starts", "actions", "lengths", "seeds", "kills", "shots", "
           "preference")
 
 
-def data_dir() -> Path:
-    return Path(os.environ.get("HARNESS_DATA_DIR", "results/data"))
-
-
-class DatasetError(ValueError):
-    """A stored aim dataset is missing, changed or of another layout."""
-
-
 @dataclass(frozen=True)
-class AimData:
-    name: str
+class AimData(StoredSet):
+    """A loaded aim dataset (the module docstring says what its arrays are; ``episodes``: the per-episode ones)."""
+
     frames: np.ndarray
     starts: np.ndarray
     actions: np.ndarray
     lengths: np.ndarray
     episodes: dict[str, np.ndarray]
-    manifest: dict[str, Any]
-
-    @property
-    def fingerprint(self) -> str:
-        return self.manifest["fingerprint"]
 
     def episode_actions(self) -> list[np.ndarray]:
         bounds = np.concatenate([[0], np.cumsum(self.lengths)])
@@ -74,6 +61,22 @@ class AimData:
     @property
     def game_minutes(self) -> float:
         return float(self.lengths.sum()) / 16 / 60
+
+
+class AimStore(Store[AimData]):
+    """Frames are stored once, each episode's first ``HISTORY - 1`` more times before it (a reset's window): an
+    export's observations are each step's newest frame, the rest rebuilt from them."""
+
+    def observations(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
+        return arrays["frames"][arrays["starts"] + HISTORY - 1]
+
+    def from_observations(self, observations: np.ndarray, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        frames, starts, n = [], [], 0
+        for a, b in itertools.pairwise(np.concatenate([[0], np.cumsum(arrays["lengths"])])):
+            frames += [np.repeat(observations[a:a + 1], HISTORY - 1, axis=0), observations[a:b]]
+            starts.append(n + np.arange(b - a, dtype=np.int64))
+            n += b - a + HISTORY - 1
+        return {"frames": np.concatenate(frames), "starts": np.concatenate(starts), **arrays}
 
 
 def generate(n_tuples: int = DEFAULT_TUPLES, seed: int = DEFAULT_SEED, width: int = 96, height: int = 54,
@@ -117,39 +120,34 @@ def generate(n_tuples: int = DEFAULT_TUPLES, seed: int = DEFAULT_SEED, width: in
     return out | {k: np.asarray(v, np.int64) for k, v in stats.items()}
 
 
-def write(directory: Path, arrays: dict[str, np.ndarray], settings: dict[str, Any]) -> AimData:
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}-", dir=directory.parent))
-    try:
-        np.savez_compressed(tmp / "demos.npz", **{k: arrays[k] for k in ARRAYS})
-        fp = fingerprint(arrays["frames"], arrays["starts"], arrays["actions"], salt=GENERATOR_VERSION)
-        manifest = {**settings, "generator": GENERATOR_VERSION, "n_tuples": len(arrays["actions"]),
-                    "n_episodes": len(arrays["lengths"]), "fingerprint": fp,
-                    "sha256": file_sha256(tmp / "demos.npz")}
-        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
-        shutil.rmtree(directory, ignore_errors=True)
-        os.replace(tmp, directory)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return load(directory)
+def write(directory: Path, arrays: dict[str, np.ndarray], manifest: dict[str, Any]) -> AimData:
+    """Write a dataset atomically (``harness.datastore.Store.write``) and load it back."""
+    return STORE.write(directory, arrays, manifest)
 
 
 def load(directory: Path) -> AimData:
-    manifest_path, npz_path = directory / "manifest.json", directory / "demos.npz"
-    if not manifest_path.is_file() or not npz_path.is_file():
-        raise DatasetError(f"{directory}: no aim dataset here (manifest.json and demos.npz); build it with "
-                           "`harness data aim`")
-    manifest = json.loads(manifest_path.read_text())
-    if file_sha256(npz_path) != manifest.get("sha256"):
-        raise DatasetError(f"{npz_path}: its sha256 differs from {manifest_path}'s; rebuild it with "
-                           "`harness data aim --rebuild`")
-    with np.load(npz_path) as z:
-        missing = [k for k in ARRAYS if k not in z.files]
-        if missing:
-            raise DatasetError(f"{npz_path}: missing arrays {', '.join(missing)}")
-        arrays = {k: z[k] for k in ARRAYS}
-    return AimData(directory.name, arrays["frames"], arrays["starts"], arrays["actions"], arrays["lengths"],
-                   {k: arrays[k] for k in ARRAYS[4:]}, manifest)
+    """Load and verify a dataset directory; DatasetError names the file that is wrong."""
+    return STORE.load(directory)
+
+
+#: ``--import``'s dataset name for the CSGO data
+IMPORTED = "aim-imported"
+
+
+def import_path(path: Path, name: str = "") -> AimData:
+    """``--import``: a file ``harness data aim --export`` wrote (under its own name, or ``name``), else the CSGO
+    aim-train data of Pearce & Zhu (a directory of its files, or one; ``name`` default ``aim-imported``)."""
+    from harness.datastore import is_export
+
+    if is_export(path):
+        return STORE.import_export(path, name=name)
+    return import_csgo(path, name or IMPORTED)
+
+
+def import_csgo(path: Path, name: str = IMPORTED) -> AimData:
+    """Read the CSGO aim-train files at ``path`` (``envs.aim.importers``) into an aim dataset ``name``."""
+    arrays, manifest = importers.read_csgo(path, HISTORY)
+    return write(data_dir() / name, arrays, manifest)
 
 
 def scripted_name(n_tuples: int, seed: int, width: int, height: int) -> str:
@@ -167,23 +165,17 @@ def scripted(n_tuples: int = DEFAULT_TUPLES, seed: int = DEFAULT_SEED, width: in
     """The scripted set (built and cached on first use); returns (data, built now)."""
     name = (scripted_name(n_tuples, seed, width, height) if n_episodes is None
             else episodes_name(n_episodes, seed, width, height))
-    directory = data_dir() / name
     settings = {"n_tuples_asked": n_tuples, "seed": seed, "width": width, "height": height,
                 "episode_seconds": EPISODE_SECONDS, "history": HISTORY, "episodes_asked": n_episodes}
-    if not rebuild and (directory / "manifest.json").is_file():
-        data = load(directory)
-        if {k: data.manifest.get(k) for k in settings} == settings and data.manifest["generator"] == GENERATOR_VERSION:
-            return data, False
-    from tqdm import tqdm
+    directory, want = data_dir() / name, {**settings, "generator": GENERATOR_VERSION}
+    again = (f"build it again with `harness data aim --tuples {n_tuples} --seed {seed} --width {width} --height "
+             f"{height} --rebuild`" if n_episodes is None else f"remove {directory} (`harness run` builds it again)")
 
-    with tqdm(desc=desc, unit="episode", disable=quiet or None) as bar:
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
+    def build() -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        with progress_bar(desc, "episode", quiet) as update:
+            return generate(n_tuples, seed, width, height, update, n_episodes), want
 
-        arrays = generate(n_tuples, seed, width, height, progress, n_episodes)
-    return write(directory, arrays, settings), True
+    return STORE.build(directory, want, again, build, rebuild)
 
 
 def summary(data: AimData) -> dict[str, Any]:
@@ -221,7 +213,8 @@ def summary_text(s: dict[str, Any]) -> str:
 def write_card(data: AimData, out_dir: Path) -> Path:
     """A dataset card (Markdown) beside the data: what it is, how it was made, its summary."""
     s = summary(data)
-    path = out_dir / "README.md"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = card_path(out_dir, data.name)
     if "source" in data.manifest:  # imported
         m = data.manifest
         path.write_text("\n".join([
@@ -236,7 +229,8 @@ def write_card(data: AimData, out_dir: Path) -> Path:
         "which sees the true game state: a target chosen by a preference drawn per episode, a reaction delay "
         "of 150-250 ms, overshooting saccades and corrections, signal-dependent motor noise, the head or the "
         "body as the aim point, clicks in bursts."), "",
-        f"- generator `{data.manifest['generator']}`, seed {data.manifest['seed']}, fingerprint `{s['fingerprint']}`",
+        f"- generator `{data.manifest['generator']}`, seed {data.manifest['seed']}, fingerprint `{s['fingerprint']}`"
+        + (f" (imported from the export `{data.manifest['imported_from']}`)" if "imported_from" in data.manifest else ""),
         (f"- {s['tuples']:,} (observation, action) tuples in {s['episodes']} episodes of up to "
         f"{EPISODE_SECONDS:.0f} game seconds (16 steps a second: 8 Hz at half speed)"),
         (f"- observation: the last {HISTORY} frames, RGB {tuple(s['frame_shape'])}; action: mouse dx, dy "
@@ -245,39 +239,42 @@ def write_card(data: AimData, out_dir: Path) -> Path:
     return path
 
 
+STORE = AimStore("aim", ARRAYS, per_step=("starts", "actions"), per_episode=("lengths", *ARRAYS[4:]),
+                 make=lambda name, a, manifest: AimData(name, manifest, a["frames"], a["starts"], a["actions"],
+                                                        a["lengths"], {k: a[k] for k in ARRAYS[4:]}),
+                 summary=summary, summary_text=summary_text, write_card=write_card, seeds="seeds",
+                 fingerprinted=("frames", "starts", "actions"))  # the windows and actions a model trains on
+
+
 @dataclass(frozen=True)
-class AimDataOptions:
+class AimDataOptions(StoreOptions):
+    """Options of ``harness data aim`` (``import_`` keeps its place among the store's options)."""
+
     tuples: int = option(DEFAULT_TUPLES, "(observation, action) tuples to record (the paper: 45,000)")
     seed: int = option(DEFAULT_SEED, "generator seed of the episodes")
     width: int = option(96, "frame width in pixels (the paper: 280)")
     height: int = option(54, "frame height in pixels (the paper: 150)")
-    rebuild: bool = option(False, "build again even if a matching set is cached")
-    import_: str = option("", "read the CSGO aim-train expert data of Pearce & Zhu (a directory of "
-                              "hdf5_aim_july2021_expert_<n>.hdf5 files, or one) instead")
-    name: str = option("aim-imported", "dataset name for --import")
+    import_: str = option("", "read demonstrations from this local path instead: a file `--export` wrote, or the "
+                              "CSGO aim-train expert data of Pearce & Zhu (a directory of "
+                              "hdf5_aim_july2021_expert_<n>.hdf5 files, or one)")
 
     def __post_init__(self) -> None:
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", self.name):
-            raise ValueError(f"--name {self.name!r}: use letters, digits, '.', '_' and '-' (it names a directory)")
+        super().__post_init__()
         if self.tuples < HISTORY:
             raise ValueError(f"--tuples must be at least {HISTORY}, not {self.tuples}")
         if self.width < 16 or self.height < 9:
             raise ValueError(f"--width/--height must be at least 16 x 9, not {self.width} x {self.height}")
 
 
-class AimDataBuilder(DataBuilder):
-    """``harness data aim``: build (or verify) the scripted aim set, print its summary, write its card."""
+class AimDataBuilder(StoreBuilder):
+    """``harness data aim``: build (or verify) the scripted aim set, or import one, print its summary, write its
+    card; ``--export FILE`` writes the set to one HDF5 file."""
 
     name = "aim"
     Config = AimDataOptions
+    store = STORE
 
-    def build(self, config: AimDataOptions, quiet: bool = False) -> DataResult:
+    def dataset(self, config: AimDataOptions, quiet: bool) -> tuple[AimData, bool]:
         if config.import_:
-            from envs.aim.importers import import_csgo
-
-            data, built = import_csgo(Path(config.import_), config.name), True
-        else:
-            data, built = scripted(config.tuples, config.seed, config.width, config.height, config.rebuild, quiet)
-        card = write_card(data, data_dir() / data.name)
-        s = summary(data) | {"built": built, "directory": str(data_dir() / data.name), "card": str(card)}
-        return DataResult(s, summary_text(s) + f"\n{'built' if built else 'verified'} {s['directory']}; card {card}")
+            return import_path(Path(config.import_), config.name), True
+        return scripted(config.tuples, config.seed, config.width, config.height, config.rebuild, quiet)

@@ -7,17 +7,19 @@ frames a second) each; in a file, for frame ``i``: ``frame_i_x`` the screenshot 
 ``frame_i_y`` the action as one flat vector [11 keys, left click, right click, 23 one-hot mouse-x bins,
 15 one-hot mouse-y bins] (51 values), ``frame_i_helperarr`` [kill, death]. The mouse bins are the
 values below, in the game's mouse units (not degrees). Each file becomes one episode; the action is
-(mouse x, mouse y, left click).
+(mouse x, mouse y, left click). This module reads the files into the aim's arrays; ``envs.aim.dataset``
+stores them (this module imports none of it).
 """
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from envs.aim.dataset import HISTORY, AimData, DatasetError, data_dir, write
+from harness.datastore import DatasetError
 
 #: the documented discretisation of the recorded mouse movement (game units per frame)
 MOUSE_X = (-1000.0, -500.0, -300.0, -200.0, -100.0, -60.0, -30.0, -20.0, -10.0, -4.0, -2.0, -0.0, 2.0, 4.0, 10.0,
@@ -72,8 +74,9 @@ def read_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.stack(frames), np.asarray(actions, np.float32), np.stack(helper)
 
 
-def import_csgo(path: Path, name: str = "aim-imported") -> AimData:
-    """Read the files at ``path`` (a directory of them, or one file) into an aim dataset ``name``."""
+def read_csgo(path: Path, history: int) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The aim arrays and manifest of the files at ``path`` (a directory of them, or one file), each episode's
+    first frame stored ``history - 1`` more times before it (a reset's window)."""
     files = _files(path)
     store, starts, actions, lengths = [], [], [], []
     stats: dict[str, list[int]] = {k: [] for k in ("seeds", "kills", "shots", "head_hits", "body_hits", "hurts",
@@ -81,7 +84,7 @@ def import_csgo(path: Path, name: str = "aim-imported") -> AimData:
     n = 0
     for e, file in enumerate(files):
         frames, acts, helper = read_file(file)
-        padded = np.concatenate([np.repeat(frames[:1], HISTORY - 1, axis=0), frames])
+        padded = np.concatenate([np.repeat(frames[:1], history - 1, axis=0), frames])
         store.append(padded)
         starts.extend(n + t for t in range(len(frames)))
         n += len(padded)
@@ -98,7 +101,7 @@ def import_csgo(path: Path, name: str = "aim-imported") -> AimData:
     arrays = {"frames": np.concatenate(store), "starts": np.asarray(starts, np.int64),
               "actions": np.concatenate(actions), "lengths": np.asarray(lengths, np.int64)}
     arrays |= {k: np.asarray(v, np.int64) for k, v in stats.items()}
-    settings = {"source": str(path), "layout": "csgo-bc-hdf5", "files": [f.name for f in files],
-                "seed": -1, "width": int(w), "height": int(h), "history": HISTORY,
+    manifest = {"source": str(path), "layout": "csgo-bc-hdf5", "generator": "import-csgo-bc-hdf5",
+                "files": [f.name for f in files], "seed": -1, "width": int(w), "height": int(h), "history": history,
                 "action_units": "game mouse units per frame (dx, dy), left click 0/1"}
-    return write(data_dir() / name, arrays, settings)
+    return arrays, manifest

@@ -1,16 +1,22 @@
 """The aim suite's tables and figure: the paper's video-game table (grouped by encoder, the human row last),
-the paper beside this run, and one episode's aim trace per method."""
+the paper beside this run, and one episode's aim trace per method.
+
+The human row is read as the dataset's facts (:func:`aim_facts`, ``harness.report.carried``): computed from
+the local demonstrations and held-out episodes where the set is there with the runs' fingerprint, else those
+the export the runs come from carries."""
 
 from __future__ import annotations
 
 import csv
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from envs.aim.env import TRACE_FRAMES, WINDOWS, AimEnv, window_metrics
 from harness.registry import REPORTS
+from harness.report.carried import Facts, carries, key_of
 from harness.report.context import Context, Item, figure_item, write_table
 from harness.report.figures import pyplot, save_figure
 from harness.report.grid import method_label, metric_cell, overrides_note
@@ -36,19 +42,41 @@ def _cells(ctx: Context) -> dict[Key, list[RunRecord]]:
                                                    methods.index(kv[0][1]) if kv[0][1] in methods else 99, kv[0][2])))
 
 
+def aim_facts(runs: Sequence[RunRecord]) -> Facts | None:
+    """What the tables read from the runs' dataset, where it is on this machine with the runs' fingerprint (never
+    built here): the human row, the scripted player's held-out episodes scored against the training set's (their
+    kills per minute and their action windows, the same protocol as a policy's rollouts)."""
+    trained = {(r.tags.get("dataset", ""), r.tags.get("dataset_fingerprint", "")) for r in runs}
+    found = AimEnv().cached()
+    if found is None or len(trained) != 1:
+        return None
+    data, held = found
+    if trained != {(data.name, data.fingerprint)}:
+        return None  # another set than the runs': not their human row
+    minutes = held.lengths.sum() / 16 / 60
+    human = {"kills_per_minute": float(held.episodes["kills"].sum() / minutes),
+             "fingerprint": data.fingerprint, "episodes": float(len(held.lengths))}
+    human |= window_metrics(held.episode_actions(), data.episode_actions())
+    return Facts(data.name, data.fingerprint, {"human": human, "held_out": {"name": held.name,
+                                                                            "fingerprint": held.fingerprint}})
+
+
+def export_facts(runs: Sequence[RunRecord], scratch: Path) -> list[Facts]:
+    """``harness export``: :func:`aim_facts` of the runs' dataset, where it is here."""
+    facts = aim_facts(runs)
+    return [facts] if facts is not None else []
+
+
 def human_row(ctx: Context) -> dict[str, float] | None:
-    """The scripted player's held-out episodes: their kills per minute and their action windows against the
-    training set's (the same protocol as a policy's rollouts); None when the local data is not there."""
+    """The human row's values (:func:`aim_facts`), from the local data or the export the runs come from; None
+    when neither has them."""
     def compute() -> dict[str, float] | None:
-        found = AimEnv().cached()  # never built here: no local data leaves the row out, and says so
-        if found is None:
-            return None
-        data, held = found
-        minutes = held.lengths.sum() / 16 / 60
-        out = {"kills_per_minute": float(held.episodes["kills"].sum() / minutes),
-               "fingerprint": data.fingerprint, "episodes": float(len(held.lengths))}
-        return out | window_metrics(held.episode_actions(), data.episode_actions())
-    return ctx.once(("aim-human",), compute)
+        facts = aim_facts(ctx.runs)
+        if facts is None:
+            keys = {key_of(r) for r in ctx.runs}
+            facts = next((ctx.carried[k] for k in sorted(keys) if k in ctx.carried), None) if len(keys) == 1 else None
+        return facts.values.get("human") if facts is not None else None
+    return ctx.once(("aim-human", tuple(sorted({r.tags.get("dataset_fingerprint", "") for r in ctx.runs}))), compute)
 
 
 def _paper() -> dict[tuple[str, str], dict[str, str]]:
@@ -66,6 +94,7 @@ def encoder_overrides(ctx: Context) -> list[str]:
 
 
 @REPORTS.register("aim_main")
+@carries(export_facts)
 def aim_main(ctx: Context) -> list[Item]:
     """The video-game table: game score and action Wasserstein at 1, 16 and 32 steps per encoder and method."""
     groups = _cells(ctx)
@@ -104,6 +133,7 @@ def aim_main(ctx: Context) -> list[Item]:
 
 
 @REPORTS.register("aim_paper")
+@carries(export_facts)
 def aim_paper(ctx: Context) -> list[Item]:
     """Each cell's game score and action Wasserstein beside the paper's (reference data)."""
     groups = _cells(ctx)

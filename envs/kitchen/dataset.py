@@ -1,31 +1,25 @@
-"""Kitchen demonstration sets: the scripted default, imported real data, the cache and its checks.
+"""Kitchen demonstration sets: the scripted default, imported real data, their summaries and cards.
 
-On-disk format (one directory per dataset under ``$HARNESS_DATA_DIR``, default ``results/data``):
+The sets live in the harness's one dataset store (``harness.datastore``: a directory per set under
+``$HARNESS_DATA_DIR``, default ``results/data``, checked on load, exported and imported as one HDF5 file).
+The kitchen's arrays (``T`` = total steps over all demonstrations, ``D`` = demos):
 
-``demos.npz`` (uncompressed NumPy arrays; ``T`` = total steps over all demonstrations, ``D`` = demos)
     ``states``      (T, 30) float64  the paper's state before each step: robot qpos (9) + object qpos (21)
     ``actions``     (T, 9)  float64  the action sent at that step (joint velocities in [-1, 1])
     ``lengths``     (D,)    int64    steps of each demonstration (they follow each other in ``states``)
     ``sequences``   (D, 4)  int8     completed tasks in order, as indices into ``TASKS`` (-1: none)
     ``steps``       (D, 4)  int32    the step at which each of those tasks completed (-1: none)
     ``reset_seeds`` (D,)    int64    the env reset seed of each demonstration (-1 for imported data)
-``manifest.json``
-    name, source (``scripted`` or the imported path and layout), generator version, seed, count,
-    attempts, the SHA-256 of ``demos.npz`` and the dataset fingerprint derived from it.
 
-A dataset is used only after ``demos.npz`` hashes to the manifest's value: a truncated or edited
-file is an error that names it, never silently used.
+The manifest holds, besides what the store adds, the source (``scripted`` or the imported path and layout),
+the generator version, seed, count and attempts.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import multiprocessing as mp
 import os
-import re
-import shutil
-import tempfile
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -35,40 +29,27 @@ from typing import Any
 
 import numpy as np
 
-from envs.kitchen.tasks import EPISODE_STEPS, TASKS
-from harness.api import DataBuilder, DataResult, file_sha256
+from envs.kitchen import importers
+from envs.kitchen.tasks import EPISODE_STEPS, N_SEQ, TASKS
 from harness.config import option
+from harness.datastore import DatasetError  # noqa: F401  (the store's: callers name it kd.DatasetError)
+from harness.datastore import Store, StoreBuilder, StoredSet, StoreOptions, card_path, data_dir, progress_bar
 
 DEFAULT_DEMOS = 566  # the paper's human demonstration count
 DEFAULT_SEED = 0
-N_SEQ = 4
 ARRAYS = ("states", "actions", "lengths", "sequences", "steps", "reset_seeds")
 
 
-class DatasetError(ValueError):
-    """A dataset that is missing, damaged or in a layout we cannot read (the CLI prints it as one line)."""
-
-
-def data_dir() -> Path:
-    return Path(os.environ.get("HARNESS_DATA_DIR", "results/data"))
-
-
 @dataclass(frozen=True)
-class KitchenData:
+class KitchenData(StoredSet):
     """A loaded kitchen dataset (see the module docstring for the arrays)."""
 
-    name: str
     states: np.ndarray
     actions: np.ndarray
     lengths: np.ndarray
     sequences: np.ndarray
     steps: np.ndarray
     reset_seeds: np.ndarray
-    manifest: dict[str, Any]
-
-    @property
-    def fingerprint(self) -> str:
-        return self.manifest["fingerprint"]
 
     @property
     def starts(self) -> np.ndarray:
@@ -82,54 +63,35 @@ class KitchenData:
         return [tuple(TASKS[j] for j in row if j >= 0) for row in self.sequences]
 
 
-# ---------------------------------------------------------------------------- storage
+class KitchenStore(Store[KitchenData]):
+    def terminated(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
+        """A demonstration that completed its whole task sequence ended there; any other ran out of time."""
+        return (arrays["sequences"] >= 0).all(axis=1)
 
 
 def write(directory: Path, arrays: dict[str, np.ndarray], manifest: dict[str, Any]) -> KitchenData:
-    """Write a dataset atomically: a temporary directory beside it, renamed into place when complete."""
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", dir=directory.parent))
-    try:
-        np.savez(tmp / "demos.npz", **{k: arrays[k] for k in ARRAYS})
-        digest = file_sha256(tmp / "demos.npz")
-        manifest = {**manifest, "name": directory.name, "sha256": digest,
-                    "fingerprint": hashlib.sha256(f"{manifest.get('generator', '')}:{digest}".encode()).hexdigest()[:12],
-                    "demos": len(arrays["lengths"]), "steps_total": int(arrays["lengths"].sum())}
-        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
-        tmp.chmod(0o755)
-        if directory.exists():
-            shutil.rmtree(directory)
-        tmp.rename(directory)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return load(directory)
+    """Write a dataset atomically (``harness.datastore.Store.write``) and load it back."""
+    return STORE.write(directory, arrays, manifest)
 
 
 def load(directory: Path) -> KitchenData:
     """Load and verify a dataset directory; DatasetError names the file that is wrong."""
-    manifest_path, npz_path = directory / "manifest.json", directory / "demos.npz"
-    if not manifest_path.is_file():
-        raise DatasetError(f"{manifest_path}: missing (build it with `harness data kitchen`)")
-    try:
-        manifest = json.loads(manifest_path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise DatasetError(f"{manifest_path}: unreadable ({e})") from None
-    if not npz_path.is_file():
-        raise DatasetError(f"{npz_path}: missing")
-    digest = file_sha256(npz_path)
-    if digest != manifest.get("sha256"):
-        raise DatasetError(f"{npz_path}: content does not match its manifest (sha256 {digest[:12]}, expected "
-                           f"{str(manifest.get('sha256'))[:12]}): the file is truncated or edited; rebuild it "
-                           f"with `harness data kitchen --rebuild`")
-    try:
-        with np.load(npz_path) as z:
-            arrays = {k: z[k] for k in ARRAYS}
-    except (OSError, ValueError, KeyError) as e:
-        raise DatasetError(f"{npz_path}: unreadable ({e})") from None
-    if int(arrays["lengths"].sum()) != len(arrays["states"]) or len(arrays["states"]) != len(arrays["actions"]):
-        raise DatasetError(f"{npz_path}: lengths do not add up to the number of states/actions")
-    return KitchenData(name=manifest["name"], manifest=manifest, **arrays)
+    return STORE.load(directory)
+
+
+#: ``--import``'s dataset name for real data (kitchen-real-v0 reads it)
+IMPORTED = "kitchen-imported"
+
+
+def import_dataset(path: Path, name: str = "", layout: str = "", root: Path | None = None) -> KitchenData:
+    """Read ``path`` (layout detected unless given: a harness export, D4RL, Minari or the relay release) into
+    ``<data dir>/<name>`` (default: an export's own name, else ``kitchen-imported``)."""
+    path = Path(path)
+    layout = importers.layout_of(path, layout)
+    if layout == "harness":
+        return STORE.import_export(path, root, name)
+    arrays, manifest = importers.read(path, layout)
+    return write((root or data_dir()) / (name or IMPORTED), arrays, manifest)
 
 
 # ---------------------------------------------------------------------------- scripted generation
@@ -254,46 +216,27 @@ def scripted(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, rebuild: bo
              root: Path | None = None, dart: float = 0.0) -> tuple[KitchenData, bool]:
     """The cached scripted dataset (built when missing or on ``rebuild``); also whether it was built now.
 
-    A cached set whose manifest does not match (n_demos, seed, generator version) is an error:
+    A cached set whose manifest does not match (n_demos, seed, dart, generator version) is an error:
     it is never silently replaced or used.
     """
     from envs.kitchen.demonstrator import GENERATOR_VERSION
 
-    directory = (root or data_dir()) / scripted_name(n_demos, seed, dart)
-    if directory.exists() and not rebuild:
-        data = load(directory)
-        m = data.manifest
-        want = {"generator": GENERATOR_VERSION, "seed": seed, "count": n_demos, "dart": dart}
-        have = {k: m.get(k, 0.0 if k == "dart" else None) for k in want}
-        if have != want:
-            raise DatasetError(f"{directory / 'manifest.json'}: built with {have}, this harness makes {want}; "
-                               f"rebuild it with `harness data kitchen --rebuild`")
-        return data, False
-    arrays, manifest = generate(n_demos, seed, workers=workers, progress=progress, dart=dart)
-    return write(directory, arrays, manifest), True
+    def build() -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        return generate(n_demos, seed, workers=workers, progress=progress, dart=dart)
+
+    want = {"generator": GENERATOR_VERSION, "seed": seed, "count": n_demos, "dart": dart}
+    command = f"harness data kitchen --demos {n_demos} --seed {seed}" + (f" --dart {dart:g}" if dart else "")
+    return STORE.build((root or data_dir()) / scripted_name(n_demos, seed, dart), want,
+                       f"build it again with `{command} --rebuild`", build, rebuild)
 
 
 def scripted_with_bar(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, rebuild: bool = False,
                       workers: int | None = None, quiet: bool = False, dart: float = 0.0,
                       desc: str = "kitchen demonstrations") -> tuple[KitchenData, bool]:
     """:func:`scripted` with a progress bar (successful demonstrations; attempts beside it) while it builds."""
-    from tqdm import tqdm
-
-    bar: Any = None
-
-    def progress(done: int, attempts: int) -> None:
-        nonlocal bar
-        if bar is None:
-            bar = tqdm(total=n_demos, desc=desc, unit="demo", disable=quiet, mininterval=1.0)
-        bar.n = min(done, n_demos)
-        bar.set_postfix(attempts=attempts, refresh=False)
-        bar.refresh()
-
-    try:
-        return scripted(n_demos, seed, rebuild=rebuild, workers=workers, progress=progress, dart=dart)
-    finally:
-        if bar is not None:
-            bar.close()
+    with progress_bar(desc, "demo", quiet) as update:
+        return scripted(n_demos, seed, rebuild=rebuild, workers=workers, dart=dart,
+                        progress=lambda done, attempts: update(done, n_demos, attempts=attempts))
 
 
 # ---------------------------------------------------------------------------- summaries
@@ -354,6 +297,8 @@ def write_card(data: KitchenData, out_dir: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from harness.report.figures import savefig
+
     out_dir.mkdir(parents=True, exist_ok=True)
     s = summary(data)
     seqs = Counter(data.task_sequences()).most_common()
@@ -375,66 +320,63 @@ def write_card(data: KitchenData, out_dir: Path) -> Path:
     ax.legend()
     fig.suptitle(f"{data.name} ({data.fingerprint})")
     fig.tight_layout()
-    # names may hold dots (kitchen-scripted-dart0.05): suffixes are appended, never replaced
-    stem = f"{data.name}_card"
-    fig.savefig(out_dir / f"{stem}.png", dpi=110)
-    fig.savefig(out_dir / f"{stem}.pdf")
+    path = card_path(out_dir, data.name)
+    stem = path.name.removesuffix(".md")
+    savefig(fig, out_dir / f"{stem}.png", dpi=110)  # no date, no version: the same card gives the same bytes
+    savefig(fig, out_dir / f"{stem}.pdf")
     plt.close(fig)
     rows = "\n".join(f"| {' > '.join(q)} | {c} |" for q, c in seqs[:20])
     md = (f"# Dataset card: {data.name}\n\n```\n{summary_text(s)}\n```\n\n![card]({stem}.png)\n\n"
           f"| sequence (top 20) | demonstrations |\n|---|---|\n{rows}\n\n"
           f"Manifest: `{json.dumps({k: v for k, v in data.manifest.items() if k != 'failed_at'})}`\n")
-    path = out_dir / f"{stem}.md"
     path.write_text(md)
     return path
+
+
+STORE = KitchenStore("kitchen", ARRAYS, per_step=("states", "actions"),
+                     per_episode=("lengths", "sequences", "steps", "reset_seeds"),
+                     make=lambda name, arrays, manifest: KitchenData(name=name, manifest=manifest, **arrays),
+                     summary=summary, summary_text=summary_text, write_card=write_card, seeds="reset_seeds")
 
 
 # ---------------------------------------------------------------------------- harness data kitchen
 
 
 @dataclass(frozen=True)
-class KitchenDataOptions:
+class KitchenDataOptions(StoreOptions):
     """Options of ``harness data kitchen``."""
 
+    import_: str = option("", "read demonstrations from this local path instead: a file `--export` wrote, a "
+                              "D4RL/Minari .hdf5, or a directory with observations_seq.npy, actions_seq.npy, "
+                              "existence_mask.npy")
     demos: int = option(DEFAULT_DEMOS, "number of scripted demonstrations (the paper's count)")
     seed: int = option(DEFAULT_SEED, "generator seed")
-    rebuild: bool = option(False, "build again even when a cached set exists")
-    import_: str = option("", "read real demonstrations from this local path instead (D4RL/Minari .hdf5, or a "
-                              "directory with observations_seq.npy, actions_seq.npy, existence_mask.npy)")
-    layout: str = option("", "layout of --import: d4rl, minari or relay (default: detected)")
-    name: str = option("kitchen-imported", "dataset name for --import (kitchen-real-v0 reads kitchen-imported)")
+    layout: str = option("", f"layout of --import: {', '.join(importers.LAYOUTS)} (default: detected)")
     workers: int = option(0, "worker processes for generation (default: the number of CPU cores)")
     dart: float = option(0.0, "DART: execute the expert's action plus Gaussian noise of this deviation, record "
                               "the clean action (0: off; kitchen-dart-v0 uses DART_NOISE)")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.dart < 0:
             raise ValueError(f"--dart must be 0 or more, not {self.dart}")
         if self.demos <= 0:
             raise ValueError(f"--demos must be positive, not {self.demos}")
         if self.workers < 0:
             raise ValueError(f"--workers must be positive, not {self.workers}")
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", self.name):
-            raise ValueError(f"--name {self.name!r}: use letters, digits, '.', '_' and '-' (it names a directory)")
 
 
-class KitchenDataBuilder(DataBuilder):
+class KitchenDataBuilder(StoreBuilder):
     """Build or verify the scripted kitchen demonstrations, or import real ones (D4RL, Minari, the
-    566-trajectory release), and print the dataset's summary; a dataset card is written beside it."""
+    566-trajectory release) or a harness export, and print the dataset's summary; a dataset card is written
+    beside it, and ``--export FILE`` writes the set to one HDF5 file."""
 
     name = "kitchen"
     Config = KitchenDataOptions
+    store = STORE
 
-    def build(self, config: KitchenDataOptions, quiet: bool = False) -> DataResult:
+    def dataset(self, config: KitchenDataOptions, quiet: bool) -> tuple[KitchenData, bool]:
         if config.import_:
-            from envs.kitchen.importers import import_dataset
-
-            data, built = import_dataset(Path(config.import_), name=config.name, layout=config.layout), True
-        else:
-            data, built = scripted_with_bar(config.demos, config.seed, rebuild=config.rebuild,
-                                            workers=config.workers or None, quiet=quiet, dart=config.dart)
-        card = write_card(data, data_dir() / data.name)
-        s = summary(data) | {"built_now": built, "path": str(data_dir() / data.name), "card": str(card)}
-        text = (("built " if built else "verified cached ") + summary_text(s)
-                + f"\n  stored in {s['path']}; card {card}")
-        return DataResult(s, text)
+            return import_dataset(Path(config.import_), name=config.name, layout=config.layout), True
+        return scripted_with_bar(config.demos, config.seed, rebuild=config.rebuild, workers=config.workers or None,
+                                 quiet=quiet, dart=config.dart)

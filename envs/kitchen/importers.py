@@ -1,7 +1,11 @@
-"""Read real kitchen demonstrations from a local path into the harness's dataset format.
+"""Read real kitchen demonstrations from a local path into the kitchen's arrays (``envs.kitchen.dataset``
+stores them; this module imports none of it).
 
 Layouts:
 
+``harness`` (HDF5)
+    A file ``harness data kitchen --export`` wrote (``harness.datastore``): the dataset store reads it
+    back into the exact arrays, so ``envs.kitchen.dataset.import_dataset`` hands it there.
 ``d4rl`` (HDF5)
     D4RL's ``kitchen-*`` files: datasets ``observations`` (N, 60), ``actions`` (N, 9) and
     ``terminals`` / ``timeouts`` (N,) at the root; an episode ends where either is true.
@@ -31,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from envs.kitchen.dataset import N_SEQ, DatasetError, KitchenData, data_dir, write
-from envs.kitchen.tasks import ACTION_DIM, STATE_DIM, TASKS
+from envs.kitchen.tasks import ACTION_DIM, N_SEQ, STATE_DIM, TASKS
+from harness.datastore import DatasetError, is_export
 
 #: the env's completion rule (gymnasium-robotics kitchen_env.py): object qpos indices (into the 30-d
 #: state, robot qpos first) and goals, threshold 0.3
@@ -42,7 +46,7 @@ TASK_GOALS = {"bottom burner": [-0.88, -0.01], "top burner": [-0.92, -0.01], "li
               "slide cabinet": [0.37], "hinge cabinet": [0.0, 1.45], "microwave": [-0.75],
               "kettle": [-0.23, 0.75, 1.62, 0.99, 0.0, 0.0, -0.06]}
 THRESHOLD = 0.3
-LAYOUTS = ("d4rl", "minari", "relay")
+LAYOUTS = ("harness", "d4rl", "minari", "relay")
 
 
 def completions(states: np.ndarray) -> list[tuple[str, int]]:
@@ -64,6 +68,8 @@ def detect(path: Path) -> str:
     if path.suffix.lower() in (".hdf5", ".h5"):
         import h5py
 
+        if is_export(path):
+            return "harness"
         try:
             with h5py.File(path, "r") as f:
                 if "observations" in f and "actions" in f:
@@ -143,15 +149,17 @@ def _check(path: Path, key: str, a: np.ndarray, width: int) -> None:
 READERS = {"d4rl": _episodes_d4rl, "minari": _episodes_minari, "relay": _episodes_relay}
 
 
-def import_dataset(path: Path, name: str = "kitchen-imported", layout: str = "", root: Path | None = None
-                   ) -> KitchenData:
-    """Read ``path`` (layout detected unless given) into ``<data dir>/<name>``."""
-    path = Path(path)
+def layout_of(path: Path, layout: str = "") -> str:
+    """The layout of ``path``: ``layout`` when given (checked), else detected."""
     if not path.exists():
         raise DatasetError(f"{path}: no such file or directory")
-    if layout and layout not in READERS:
+    if layout and layout not in LAYOUTS:
         raise DatasetError(f"unknown layout {layout!r}; valid layouts: {', '.join(LAYOUTS)}")
-    layout = layout or detect(path)
+    return layout or detect(path)
+
+
+def read(path: Path, layout: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The kitchen arrays and manifest of the real demonstrations at ``path`` (a layout of ``READERS``)."""
     episodes = READERS[layout](path)
     if not episodes:
         raise DatasetError(f"{path}: no demonstrations found")
@@ -170,4 +178,4 @@ def import_dataset(path: Path, name: str = "kitchen-imported", layout: str = "",
     h = hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:8]
     manifest = {"source": f"imported {layout}: {path.resolve()}", "generator": f"import-{layout}",
                 "layout": layout, "path_hash": h, "count": len(episodes)}
-    return write((root or data_dir()) / name, arrays, manifest)
+    return arrays, manifest

@@ -6,9 +6,14 @@ Wasserstein per number of tasks, the guidance table (suite ``kitchen-cfg``) and,
 "paper vs this run" table. Figures (PNG + PDF): time to complete 1..4 tasks, and a scatter
 matrix of the 9 action dimensions sampled from diffusion_bc along one rollout.
 
-The reference rows come from the demonstration set the runs trained on (its local cache):
-"demonstrations" (all of them) and "demonstrations sub-sampled" (100 drawn without
-replacement, 5 draws, scored like a method: envs/kitchen/scoring.py).
+The reference rows come from the demonstration set the runs trained on: "demonstrations" (all of
+them) and "demonstrations sub-sampled" (100 drawn without replacement, 5 draws, scored like a
+method: envs/kitchen/scoring.py). They, the dataset card and the time figure's demonstrations are
+read as the set's facts (:func:`kitchen_facts`, ``harness.report.carried``): computed from the local
+cache where the set is there with the runs' fingerprint, else those the export carries.
+
+Runs trained on a set made by a generator whose bytes depend on the CPU (``CPU_DEPENDENT_GENERATORS``)
+are labelled under every kitchen table and at the top of the page, with their precision.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import csv
 import functools
 import json
 import math
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -25,13 +31,13 @@ import numpy as np
 from envs.kitchen import dataset as kd
 from envs.kitchen.scoring import (
     SUBSAMPLE_DEMOS,
-    SUBSAMPLE_DRAWS,
     demo_completions,
     reference,
     subsample_scores,
     task_metrics,
 )
 from harness.registry import REPORTS
+from harness.report.carried import COMPUTED, Facts, carries, labels
 from harness.report.context import Context, Item, figure_item, write_table
 from harness.report.figures import pyplot, save_figure
 from harness.report.grid import Key, cell_order, cells, method_label, metric_cell, overrides_note
@@ -82,15 +88,28 @@ CFG_NOTE = ("diffusion_cfg on the MLP sieve, trained with observation dropout 0.
             "another task first, or no task.")
 
 
+#: generator versions of the kitchen demonstrator whose demonstrations depend on the CPU that builds them (issue
+#: 30: the BLAS kernel and the libm variant a CPU gets reach the data; kitchen-demo-2 gave 7965699281b6 on the
+#: Intel Xeon machines, f6a4e59c50d9 on AMD EPYC): runs trained on their sets are labelled until trained again
+CPU_DEPENDENT_GENERATORS = ("kitchen-demo-2",)
+#: the columns whose sub-sampled reference cells the facts keep
+REFERENCE_KEYS = tuple(dict.fromkeys(c.key for c in (*MAIN, *TASKS_COLS, *TIME_COLS)))
+
+
 # --- data -------------------------------------------------------------------------------------
+def _prints(runs: Sequence[RunRecord]) -> dict[str, frozenset[str]]:
+    """The fingerprints the runs recorded, per dataset name (a run on a fixed-seed subset, smoke, records
+    "<fingerprint>:<size>")."""
+    names = sorted({r.tags.get("dataset", "") for r in runs} - {""})
+    return {name: frozenset(r.tags.get("dataset_fingerprint", "").split(":")[0] for r in runs
+                            if r.tags.get("dataset") == name) for name in names}
+
+
 def _dataset(ctx: Context) -> kd.KitchenData | None:
     """The demonstration set the runs trained on, from the local cache (None when it is not here);
     loaded and verified once per report."""
-    names = tuple(sorted({r.tags.get("dataset", "") for r in ctx.runs} - {""}))
-    # a run on a fixed-seed subset (smoke) records "<fingerprint>:<size>"
-    prints = {name: frozenset(r.tags.get("dataset_fingerprint", "").split(":")[0] for r in ctx.runs
-                              if r.tags.get("dataset") == name) for name in names}
-    return ctx.once(("kitchen-dataset", names, tuple(sorted(prints.items()))), lambda: _load_dataset(prints))
+    prints = _prints(ctx.runs)
+    return ctx.once(("kitchen-dataset", tuple(sorted(prints.items()))), lambda: _load_dataset(prints))
 
 
 def _load_dataset(prints: dict[str, frozenset[str]]) -> kd.KitchenData | None:
@@ -104,10 +123,73 @@ def _load_dataset(prints: dict[str, frozenset[str]]) -> kd.KitchenData | None:
     return None
 
 
-def _demo_metrics(ctx: Context, data: kd.KitchenData) -> dict[str, float]:
-    """Task metrics of every demonstration (once per dataset and report)."""
-    return ctx.once(("kitchen-demo-metrics", data.fingerprint),
-                    lambda: task_metrics(demo_completions(data, np.arange(len(data.lengths)))))
+def kitchen_facts(data: kd.KitchenData, protocols: Sequence[str], files: Path) -> Facts:
+    """What the kitchen's tables and figures read from a dataset: its manifest, its size, the task metrics of
+    every demonstration, their completion steps, the reference row's sub-sampled cells for each State W
+    ``protocols`` (:func:`subsampled`), and its card (written under ``files``)."""
+    card = kd.write_card(data, files / f"{data.name}-{data.fingerprint}")
+    stem = card.name.removesuffix(".md")
+    names = [f"{stem}.png", card.name, f"{stem}.pdf"]  # the index shows the first
+    manifest = {k: v for k, v in data.manifest.items() if k != "failed_at"}
+    return Facts(data.name, data.fingerprint, {
+        "manifest": manifest, "demos": len(data.lengths),
+        "cpu_dependent": manifest.get("generator") in CPU_DEPENDENT_GENERATORS,
+        "demonstrations": task_metrics(demo_completions(data, np.arange(len(data.lengths)))),
+        "completion_steps": reference(data).steps,
+        "subsampled": {p: subsampled(data, p) for p in protocols}, "card": names},
+        files={n: card.parent / n for n in names})
+
+
+def subsampled(data: kd.KitchenData, protocol: str) -> dict:
+    """The "demonstrations sub-sampled" reference row under a State W protocol: per column, the mean, standard
+    error and count of its draws' values (``Cell.of``), with the number of draws and of demonstrations each."""
+    subs = subsample_scores(data, protocol=protocol)
+    cells = {k: Cell.of([s.get(k, math.nan) for s in subs]) for k in REFERENCE_KEYS}
+    return {"draws": len(subs), "demos": min(SUBSAMPLE_DEMOS, len(data.lengths)),
+            "cells": {k: [c.mean, c.se, c.n] for k, c in cells.items()}}
+
+
+def export_facts(runs: Sequence[RunRecord], scratch: Path) -> list[Facts]:
+    """``harness export``: the facts of the runs' dataset where it is on this machine with their fingerprint,
+    with the reference row under the State W protocol their tables show."""
+    data = _load_dataset(_prints(runs))
+    return [] if data is None else [kitchen_facts(data, (state_w_note(runs)[0],), scratch)]
+
+
+def _facts(ctx: Context) -> Facts | None:
+    """The facts of the runs' dataset: computed from the local cache where the set is there with the runs'
+    fingerprint, else those of the export the runs were read from; None when neither has them (once per
+    report)."""
+    prints = _prints(ctx.runs)
+
+    def find() -> Facts | None:
+        data = _dataset(ctx)
+        if data is not None:
+            return kitchen_facts(data, (), ctx.scratch / "kitchen-facts")
+        keys = [f"{name}-{next(iter(fps))}" for name, fps in prints.items() if len(fps) == 1]
+        return next((ctx.carried[k] for k in keys if k in ctx.carried), None)
+
+    return ctx.once(("kitchen-facts", tuple(sorted(prints.items()))), find)
+
+
+def _subsampled(ctx: Context, facts: Facts, protocol: str) -> dict | None:
+    """The sub-sampled reference row under ``protocol``: the facts' (an export's) or computed from the local set."""
+    if protocol in facts.values.get("subsampled", {}):
+        return facts.values["subsampled"][protocol]
+    data = _dataset(ctx)
+    if data is None or data.fingerprint != facts.fingerprint:
+        return None
+    return ctx.once(("kitchen-subsampled", data.fingerprint, protocol), lambda: subsampled(data, protocol))
+
+
+def _labels(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:
+    """The label of runs trained on CPU-dependent demonstrations (``harness.report.carried.labels``), also said
+    at the top of the page."""
+    facts = _facts(ctx)
+    lines = labels(runs, {facts.key: facts} if facts else {})
+    for line in lines:
+        ctx.notice(line)
+    return lines
 
 
 def _label(key: Key) -> tuple[str, str]:
@@ -154,22 +236,25 @@ def state_w_note(runs: Sequence[RunRecord]) -> tuple[str, str]:
 
 def _reference_rows(ctx: Context, columns: Sequence[Column]) -> tuple[list[Row], list[str]]:
     """The demonstrations' rows (all; sub-sampled) for ``columns``, and a note on where they come from."""
-    data = _dataset(ctx)
-    if data is None:
-        return [], ["Reference rows left out: the runs' demonstration set is not in the local data cache."]
+    facts = _facts(ctx)
     protocol, _ = state_w_note(ctx.runs)
-    full = _demo_metrics(ctx, data)
+    sub = _subsampled(ctx, facts, protocol) if facts is not None else None
+    if facts is None or sub is None:
+        return [], ["Reference rows left out: the runs' demonstration set is not in the local data cache"
+                    + (", nor in the export the runs come from." if ctx.carried else ".")]
+    full = facts.values["demonstrations"]
     rows = [Row(("dataset", "demonstrations"), {c.key: Cell.of([full[c.key]]) for c in columns if c.key in full}
                 | {"runs": Cell(text="")}, ranked=False)]
-    subs = ctx.once(("kitchen-subsample-scores", data.fingerprint, protocol),
-                    lambda: subsample_scores(data, protocol=protocol))
+    cells = sub["cells"]
     rows.append(Row(("dataset", "demonstrations sub-sampled"),
-                    {c.key: Cell.of([s.get(c.key, math.nan) for s in subs]) for c in columns}
-                    | {"runs": Cell(text=f"{len(subs)} draws")}, ranked=False))
-    note = (f"Reference rows: all {len(data.lengths)} demonstrations of {data.name} ({data.fingerprint}), and "
-            f"{min(SUBSAMPLE_DEMOS, len(data.lengths))} of them drawn without replacement ({SUBSAMPLE_DRAWS} "
-            "fixed-seed draws, mean ± SE over draws) scored like a method's rollouts against all of them "
+                    {c.key: Cell(cells[c.key][0], cells[c.key][1], int(cells[c.key][2])) for c in columns
+                     if c.key in cells} | {"runs": Cell(text=f"{sub['draws']} draws")}, ranked=False))
+    note = (f"Reference rows: all {facts.values['demos']} demonstrations of {facts.name} ({facts.fingerprint}), "
+            f"and {sub['demos']} of them drawn without replacement ({sub['draws']} fixed-seed draws, mean ± SE over "
+            "draws) scored like a method's rollouts against all of them "
             f"(State W: {protocol}).")
+    if facts.source != COMPUTED:
+        note += f" These rows and the dataset card: {facts.source}."
     return rows, [note]
 
 
@@ -178,7 +263,7 @@ def _metric_table(ctx: Context, name: str, title: str, columns: Sequence[Column]
     ordered = _ordered(ctx)
     sw_note = [state_w_note(ctx.runs)[1]] if any(c.key == "state_wasserstein" for c in columns) else []
     table = Table(name=name, title=title, label_columns=("Architecture", "Method"), columns=(*columns, RUNS),
-                  notes=[*notes, *sw_note, *overrides_note(ctx, ctx.runs)])
+                  notes=[*_labels(ctx, ctx.runs), *notes, *sw_note, *overrides_note(ctx, ctx.runs)])
     for key, rs in ordered:
         table.rows.append(Row(_label(key), {c.key: metric_cell(rs, c.key, ctx) for c in columns}
                               | {"runs": Cell(text=str(len(rs)))}))
@@ -191,6 +276,7 @@ def _metric_table(ctx: Context, name: str, title: str, columns: Sequence[Column]
 
 # --- tables -----------------------------------------------------------------------------------
 @REPORTS.register("kitchen_main")
+@carries(export_facts)
 def kitchen_main(ctx: Context) -> list[Item]:
     """The kitchen main table (Tasks>=4, Tasks / Time / State W, density, coverage) and the dataset card."""
     if not ctx.runs:
@@ -205,6 +291,7 @@ def kitchen_main(ctx: Context) -> list[Item]:
 
 
 @REPORTS.register("kitchen_tasks")
+@carries(export_facts)
 def kitchen_tasks(ctx: Context) -> list[Item]:
     """Table: tasks completed per rollout, Tasks>=1..5."""
     if not ctx.runs:
@@ -225,6 +312,7 @@ def kitchen_time(ctx: Context) -> list[Item]:
 
 
 @REPORTS.register("kitchen_cfg")
+@carries(export_facts)
 def kitchen_cfg(ctx: Context) -> list[Item]:
     """Table: kitchen guidance sweep (Tasks>=4, first task completed) and its paper comparison."""
     if not ctx.runs:
@@ -234,7 +322,7 @@ def kitchen_cfg(ctx: Context) -> list[Item]:
             Column("first/other", "other or none first (%)", None, 1), RUNS)
     table = Table(name="kitchen_cfg", title="Kitchen: classifier-free guidance, Tasks>=4 and the first task completed",
                   label_columns=("Guidance w",), columns=cols,
-                  notes=[CFG_NOTE, *overrides_note(ctx, ctx.runs)])
+                  notes=[*_labels(ctx, ctx.runs), CFG_NOTE, *overrides_note(ctx, ctx.runs)])
     by_w: dict[float, list[RunRecord]] = {}
     for r in ctx.runs:
         by_w.setdefault(float(json.loads(r.tags.get("sampler", "{}")).get("w", 0.0)), []).append(r)
@@ -249,9 +337,9 @@ def kitchen_cfg(ctx: Context) -> list[Item]:
         table.rows.append(Row((f"{w:g}",), {"tasks_ge_4": metric_cell(rs, "tasks_ge_4", ctx),
                                             **{k: Cell.of([p[k] for p in per]) for k in per[0]},
                                             "runs": Cell(text=str(len(rs)))}))
-    data = _dataset(ctx)
-    if data is not None:
-        full = _demo_metrics(ctx, data)
+    facts = _facts(ctx)
+    full = facts.values["demonstrations"] if facts is not None else {}
+    if "tasks_ge_4" in full and all(f"first/{t}" in full for t in CFG_FIRST):
         table.rows.append(Row(("demonstrations",), {"tasks_ge_4": Cell.of([full["tasks_ge_4"]]),
                                                     **{k: Cell.of([v]) for k, v in shares(full).items()},
                                                     "runs": Cell(text="")}, ranked=False))
@@ -320,7 +408,8 @@ def kitchen_paper(ctx: Context) -> list[Item]:
     tables = {"kitchen_main.csv": (PAPER_MAIN, MAIN), "kitchen_tasks.csv": (PAPER_TASKS, TASKS_COLS),
               "kitchen_time_wasserstein.csv": (PAPER_TIME, TIME_COLS)}
     cmp = Table(name="kitchen_paper", title="Kitchen: the paper's values beside this run's",
-                label_columns=("Architecture", "Method", "Metric"), columns=PAPER_COLS, notes=[PAPER_NOTE])
+                label_columns=("Architecture", "Method", "Metric"), columns=PAPER_COLS,
+                notes=[*_labels(ctx, ctx.runs), PAPER_NOTE])
     ordered = _ordered(ctx)
     for key, rs in ordered:
         method, arch, _ = key
@@ -344,15 +433,16 @@ def _completions(ctx: Context, rs: Sequence[RunRecord]) -> list[list[int]]:
 
 
 @REPORTS.register("kitchen_time_figure")
+@carries(export_facts)
 def kitchen_time_figure(ctx: Context) -> list[Item]:
     """Figure: time to complete 1-4 tasks, mse and diffusion_x (transformer) against the demonstrations."""
     plt = pyplot()
-    data = _dataset(ctx)
+    facts = _facts(ctx)
     groups = cells(ctx.runs)
     wanted = [(k, groups[k]) for k in sorted(groups) if k[1] == "transformer" and k[0] in ("mse", "diffusion_x")]
-    if data is None or not wanted:
+    if facts is None or "completion_steps" not in facts.values or not wanted:
         return []
-    demo = reference(data).steps
+    demo = facts.values["completion_steps"]
     series = [(_label(k)[1], _completions(ctx, rs), rs) for k, rs in wanted]
     bins = np.arange(0, 281, 10)
     fig, axes = plt.subplots(1, 4, figsize=(12, 2.8), sharey=True)
@@ -474,15 +564,17 @@ def kitchen_learning_curves(ctx: Context) -> list[Item]:
 
 
 def _dataset_card(ctx: Context) -> Item | None:
-    """Render the card of the dataset the runs trained on (from the local cache), if it is here."""
-    data = _dataset(ctx)
-    if data is None:
+    """The card of the dataset the runs trained on, from its facts (the local cache's, or an export's)."""
+    facts = _facts(ctx)
+    if facts is None or not facts.values.get("card"):
         return None
-    md = kd.write_card(data, ctx.out_dir)
-    stem = md.name.removesuffix(".md")
-    files = [md.parent / f"{stem}.png", md, md.parent / f"{stem}.pdf"]
-    return Item(f"Kitchen dataset card: {data.name}", files, ctx.suite.name, ctx.budget,
-                [f"{data.name} ({data.fingerprint})"], [])
+    ctx.out_dir.mkdir(parents=True, exist_ok=True)
+    files = []
+    for name in facts.values["card"]:
+        shutil.copyfile(facts.files[name], ctx.out_dir / name)
+        files.append(ctx.out_dir / name)
+    return Item(f"Kitchen dataset card: {facts.name}", files, ctx.suite.name, ctx.budget,
+                [f"{facts.name} ({facts.fingerprint})"], [])
 
 
 COST_COLS = (Column("sampling_ms", "ms per action", "lower", 2), Column("max_hz", "Max Hz", "higher", 0),
@@ -520,7 +612,8 @@ def kitchen_cost_quality(ctx: Context) -> list[Item]:
                                                                                  for r in kv[1]])))))
     table = Table(name="kitchen_cost_quality", title="Kitchen: sampling cost against quality",
                   label_columns=("Architecture", "Method"), columns=COST_COLS,
-                  notes=[COST_NOTE, state_w_note(ctx.runs)[1], *overrides_note(ctx, ctx.runs)])
+                  notes=[*_labels(ctx, ctx.runs), COST_NOTE, state_w_note(ctx.runs)[1],
+                         *overrides_note(ctx, ctx.runs)])
     for key, rs in groups.items():
         row = {c.key: metric_cell(rs, c.key, ctx) for c in COST_COLS[:-2]}  # the logged metrics; then derived, count
         row["tasks_ge_4_per_ms"] = Cell.of([r.metrics["tasks_ge_4"] / r.metrics["sampling_ms"] for r in rs])

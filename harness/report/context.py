@@ -3,7 +3,7 @@ budget, and the items it writes (files, with the runs behind them)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -11,6 +11,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from harness.registry import ENVS
+from harness.report.carried import Facts
 from harness.report.table import Table
 from harness.report.writers import latex, markdown
 from harness.specs import Suite
@@ -34,6 +35,11 @@ class Context:
     memo: dict[Any, Any] = field(default_factory=dict)
     #: manifest fields on which this context's runs differ, allowed by ``--allow-mixed`` (said under each table)
     mixed: list[str] = field(default_factory=list)
+    #: the dataset facts of the export the runs were read from, by key (``harness.report.carried``; empty for a
+    #: store): what a table reads from a dataset that is not on this machine
+    carried: Mapping[str, Facts] = field(default_factory=dict)
+    #: lines for the top of the index page (every report of this ``harness report`` adds to the same list)
+    notices: list[str] = field(default_factory=list)
 
     def artifact(self, run: RunRecord, path: str) -> Path:
         """A run's artifact, downloaded once into the report's scratch directory."""
@@ -57,6 +63,12 @@ class Context:
             return env.per_rollout(artifact)
 
         return self.once(("per_rollout", run.run_id), read)
+
+    def notice(self, line: str) -> None:
+        """Say ``line`` at the top of the index page, once, naming this context's suite and budget."""
+        line = f"suite `{self.suite.name}`, budget `{self.budget}`: {line}"
+        if line not in self.notices:
+            self.notices.append(line)
 
     def once(self, key: Any, compute: Callable[[], V]) -> V:
         """``compute()`` the first time ``key`` is asked for in this report, the memo after."""

@@ -25,7 +25,7 @@ th, td { border: 1px solid #ccc; padding: 3px 8px; } td.num { text-align: right;
 th { background: #f3f3f3; cursor: pointer; user-select: none; } th.sorted-asc::after { content: " \\25B2"; }
 th.sorted-desc::after { content: " \\25BC"; } td.best { font-weight: bold; } tr.reference td { color: #666; }
 ul.notes { font-size: 0.82em; color: #444; } details { font-size: 0.8em; color: #555; }
-img { max-width: 100%; border: 1px solid #eee; } .refused { color: #a00; }
+img { max-width: 100%; border: 1px solid #eee; } .refused { color: #a00; } .notice { color: #8a5300; }
 small.ci { color: #666; white-space: nowrap; } td.runs a { margin-right: 0.3em; font-size: 0.9em; }
 li.run { font-size: 0.8em; margin: 0.3em 0; } li.run:target { background: #ffd; }
 """
@@ -94,14 +94,16 @@ def _run_html(r: RunRecord) -> str:
 
 
 def write_html(out: Path, items: Sequence[Item], source: str, n_runs: int, refused: Sequence[str] = (),
-               runs: Sequence[RunRecord] = ()) -> Path:
-    """Write ``out/index.html``; figures are linked by relative path (their PNGs sit under ``out``)."""
+               runs: Sequence[RunRecord] = (), notices: Sequence[str] = ()) -> Path:
+    """Write ``out/index.html``; figures are linked by relative path (their PNGs sit under ``out``); ``notices``
+    (the reports' lines for the top of the page) under the refusals."""
     esc = html.escape
     linked: set[str] = set()
     body = [(f"<h1>harness leaderboard</h1><p>Built from {n_runs} finished runs in {esc(source.replace('`', ''))}. "
             "Every number comes from the runs listed under its table; the paper's values appear only in the "
             "columns marked Paper. Click a column's header to sort by it.</p>")]
     body += [f'<p class="refused">Refused: {esc(r.replace("`", ""))}.</p>' for r in refused]
+    body += [f'<p class="notice">{esc(n.replace("`", ""))}</p>' for n in notices]
     if not items:
         body.append("<p>No finished runs yet: run a suite first (<code>harness run --suite NAME</code>).</p>")
     section = None

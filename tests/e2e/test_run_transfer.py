@@ -61,7 +61,8 @@ def test_export_import_resume_and_report_from_the_export(workdir, capsys):
     # the page names the runs by the export's ids (its temporary store's are new each time), so building it
     # again from the same export gives the same page, intervals included (they are seeded by those ids)
     ids = {r["run_id"] for r in runs}
-    assert set(published["origin"]) == ids and not ids & set(published["run_id"])
+    assert set(published["origin"]) == ids and list(published["run_id"]) == list(published["origin"])
+    assert published["artifact_uri"].isna().all()  # the temporary store's paths name nothing that stays
     page = (workdir / "published/index.html").read_text()
     assert all(f'id="run-{i}"' in page for i in ids)
     code, _, err = cli(capsys, "report", "--from", "ref", "--out", "again")
@@ -77,7 +78,15 @@ def test_bad_transfer_input_is_one_line(workdir, capsys):
         (("import", "missing"), "missing: no such export folder"),
         (("report", "--from", "missing"), "missing: no such export folder"),
         (("report", "--from", "a", "--tracking-uri", "sqlite:///b.db"), "give one"),
+        # an impossible or unwritable folder is refused before the store is opened: nothing is written
+        (("export", "--to", "/proc/x/y"), "cannot export to /proc/x/y: No such file or directory (/proc/x)"),
+        (("export", "--to", "/proc/y"), "cannot export to /proc/y: "),
+        (("export", "--to", "afile/y"), "cannot export to afile/y: afile is a file, not a folder"),
+        (("export", "--to", "."), "names no folder of its own"),
     ]:
+        (workdir / "afile").write_text("x")
+        before = sorted(workdir.rglob("*"))
         code, out, err = cli(capsys, *args)
         assert code == 2, (args, out, err)
         assert len(err.strip().splitlines()) == 1 and expect in err, (args, err)
+        assert args[0] != "export" or sorted(workdir.rglob("*")) == before, args  # no store, no .partial

@@ -113,7 +113,7 @@ def write_csgo_file(path, frames, ys, helper):
 def test_the_csgo_aim_layout_imports_into_the_same_arrays(tmp_path, monkeypatch):
     """Two files of the documented layout (frame_i_x (150, 280, 3), frame_i_y [11 keys, 2 clicks, 23 mouse-x
     and 15 mouse-y one-hot bins], frame_i_helperarr [kill, death]) become two episodes."""
-    from envs.aim.importers import MOUSE_X, MOUSE_Y, import_csgo
+    from envs.aim.importers import MOUSE_X, MOUSE_Y
 
     monkeypatch.setenv("HARNESS_DATA_DIR", str(tmp_path / "data"))
     rng = np.random.default_rng(0)
@@ -131,7 +131,7 @@ def test_the_csgo_aim_layout_imports_into_the_same_arrays(tmp_path, monkeypatch)
             acts.append((MOUSE_X[ix], MOUSE_Y[iy], click))
         write_csgo_file(src / f"hdf5_aim_july2021_expert_{n}.hdf5", frames, ys, np.tile([[1, 0]], (length, 1)))
         expected.append((frames, np.asarray(acts, np.float32)))
-    data = import_csgo(src)
+    data = ad.import_csgo(src)
     assert list(data.lengths) == [7, 5] and list(data.episodes["kills"]) == [7, 5]
     np.testing.assert_array_equal(data.actions, np.concatenate([a for _, a in expected]))
     windows = FrameWindows(data.frames, data.starts, ad.HISTORY)
@@ -144,7 +144,7 @@ def test_the_csgo_aim_layout_imports_into_the_same_arrays(tmp_path, monkeypatch)
     bad = tmp_path / "bad.hdf5"
     write_csgo_file(bad, frames[:1], [np.zeros(40)], [np.zeros(2)])
     with pytest.raises(ad.DatasetError, match="40 values, expected 51"):
-        import_csgo(bad, "bad")
+        ad.import_csgo(bad, "bad")
     write_csgo_file(bad, frames[:1], [np.zeros(51)], [np.zeros(2)])  # no mouse bin set
     with pytest.raises(ad.DatasetError, match="must each be one-hot"):
-        import_csgo(bad, "bad")
+        ad.import_csgo(bad, "bad")

@@ -7,20 +7,12 @@ import pytest
 
 from envs.kitchen import dataset as kd
 from envs.kitchen.env import history_windows
-from envs.kitchen.importers import completions, import_dataset
+from envs.kitchen.dataset import import_dataset
+from envs.kitchen.importers import completions
 from envs.kitchen.scoring import task_metrics
 from envs.kitchen.tasks import TASKS
 from tests.kitchen_files import episode_states, obs59, write_d4rl, write_minari, write_relay
-
-
-def _arrays(lengths=(5, 3)):
-    rng = np.random.default_rng(0)
-    t = sum(lengths)
-    return {"states": rng.normal(size=(t, 30)), "actions": rng.uniform(-1, 1, (t, 9)),
-            "lengths": np.array(lengths, dtype=np.int64),
-            "sequences": np.array([[0, 1, 2, 3], [1, 0, -1, -1]], dtype=np.int8)[:len(lengths)],
-            "steps": np.array([[3, 4, 5, 5], [2, 3, -1, -1]], dtype=np.int32)[:len(lengths)],
-            "reset_seeds": np.arange(len(lengths), dtype=np.int64)}
+from tests.kitchen_files import store_arrays as _arrays
 
 
 def test_write_then_load_round_trips_and_fingerprints(tmp_path):

@@ -95,3 +95,33 @@ def test_an_interrupted_export_leaves_the_previous_one(tmp_path, monkeypatch):
         export_runs(src, tmp_path / "export")
     assert [r["tags"]["job_id"] for r in read_export(tmp_path / "export")] == ["job0"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "export", "stage"]  # no partial folder
+
+
+def test_an_export_to_a_folder_it_cannot_write_is_one_error_and_writes_nothing(tmp_path):
+    import os
+
+    src = _store(tmp_path / "a")
+    _log(src, tmp_path, "job0", 0.1)
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("kept")
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    bad = [("/proc/x/y", r"cannot export to /proc/x/y: No such file or directory \(/proc/x\)"),
+           ("/proc/y", r"cannot export to /proc/y: .*\(/proc/y.partial\)"),
+           (tmp_path / "afile" / "y", r"afile is a file, not a folder"),
+           (tmp_path / "afile", r"it is a file or a link, not a folder"),
+           (tmp_path / "mine", r"holds no export \(no manifest.json and runs.jsonl\)"),  # never replaced
+           ("/proc", r"holds no export"), ("/", r"names no folder of its own")]
+    if os.geteuid() != 0:  # root writes anywhere
+        (tmp_path / "ro").mkdir(mode=0o555)
+        before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+        bad.append((tmp_path / "ro" / "new" / "export", r"Permission denied"))
+    for dest, why in bad:
+        with pytest.raises(TransferError, match=why):
+            export_runs(src, dest)
+        assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before, dest
+    assert (tmp_path / "mine" / "notes.txt").read_text() == "kept"
+    # a new folder, parents and all, or an earlier export, is written
+    assert export_runs(src, tmp_path / "new" / "deep" / "export").runs == 1
+    assert export_runs(src, tmp_path / "new" / "deep" / "export").runs == 1
+    assert sorted(p.name for p in (tmp_path / "new" / "deep").iterdir()) == ["export"]
