@@ -46,12 +46,13 @@ def aim_facts(runs: Sequence[RunRecord]) -> Facts | None:
     """What the tables read from the runs' dataset, where it is on this machine with the runs' fingerprint (never
     built here): the human row, the scripted player's held-out episodes scored against the training set's (their
     kills per minute and their action windows, the same protocol as a policy's rollouts)."""
-    trained = {(r.tags.get("dataset", ""), r.tags.get("dataset_fingerprint", "")) for r in runs}
+    # a run on a fixed-seed subset records "<fingerprint>:<size>": its set is the one before the colon
+    trained = {(r.tags.get("dataset", ""), r.tags.get("dataset_fingerprint", "").split(":")[0]) for r in runs}
     found = AimEnv().cached()
     if found is None or len(trained) != 1:
         return None
     data, held = found
-    if trained != {(data.name, data.fingerprint)}:
+    if trained != {(data.name, data.fingerprint.split(":")[0])}:
         return None  # another set than the runs': not their human row
     minutes = held.lengths.sum() / 16 / 60
     human = {"kills_per_minute": float(held.episodes["kills"].sum() / minutes),
