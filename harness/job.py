@@ -150,7 +150,8 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
             trainer = METHODS.get(trainer_name(first))
             cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
             model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
-                            encoder_weights=first.encoder_weights, device=device, action_kinds=env.action_kinds)
+                            encoder_weights=first.encoder_weights, device=device, action_kinds=env.action_kinds,
+                            action_box=(env.action_low, env.action_high))
             curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
             resume = ResumeFile(resume_path(staging_root, first), extra=series)
             fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation,

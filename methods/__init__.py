@@ -8,6 +8,7 @@ from methods import (  # noqa: F401  (registration)
     discretised,
     ebm_dfo,
     ebm_langevin,
+    flow_matching,
     kmeans,
     kmeans_residual,
     mean_var,

@@ -12,7 +12,7 @@ import contextlib
 import math
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -20,6 +20,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 from torch import nn
+from torch.optim.swa_utils import get_ema_multi_avg_fn
 
 from harness.api import Dataset, FrameWindows
 from harness.config import replace_checked, stable_hash, to_dict
@@ -76,8 +77,10 @@ class Method(ABC):
 
     def __init__(self, config: Any, obs_shape: tuple[int, ...], action_dim: int, arch: str, seed: int = 0,
                  encoder: str = "auto", encoder_weights: str = "", device: str = "cpu",
-                 action_kinds: tuple[str, ...] = ()) -> None:
+                 action_kinds: tuple[str, ...] = (), action_box: tuple[Any, Any] | None = None) -> None:
         self.config = config
+        #: the env's action box (low, high), for ``action_scaling="box01"``; None: not known
+        self.action_box = action_box
         #: each action dimension's kind (``harness.api.Env.action_kinds``): continuous or binary
         self.action_kinds = tuple(action_kinds) or ("continuous",) * action_dim
         if len(self.action_kinds) != action_dim:
@@ -151,9 +154,7 @@ class Method(ABC):
                                        list(self.obs_shape), self.action_dim, list(self.action_kinds)])}
         saved = resume.load(shape) if resume is not None else None
         if saved is None:
-            acts = np.asarray(dataset.actions, dtype=np.float32)
-            self.act_mean = torch.from_numpy(acts.mean(0))
-            self.act_std = torch.from_numpy(acts.std(0) + 1e-6)
+            self.act_mean, self.act_std = self.action_scaling(np.asarray(dataset.actions, dtype=np.float32))
             self.fit_obs_scaling(dataset.obs, dataset.obs_min_std)
         else:  # the fitted statistics and prepared state (cluster centres) as they were
             self.act_mean, self.act_std = saved["act_mean"], saved["act_std"]
@@ -171,6 +172,9 @@ class Method(ABC):
         opt = torch.optim.Adam(self.net.parameters(), lr=budget.lr, fused=True)
         sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1))
                  if budget.lr_schedule == "cosine" else None)
+        decay = net_config(self.config).ema_decay
+        ema = (torch.optim.swa_utils.AveragedModel(self.net, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
+               if decay else None)
         curve_steps = {max(1, round(f * total)): f for f in budget.eval_fractions} if at_fraction else {}
         val_every = max(1, total // max(validation_points(total, bs, len(val[1]) if val is not None else 0), 1))
         step, last, smooth, trained_s = 0, float("nan"), None, 0.0
@@ -180,6 +184,8 @@ class Method(ABC):
                 opt.load_state_dict(saved["opt"])
                 if sched is not None:
                     sched.load_state_dict(saved["sched"])
+                if ema is not None:
+                    ema.load_state_dict(saved["ema"])
                 gen.set_state(saved["gen"])
             except Exception:  # a file this run cannot go on from: gone, so that the next attempt starts afresh
                 resume.remove()
@@ -212,6 +218,8 @@ class Method(ABC):
             opt.step()
             if sched is not None:
                 sched.step()
+            if ema is not None:
+                ema.update_parameters(self.net)
             step += 1
             last = loss.item()
             if step == warm:
@@ -221,14 +229,16 @@ class Method(ABC):
                 progress(step, total, smooth)
             if val is not None and (step % val_every == 0 or step == total):
                 t_eval = time.perf_counter()
-                val_loss = self.validation_loss(*val, bs, budget.precision)
+                with averaged(self.net, ema):
+                    val_loss = self.validation_loss(*val, bs, budget.precision)
                 if on_validation is not None:
                     on_validation(step * bs, val_loss)
                 paused += time.perf_counter() - t_eval
             if step in curve_steps and step < total:
                 t_eval = time.perf_counter()
                 self.net.eval()
-                at_fraction(curve_steps[step], step * bs)
+                with averaged(self.net, ema):
+                    at_fraction(curve_steps[step], step * bs)
                 self.net.train()
                 paused += time.perf_counter() - t_eval
             if resume is not None and step < total and time.perf_counter() - last_save >= resume.every_s:
@@ -236,12 +246,15 @@ class Method(ABC):
                 resume.save(shape, {
                     "net": self.net.state_dict(), "opt": opt.state_dict(),
                     "sched": sched.state_dict() if sched is not None else {}, "gen": gen.get_state(),
+                    "ema": ema.state_dict() if ema is not None else {},
                     "perm": perm, "pos": pos, "step": step, "last": last, "smooth": smooth,
                     "val_loss": val_loss, "seconds": t_save - t0 - paused, "act_mean": self.act_mean,
                     "act_std": self.act_std, "obs_mean": self.obs_mean, "obs_std": self.obs_std,
                     "extra_state": self.extra_state})
                 last_save = time.perf_counter()
                 paused += last_save - t_save
+        if ema is not None:  # sampling and the checkpoint use the averaged weights
+            self.net.load_state_dict(ema.module.state_dict())
         self.net.eval()
         t_end = time.perf_counter()
         seconds = t_end - t0 - paused
@@ -252,6 +265,26 @@ class Method(ABC):
             steady = (t_end - t_warm - (paused - paused_warm)) / (step - warm)
             out["train/steady_seconds_per_epoch"] = steady * steps_per_epoch
         return out | ({"train/val_loss": val_loss} if val is not None else {})
+
+    def action_scaling(self, acts: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(offset, scale) of the training actions by the config's ``action_scaling``: the model sees
+        (a - offset) / scale."""
+        kind = net_config(self.config).action_scaling
+        if kind == "zscore":
+            offset, scale = acts.mean(0), acts.std(0) + 1e-6
+        elif kind == "none":
+            offset, scale = np.zeros(acts.shape[1]), np.ones(acts.shape[1])
+        elif kind == "box01":
+            if self.action_box is None:
+                raise ValueError("action_scaling box01 needs the env's action box (action_box), which this model "
+                                 "was not given; use zscore, none or minmax")
+            low, high = (np.broadcast_to(np.asarray(b, dtype=np.float64), acts.shape[1:]) for b in self.action_box)
+            offset, scale = low, high - low
+        else:  # minmax
+            lo, hi = acts.min(0).astype(np.float64), acts.max(0).astype(np.float64)
+            offset, scale = (hi + lo) / 2, (hi - lo) / 2 + 1e-6
+        return (torch.from_numpy(np.array(offset, dtype=np.float32)),
+                torch.from_numpy(np.array(scale, dtype=np.float32)))
 
     def _normalised(self, data: Dataset) -> tuple[torch.Tensor | _Windows, torch.Tensor]:
         """Observations and actions of ``data`` scaled with the training set's statistics (frame windows
@@ -378,6 +411,21 @@ class _Windows:
 
     def __getitem__(self, idx: torch.Tensor | slice) -> torch.Tensor:
         return self.frames[self.starts[idx].unsqueeze(-1) + self.offsets]
+
+
+@contextlib.contextmanager
+def averaged(net: nn.Module, ema: Any) -> Iterator[None]:
+    """The network with the averaged weights of ``ema`` (an ``AveragedModel``) inside, its own after; nothing
+    when ``ema`` is None."""
+    if ema is None:
+        yield
+        return
+    own = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    net.load_state_dict(ema.module.state_dict())
+    try:
+        yield
+    finally:
+        net.load_state_dict(own)
 
 
 def autocast(precision: str, device_type: str = "cpu") -> contextlib.AbstractContextManager:

@@ -40,6 +40,9 @@ TF_NORMS = ("layer_pre", "batch_post")
 TF_READOUTS = ("all", "last")
 
 
+ACTION_SCALINGS = ("zscore", "none", "box01", "minmax")
+
+
 @dataclass(frozen=True)
 class NetConfig:
     """Network choices the paper leaves open, shared by every method (each method's config extends it).
@@ -59,6 +62,12 @@ class NetConfig:
                                        "or batch_post (BatchNorm1d after each residual sum: the official code)")
     tf_readout: str = option("all", "transformer output read from: all (every token's final state, "
                                     "concatenated: the official code) or last (the last token's)")
+    action_scaling: str = option("zscore", "how actions are scaled for the model: zscore (each dimension to mean 0, "
+                                           "sd 1), none (as the env gives them), box01 (the env's action box onto "
+                                           "[0, 1]: the official code's kind) or minmax (the data's range onto "
+                                           "[-1, 1])")
+    ema_decay: float = option(0.0, "exponential moving average of the weights, used for sampling, validation and "
+                                   "checkpoints (e.g. 0.999; 0: off, the paper)")
 
     def __post_init__(self) -> None:
         for name, valid in (("sieve_block", SIEVE_BLOCKS), ("t_encoder", T_ENCODERS), ("tf_norm", TF_NORMS),
@@ -67,6 +76,10 @@ class NetConfig:
                 raise ValueError(f"{name} must be one of {', '.join(valid)}, not {getattr(self, name)!r}")
         if self.tf_head_dim < 0:
             raise ValueError(f"tf_head_dim must be 0 (width / heads) or positive, not {self.tf_head_dim}")
+        if self.action_scaling not in ACTION_SCALINGS:
+            raise ValueError(f"action_scaling must be one of {', '.join(ACTION_SCALINGS)}, not {self.action_scaling!r}")
+        if not 0 <= self.ema_decay < 1:
+            raise ValueError(f"ema_decay must be in [0, 1) (0: off), not {self.ema_decay}")
 
 
 def net_config(config: object) -> NetConfig:

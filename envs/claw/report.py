@@ -111,9 +111,11 @@ def claw_full(ctx: Context) -> list[Item]:
 
 @REPORTS.register("claw_sampling")
 def claw_sampling(ctx: Context) -> list[Item]:
-    """Figure: the sampling schemes of one diffusion model (M = 0, 8, 32, KDE)."""
+    """Figure: the sampling schemes of one diffusion model (M = 0, 8, 32, KDE, DDIM), and flow matching."""
     wanted = [("M=0 (Diffusion BC)", "diffusion_bc", {}), ("M=8", "diffusion_x", {"M": 8}),
-              ("M=32", "diffusion_x", {"M": 32}), ("KDE", "diffusion_kde", {})]
+              ("M=32", "diffusion_x", {"M": 32}), ("KDE", "diffusion_kde", {}),
+              ("DDIM, 10 steps", "diffusion_bc", {"scheme": "ddim", "steps": 10}),
+              ("flow matching, 10 steps", "flow_matching", {"steps": 10})]
     return sample_figure(ctx, "claw_sampling", "Claw: sampling schemes of one diffusion model", wanted)
 
 

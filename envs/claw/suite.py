@@ -51,12 +51,15 @@ CLAW = SUITES.add("claw", Suite(
             "smoke": {"counter_examples": 4, "mcmc_steps": 5, "extra_sampling_steps": 5},
             "quick": {"counter_examples": 8, "mcmc_steps": 10, "extra_sampling_steps": 40,
                       "budget.max_steps": 150}}),
-        GridEntry.of("diffusion_bc", BOTH),
+        # beside the paper's sampler, the deterministic DDIM sampler of the same model (Song et al. 2021)
+        GridEntry.of("diffusion_bc", BOTH, samplers=[{}, {"scheme": "ddim", "steps": 10}]),
         GridEntry.of("diffusion_x", SIEVE, samplers=[{"M": 8}, {"M": 32}]),
         # 100 diffusion samples per returned action: fewer returned actions per image keep it cheap
         GridEntry.of("diffusion_kde", SIEVE, budget_overrides={"quick": {"budget.n_eval": 50},
                                                                 "smoke": {"budget.n_eval": 16}}),
         GridEntry.of("diffusion_cfg", SIEVE, samplers=[{"w": w} for w in CFG_WEIGHTS]),
+        # beyond the paper: flow matching, Euler sampling with few steps
+        GridEntry.of("flow_matching", SIEVE, samplers=[{"steps": 2}, {"steps": 10}]),
     ),
     budgets=(
         Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=8, max_train_examples=512,

@@ -9,7 +9,9 @@ Evaluation rolls out ``n_eval`` episodes (rollout ``i`` resets with seed 1_000_0
 one policy call per step for the whole batch, and records, per rollout, the ordered tasks it
 completed and the step of each. Artifacts: ``rollouts.json`` (completions per rollout) and
 ``rollouts.npz`` (states, actions). The run's metrics are ``envs.kitchen.scoring.score`` of
-the rollouts against the demonstrations (tasks, time and state Wasserstein, density, coverage).
+the rollouts against the demonstrations (tasks, time and state Wasserstein, density, coverage), the
+rollouts' action statistics (``envs.kitchen.scoring.rollout_actions``) and the open-loop diagnosis of the
+model on held-out demonstration windows (``envs.kitchen.openloop``).
 
 Demonstrations: ``kitchen-v0`` uses the scripted set ``kitchen-scripted`` (built and cached by
 ``harness data kitchen``; ``HARNESS_KITCHEN_DEMOS`` sets another count, for quick checks);
@@ -32,7 +34,8 @@ from typing import Any
 import numpy as np
 
 from envs.kitchen import dataset as kd
-from envs.kitchen.scoring import reference, rollout_states, score, state_w_metrics
+from envs.kitchen.openloop import OpenLoop, diagnose
+from envs.kitchen.scoring import first_steps, reference, rollout_actions, rollout_states, score, state_w_metrics
 from envs.kitchen.tasks import ACTION_DIM, EPISODE_STEPS, STATE_DIM, TASKS
 from harness.api import Dataset, Env, Policy
 from harness.registry import ENVS
@@ -107,6 +110,7 @@ class KitchenEnv(Env):
     def __init__(self) -> None:
         self._data: kd.KitchenData | None = None
         self._validation: kd.KitchenData | None = None
+        self._open_loop: OpenLoop | None = None
 
     # --- data ---
     def load_data(self, show_progress: bool = False) -> kd.KitchenData:
@@ -161,7 +165,20 @@ class KitchenEnv(Env):
                          for seed, c in zip(r.seeds, r.completions, strict=True)]}, indent=0))
         protocol = state_w or state_w_protocol()
         metrics = score(rollout_states(r.states), r.completions, reference(self.load_data()), protocol)
+        metrics |= rollout_actions(r.actions, self.action_low, self.action_high)
+        t0 = time.perf_counter()
+        if (ref := self.open_loop()) is not None:
+            metrics |= diagnose(policy, ref, seed) | {"eval/openloop_seconds": time.perf_counter() - t0}
         return metrics | {f"eval/{k}_seconds": v for k, v in r.seconds.items()}
+
+    def open_loop(self) -> OpenLoop | None:
+        """The open-loop diagnosis's windows of the validation demonstrations (None: the env has none)."""
+        if self._open_loop is None:
+            held_out = self.validation()
+            if held_out is None or not len(held_out):
+                return None
+            self._open_loop = OpenLoop(self.demonstrations(), held_out, self.action_low, self.action_high)
+        return self._open_loop
 
     def evaluate_curve(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
         """A learning-curve point: the state Wasserstein by the subsample protocol (the curves do not draw it;
@@ -197,6 +214,7 @@ class KitchenEnv(Env):
         n = np.array([len(r["completed"]) for r in rollouts], dtype=np.float64)
         first = [r["completed"][0][0] if r["completed"] else "none" for r in rollouts]
         return {"tasks_mean": n, **{f"tasks_ge_{k}": (n >= k).astype(np.float64) for k in range(1, 6)},
+                "first_task_step": first_steps([[tuple(c) for c in r["completed"]] for r in rollouts]),
                 **{f"first/{t}": np.array([f == t for f in first], dtype=np.float64) for t in (*TASKS, "none")}}
 
     def describe(self) -> dict[str, Any]:

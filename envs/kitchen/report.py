@@ -585,7 +585,9 @@ COST_NOTE = ("ms per action: the median of the suite's timed calls at batch 1 (o
              "demonstrations, one action, after warm-up calls; the environment excluded), on the device and "
              "threads recorded with each run. Every diffusion row samples one trained model (`model_from_run` "
              "names the run that trained it). steps: denoising steps of a respaced schedule (Nichol & Dhariwal "
-             "2021); M: Diffusion-X's extra steps at tau = 1; kde_samples: Diffusion-KDE's candidates per action.")
+             "2021); DDIM: the deterministic sampler of the same model (Song et al. 2021); M: Diffusion-X's extra "
+             "steps at tau = 1; kde_samples: Diffusion-KDE's candidates per action; flow: flow matching (its own "
+             "model, trained here) with that many Euler steps.")
 
 
 def _cost_label(key: Key, run: RunRecord) -> str:
@@ -596,7 +598,10 @@ def _cost_label(key: Key, run: RunRecord) -> str:
     if key[0] == "diffusion_kde":
         return f"KDE {opts.get('kde_samples', 100)}"
     if key[0] == "diffusion_bc":
-        return f"T={opts.get('steps') or run.params.get('method_config.n_timesteps', '?')}"
+        steps = opts.get("steps") or run.params.get("method_config.n_timesteps", "?")
+        return f"DDIM {steps}" if opts.get("scheme") == "ddim" else f"T={steps}"
+    if key[0] == "flow_matching":
+        return f"flow {opts.get('steps', 10)}"
     return method_label(key)
 
 
@@ -622,7 +627,8 @@ def kitchen_cost_quality(ctx: Context) -> list[Item]:
     items = [write_table(ctx, table, runs)]
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    colors = {"mse": "black", "diffusion_bc": "tab:blue", "diffusion_x": "tab:orange", "diffusion_kde": "tab:green"}
+    colors = {"mse": "black", "diffusion_bc": "tab:blue", "diffusion_x": "tab:orange", "diffusion_kde": "tab:green",
+              "flow_matching": "tab:purple"}
     protocol = state_w_note(runs)[0]
     for ax, (metric, title) in zip(axes, (("tasks_ge_4", "Tasks>=4 (higher is better)"),
                                           ("state_wasserstein", f"State W, {protocol} (lower is better)")),
@@ -643,3 +649,6 @@ def kitchen_cost_quality(ctx: Context) -> list[Item]:
     files = save_figure(fig, ctx.out_dir / "kitchen_cost_quality")
     items.append(figure_item(ctx, "Kitchen: sampling cost against quality", files, runs))
     return items
+
+
+from envs.kitchen import report_ablation  # noqa: E402, F401  (the diffusion study's reports)

@@ -89,13 +89,20 @@ def reference(data: KitchenData) -> Reference:
 
 
 def task_metrics(completions: Completions) -> dict[str, float]:
-    """Tasks completed per episode (mean, share >= k for k = 1..5) and the first-task shares."""
+    """Tasks completed per episode (mean, share >= k for k = 1..5), the first-task shares and the mean step at
+    which the first task was completed (``first_task_step``; an episode that completed none counts the episode's
+    length, EPISODE_STEPS)."""
     seqs = [tuple(t for t, _ in c) for c in completions]
-    out = {"tasks_mean": mean_tasks(seqs)}
+    out = {"tasks_mean": mean_tasks(seqs), "first_task_step": float(np.mean(first_steps(completions)))}
     out.update({f"tasks_ge_{k}": tasks_at_least(seqs, k) for k in range(1, 6)})
     shares = first_task_shares(seqs, TASKS)
     out.update({f"first/{t}": shares[t] for t in (*TASKS, "none")})
     return out
+
+
+def first_steps(completions: Completions) -> np.ndarray:
+    """Per episode, the step at which it completed its first task (EPISODE_STEPS where it completed none)."""
+    return np.array([c[0][1] if c else EPISODE_STEPS for c in completions], dtype=np.float64)
 
 
 def score(states: np.ndarray, completions: Completions, ref: Reference, protocol: str = "exact") -> dict[str, float]:
@@ -138,6 +145,15 @@ def state_w_metrics(states: np.ndarray, ref: Reference, protocol: str = "exact")
     sw = state_wasserstein(np.asarray(states, dtype=np.float64).reshape(-1, STATE_DIM), ref.states, protocol=protocol)
     return {"state_wasserstein": sw.value, "state_wasserstein_sd": sw.sd, "state_wasserstein_gap": sw.gap,
             "state_wasserstein_exact": float(sw.exact)}
+
+
+def rollout_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray, margin: float = 0.02) -> dict[str, float]:
+    """What the rollouts' actions look like: the mean |a| over every component (``rollout/mean_abs_action``) and
+    the share of components within ``margin`` of the box's half-width of its bounds (``rollout/at_bounds``)."""
+    a = np.asarray(actions, dtype=np.float64).reshape(-1, len(low))
+    m = margin * (np.asarray(high) - np.asarray(low)) / 2
+    return {"rollout/mean_abs_action": float(np.abs(a).mean()),
+            "rollout/at_bounds": float(((a <= low + m) | (a >= high - m)).mean())}
 
 
 def rollout_states(states: np.ndarray) -> np.ndarray:

@@ -9,14 +9,18 @@ kmeans, kmeans_residual on the MLP sieve and the transformer, ebm_dfo on the sie
 ``kitchen-cfg`` trains diffusion with observation dropout 0.1 and samples it at w = 0, 1, 4, 8;
 ``kitchen-dart`` trains mse and diffusion on DART demonstrations (``kitchen-dart-v0``).
 ``kitchen-cost`` samples the ``kitchen`` suite's trained diffusion model (MLP sieve) every cheaper or
-costlier way, T in {10, 20, 50}, Diffusion-X M in {4, 8, 16}, Diffusion-KDE with {4, 16, 100} samples,
-mse beside them, and times each at batch 1: the cost-against-quality figure.
+costlier way, T in {10, 20, 50}, DDIM in {5, 10, 20} steps, Diffusion-X M in {4, 8, 16}, Diffusion-KDE with
+{4, 16, 100} samples, beside them mse and flow matching (trained here: Euler sampling in {1, 2, 5, 10} steps),
+and times each at batch 1: the cost-against-quality figure. ``kitchen-ablate`` is the diffusion study
+(README, "Why diffusion lags on the kitchen"): diffusion_bc on the MLP sieve with one factor changed at a time
+from the paper's setting, mse and kmeans_residual with the factors that apply to them.
 
 The quick budget is sized so the whole ``kitchen`` grid runs on a 2-core machine in under two
 hours (README, "Kitchen"): the same 4000 optimiser steps for every method, except the energy
 model and Diffusion-KDE, whose costs grow with their sample counts (listed under each table).
 """
 
+import dataclasses
 import itertools
 
 from harness.registry import SUITES
@@ -132,9 +136,11 @@ KITCHEN = SUITES.add("kitchen", Suite(
 ))
 
 #: the cost-against-quality samplers of one trained diffusion model: (method, sampler options)
-COST_SAMPLERS = (("diffusion_bc", ({"steps": 10}, {"steps": 20}, {})),
+COST_SAMPLERS = (("diffusion_bc", ({"steps": 10}, {"steps": 20}, {},
+                                   *({"scheme": "ddim", "steps": n} for n in (5, 10, 20)))),
                  ("diffusion_x", ({"M": 4}, {"M": 8}, {"M": 16})),
-                 ("diffusion_kde", ({"kde_samples": 4}, {"kde_samples": 16}, {"kde_samples": 100})))
+                 ("diffusion_kde", ({"kde_samples": 4}, {"kde_samples": 16}, {"kde_samples": 100})),
+                 ("flow_matching", tuple({"steps": n} for n in (1, 2, 5, 10))))
 
 
 def _cost_budgets() -> tuple[Budget, ...]:
@@ -181,4 +187,71 @@ KITCHEN_DART = SUITES.add("kitchen-dart", Suite(
           GridEntry.of("diffusion_x", SIEVE)),
     budgets=_budgets(),
     feeds=("kitchen_main", "kitchen_tasks", "kitchen_learning_curves"),
+))
+
+
+#: the diffusion study's screen: (method, the factor's method-config changes, its budget changes); the first
+#: row of each method is its paper setting
+ABLATION = (
+    ("diffusion_bc", {}, {}),
+    ("diffusion_bc", {"action_scaling": "none"}, {}),
+    ("diffusion_bc", {"action_scaling": "box01"}, {}),
+    ("diffusion_bc", {"action_scaling": "minmax"}, {}),
+    ("diffusion_bc", {"beta_max": 0.2}, {}),
+    ("diffusion_bc", {"schedule": "cosine"}, {}),
+    ("diffusion_bc", {"schedule": "cosine", "n_timesteps": 100}, {}),
+    ("diffusion_bc", {"ema_decay": 0.999}, {}),
+    ("diffusion_bc", {"prediction": "action"}, {}),
+    ("diffusion_bc", {}, {"lr": 1e-4, "lr_schedule": "constant"}),
+    ("diffusion_bc", {}, {"length": 2}),  # twice the budget's steps (ablation_entries)
+    ("mse", {}, {}),
+    ("mse", {"ema_decay": 0.999}, {}),
+    ("mse", {}, {"lr": 1e-4, "lr_schedule": "constant"}),
+    ("mse", {}, {"length": 2}),
+    ("kmeans_residual", {}, {"lr": 1e-4, "lr_schedule": "constant"}),  # its paper setting
+    ("kmeans_residual", {"ema_decay": 0.999}, {"lr": 1e-4, "lr_schedule": "constant"}),
+    ("kmeans_residual", {}, {}),  # the others' lr 1e-3, cosine
+    ("kmeans_residual", {}, {"lr": 1e-4, "lr_schedule": "constant", "length": 2}),
+)
+
+
+#: a method's paper setting where it departs from the suite's budget (the first row of its ``ABLATION``)
+ABLATION_PAPER = {"kmeans_residual": {"lr": 1e-4, "lr_schedule": "constant"}}
+
+
+def _ablate_budgets() -> tuple[Budget, ...]:
+    """smoke (CI); quick: the screen, 1 seed, 15,000 steps of 512 (59 epochs, about 3 hours for the grid on 2
+    cores in float32); paper: the kitchen's paper budget, for the rows confirmed at 3 seeds."""
+    smoke, _, paper = _budgets()
+    return (dataclasses.replace(smoke, eval_fractions=(0.5,)),
+            Budget(name="quick", epochs=500, batch_size=512, lr=1e-3, lr_schedule="cosine", max_steps=15_000,
+                   n_eval=100, n_seeds=1, eval_fractions=(0.25, 0.5)),
+            paper)
+
+
+def ablation_entries() -> tuple[GridEntry, ...]:
+    """The screen's grid entries; a "length" factor k becomes k times each budget's epochs and step cap."""
+    entries = []
+    for method, config, budget in ABLATION:
+        per_budget = {}
+        for b in _ablate_budgets():
+            changes = {f"budget.{k}": v for k, v in budget.items() if k != "length"}
+            if "length" in budget:
+                changes["budget.epochs"] = b.epochs * budget["length"]
+                if b.max_steps:
+                    changes["budget.max_steps"] = b.max_steps * budget["length"]
+            if changes:
+                per_budget[b.name] = changes
+        entries.append(GridEntry.of(method, SIEVE, overrides=config or None, budget_overrides=per_budget or None))
+    return tuple(entries)
+
+
+KITCHEN_ABLATE = SUITES.add("kitchen-ablate", Suite(
+    name="kitchen-ablate",
+    env="kitchen-v0",
+    description="Franka kitchen: why diffusion lags, one factor changed at a time from the paper's setting "
+                "(diffusion_bc, mse, kmeans_residual on the MLP sieve)",
+    grid=ablation_entries(),
+    budgets=_ablate_budgets(),
+    feeds=("kitchen_ablation", "kitchen_ablation_curves"),
 ))

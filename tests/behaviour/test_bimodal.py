@@ -62,12 +62,27 @@ pytestmark = pytest.mark.filterwarnings("ignore")
 
 
 @pytest.mark.parametrize(("variant", "sampler"), [
-    ("diffusion_bc", {}), ("diffusion_x", {}), ("diffusion_kde", {}), ("diffusion_bc", {"steps": 10})])
+    ("diffusion_bc", {}), ("diffusion_x", {}), ("diffusion_kde", {}), ("diffusion_bc", {"steps": 10}),
+    ("diffusion_bc", {"scheme": "ddim", "steps": 10}), ("diffusion_bc", {"scheme": "ddim", "steps": 5})])
 def test_diffusion_samplers_recover_both_modes(variant, sampler):
     model = trained("diffusion_bc").as_variant(METHODS.get(variant))
     shared, own, elsewhere = shares(sample_a(model, n=200 if variant == "diffusion_kde" else 400, **sampler))
     assert 0.3 <= shared <= 0.7 and 0.3 <= own <= 0.7, (shared, own)
     assert elsewhere < 0.1
+
+
+@pytest.mark.parametrize("steps", [5, 10])
+def test_flow_matching_recovers_both_modes_with_few_euler_steps(steps):
+    shared, own, elsewhere = shares(sample_a(trained("flow_matching"), steps=steps))
+    assert 0.3 <= shared <= 0.7 and 0.3 <= own <= 0.7, (shared, own)
+    assert elsewhere < 0.1
+
+
+def test_one_euler_step_of_flow_matching_is_the_conditional_mean():
+    """One step from pure noise lands on E[a | o] (here between the modes): why few-step flows need a few."""
+    a = sample_a(trained("flow_matching"), steps=1)
+    np.testing.assert_allclose(a.mean(0), 0.0, atol=0.25)
+    assert shares(a)[2] > 0.5
 
 
 def test_extra_steps_and_kde_put_fewer_samples_outside_the_modes():

@@ -170,7 +170,8 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     cost = harness("run", "--suite", "kitchen-cost", "--budget", "smoke", "--methods", "mse,diffusion_bc",
                    "--workers", "2", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
     assert cost.returncode == 0, cost.stderr[-3000:]
-    assert "2 of 2 trainings loaded from finished runs" in cost.stdout and "4 finished, 0 failed" in cost.stdout
+    # mse, and diffusion_bc sampled 6 ways (T = 10, 20, 50; DDIM 5, 10, 20)
+    assert "2 of 2 trainings loaded from finished runs" in cost.stdout and "7 finished, 0 failed" in cost.stdout
     from harness.tracking import Tracker
 
     runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("kitchen")
@@ -182,6 +183,9 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
         assert 0 <= r.metrics["tasks_mean"] <= 7 and r.metrics["eval/env_seconds"] > 0
         assert r.metrics["state_wasserstein"] > 0 and 0 <= r.metrics["coverage"] <= 1
         assert 0 <= r.metrics["tasks_wasserstein"] <= 7 and r.metrics["density"] >= 0
+        # the open-loop diagnosis on held-out windows, and the rollouts' own actions
+        assert r.metrics["openloop/mean_abs"] > 0 and r.metrics["openloop/demo_mean_abs"] > 0
+        assert 0 <= r.metrics["rollout/at_bounds"] <= 1 and r.metrics["rollout/mean_abs_action"] > 0
     art = tmp_path / "results" / "artifacts" / "kitchen"
     log = json.loads(next(art.rglob("rollouts.json")).read_text())
     assert len(log["rollouts"]) == 4 and log["rollouts"][0]["seed"] == 1_000_000
@@ -232,9 +236,29 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     assert "Kitchen dataset card" in index and "Kitchen: time to complete 1-4 tasks" in index
     assert "Kitchen: learning curves" in index
     cost_table = (tmp_path / "reports" / "kitchen-cost" / "smoke" / "kitchen_cost_quality.md").read_text()
-    for text in ("| mlp_sieve | diffusion_bc (steps=10) |", "| mlp_sieve | mse |", "ms per action"):
+    for text in ("| mlp_sieve | diffusion_bc (steps=10) |", "| mlp_sieve | mse |", "ms per action",
+                 "| mlp_sieve | diffusion_bc (scheme=ddim, steps=5) |"):
         assert text in cost_table, text
     assert (tmp_path / "reports" / "kitchen-cost" / "smoke" / "kitchen_cost_quality.png").stat().st_size > 10_000
+
+
+@pytest.mark.ci
+def test_the_diffusion_study_runs_and_reports_one_row_per_setting(tmp_path):
+    run = harness("run", "--suite", "kitchen-ablate", "--budget", "smoke", "--workers", "2", cwd=tmp_path,
+                  HARNESS_KITCHEN_DEMOS="3")
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "19 finished, 0 failed" in run.stdout
+    rep = harness("report", "--suite", "kitchen-ablate", cwd=tmp_path)
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    out = tmp_path / "reports" / "kitchen-ablate" / "smoke"
+    table = (out / "kitchen_ablation.md").read_text()
+    for text in ("| diffusion_bc | paper |", "| diffusion_bc | action_scaling=none |", "| diffusion_bc | beta_max=0.2 |",
+                 "| diffusion_bc | n_timesteps=100, schedule=cosine |", "| diffusion_bc | ema_decay=0.999 |",
+                 "| diffusion_bc | epochs=2, max_steps=16 |", "| mse | paper |",
+                 "| kmeans_residual | lr=0.001, lr_schedule=cosine |", "open-loop mean abs(a)", "0.603"):
+        assert text in table, text
+    assert table.count("| diffusion_bc |") == 11 and table.count("| kmeans_residual |") == 4
+    assert (out / "kitchen_ablation_curves.png").stat().st_size > 10_000
 
 
 def test_task_orders_follow_the_human_first_task_shares():

@@ -29,7 +29,7 @@ def call(n, b=4):
 
 def test_every_method_config_carries_the_network_choices():
     builtin = [n for n in METHODS.names() if METHODS.get(n).__module__.startswith("methods.")]
-    assert len(builtin) == 11  # (other tests register plug-in methods of their own)
+    assert len(builtin) == 12  # (other tests register plug-in methods of their own)
     for name in builtin:
         cfg = METHODS.get(name).Config()
         assert isinstance(cfg, NetConfig), name
@@ -38,7 +38,7 @@ def test_every_method_config_carries_the_network_choices():
 
 def test_defaults_are_the_papers_then_the_official_codes():
     assert NetConfig() == NetConfig(sieve_block="batchnorm", t_encoder="sin_mlp", tf_head_dim=0,
-                                    tf_norm="layer_pre", tf_readout="all")
+                                    tf_norm="layer_pre", tf_readout="all", action_scaling="zscore", ema_decay=0.0)
     assert METHODS.get("kmeans_residual").Config().residual_weight == 100.0
     assert METHODS.get("diffusion_bc").Sampler().variance == "beta"
 
