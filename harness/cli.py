@@ -161,6 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="harness", description="Behaviour-cloning benchmark harness: "
                                 "train, evaluate and report the methods of 'Imitating Human Behaviour "
                                 "with Diffusion Models' and your own.")
+    from harness import __version__
+
+    p.add_argument("--version", action="version", version=f"harness (bc-harness) {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     for name, cls, pos in (("list", ListArgs, ("what",)), ("run", RunArgs, ()), ("report", ReportArgs, ()),
                            ("data", DataArgs, ()), ("export", ExportArgs, ()), ("import", ImportArgs, ("src",)),

@@ -18,7 +18,8 @@ from tests.faults import environment, free_port, harness, make_site, results
 pytest.importorskip("ray")
 pytestmark = [pytest.mark.slow, pytest.mark.ci]  # 2.5 minutes: CI runs it after the default suite
 
-# 12 jobs, 8 trainings: diffusion_x's two sampler variants are evaluated on diffusion_bc's models
+# 14 jobs, 8 trainings: diffusion_bc's DDIM and diffusion_x's two sampler variants are evaluated on diffusion_bc's
+# models
 CLAW = ("run", "--suite", "claw", "--budget", "smoke", "--archs", "mlp_sieve",
         "--methods", "mse,discretised,kmeans_residual,diffusion_bc,diffusion_x")
 
@@ -62,10 +63,10 @@ def test_ray_gives_the_local_pools_metrics_run_for_run_and_again_when_run_twice(
     for extra in ((), ("--rerun",)):
         r = harness(*CLAW, "--executor", "ray", "--address", address, *extra, cwd=remote, env=env)
         assert r.returncode == 0, r.stderr[-3000:]
-        assert "12 finished, 0 failed" in r.stdout
+        assert "14 finished, 0 failed" in r.stdout
     mine = metrics_by_job("sqlite:///" + str(local / "results" / "mlflow.db"), "claw")
     theirs = metrics_by_job("sqlite:///" + str(remote / "results" / "mlflow.db"), "claw")
-    assert sorted(mine) == sorted(theirs) and len(mine) == 12
+    assert sorted(mine) == sorted(theirs) and len(mine) == 14
     for job_id, (metrics,) in mine.items():
         first, second = theirs[job_id]
         assert first == metrics, job_id  # bit for bit, as the local pool
@@ -104,7 +105,7 @@ def test_ray_evaluates_a_sampling_variant_on_the_model_a_finished_run_stored(clu
     assert then.returncode == 0, then.stderr[-3000:]
     assert "1 of 1 trainings loaded from finished runs" in then.stdout and "2 finished, 0 failed" in then.stdout
     runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("claw")
-    bc = next(r for r in runs if r.tags["method"] == "diffusion_bc")
+    bc = next(r for r in runs if r.tags["method"] == "diffusion_bc" and r.tags.get("sampler", "{}") == "{}")
     variants = [r for r in runs if r.tags["method"] == "diffusion_x"]
     assert len(variants) == 2 and all(r.tags["model_from_run"] == bc.run_id for r in variants)
 

@@ -12,6 +12,12 @@ from harness.specs import GridEntry
 from harness.tracking import Tracker
 
 
+def _default(runs):
+    """The run of the paper's sampler among a diffusion cell's (the claw grid also samples it by DDIM)."""
+    (run,) = [r for r in runs if json.loads(r.tags["sampler"]) == {}]
+    return run
+
+
 @pytest.fixture
 def variants_suite():
     """``claw-variants``: claw's diffusion model sampled with all 50 steps and a respaced 5."""
@@ -32,7 +38,7 @@ def test_a_suite_of_sampling_variants_evaluates_the_stored_model(workdir, capsys
     assert "1 of 1 trainings loaded from finished runs: claw__claw-v0__diffusion_bc__mlp_sieve__default__s0" in out
 
     tracker = Tracker()
-    (trained,) = tracker.runs("claw")
+    trained = _default(tracker.runs("claw"))
     variants = {json.loads(r.tags["sampler"]).get("steps", 0): r for r in tracker.runs("claw-variants")}
     assert set(variants) == {0, 5}
     for run in variants.values():
@@ -61,12 +67,12 @@ def test_rerun_with_reuse_models_evaluates_the_stored_model_again(workdir, capsy
     grid = ("run", "--suite", "claw", "--methods", "diffusion_bc", "--budget", "smoke", "--archs", "mlp_sieve",
             "--workers", "1", "--seeds", "1")
     assert main([*grid]) == 0
-    (first,) = Tracker().runs("claw")
+    first = _default(Tracker().runs("claw"))
     capsys.readouterr()
     assert main([*grid, "--rerun", "--reuse-models"]) == 0
     out = capsys.readouterr().out
-    assert "1 of 1 trainings loaded from finished runs" in out and "1 finished, 0 failed" in out
-    (again,) = [r for r in Tracker().runs("claw") if r.run_id != first.run_id]
+    assert "1 of 1 trainings loaded from finished runs" in out and "2 finished, 0 failed" in out
+    again = _default([r for r in Tracker().runs("claw") if r.run_id != first.run_id])
     assert again.tags["model_from_run"] == first.run_id and again.metrics["train/reused_model"] == 1.0
     scored = [k for k in first.metrics if not k.startswith(("train/", "eval/", "job/"))]
     assert scored and all(again.metrics[k] == first.metrics[k] for k in scored)

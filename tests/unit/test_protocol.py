@@ -34,9 +34,10 @@ def test_unknown_arch_and_bad_seeds():
 def test_every_job_carries_its_resolved_config():
     job = expand(SUITES.get("claw"), "paper", methods=["diffusion_bc"])[0]
     cfg = job.resolved()
-    assert cfg["method_config"] == {"n_timesteps": 50, "beta_min": 1e-4, "beta_max": 0.02, "sieve_block": "batchnorm",
-                                    "t_encoder": "sin_mlp", "tf_head_dim": 0, "tf_norm": "layer_pre",
-                                    "tf_readout": "all"}
+    assert cfg["method_config"] == {"n_timesteps": 50, "schedule": "linear", "beta_min": 1e-4, "beta_max": 0.02,
+                                    "prediction": "epsilon", "sieve_block": "batchnorm", "t_encoder": "sin_mlp",
+                                    "tf_head_dim": 0, "tf_norm": "layer_pre", "tf_readout": "all",
+                                    "action_scaling": "zscore", "ema_decay": 0.0}
     assert cfg["budget"]["batch_size"] == 32
 
 
@@ -60,10 +61,14 @@ def test_sampling_variants_share_a_training_key_and_other_methods_do_not():
     for j in jobs:
         keys.setdefault(train_key(j), []).append((j.method, dict(j.sampler)))
     diffusion = next(v for v in keys.values() if ("diffusion_bc", {}) in v)
-    assert sorted(m for m, _ in diffusion) == ["diffusion_bc", "diffusion_kde", "diffusion_x", "diffusion_x"]
+    # the paper's sampler and DDIM, Diffusion-X's two M and Diffusion-KDE: one training
+    assert sorted(m for m, _ in diffusion) == ["diffusion_bc", "diffusion_bc", "diffusion_kde", "diffusion_x",
+                                               "diffusion_x"]
     cfg = next(v for v in keys.values() if v[0][0] == "diffusion_cfg")
     assert [s["w"] for _, s in cfg] == [0.0, 1.0, 2.0, 4.0, 8.0]
-    assert all(len(v) == 1 for v in keys.values() if v[0][0] not in ("diffusion_bc", "diffusion_cfg"))
+    flow = next(v for v in keys.values() if v[0][0] == "flow_matching")
+    assert [s["steps"] for _, s in flow] == [2, 10]
+    assert all(len(v) == 1 for v in keys.values() if v[0][0] not in ("diffusion_bc", "diffusion_cfg", "flow_matching"))
 
 
 def test_encoder_weights_need_a_resnet_suite_and_an_existing_file(tmp_path):
