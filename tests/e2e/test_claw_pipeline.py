@@ -60,10 +60,11 @@ def test_run_resume_and_report(workdir):
     import csv
 
     assert len(list(csv.DictReader((workdir / "results" / "runs.csv").open()))) == n
-    # sampling variants share one trained model: the training seconds are identical
+    # sampling variants share one trained model: the training seconds are identical (diffusion_bc: the paper's
+    # sampler and DDIM; diffusion_x: M = 8 and 32; diffusion_kde)
     variants = [r for r in runs if r.tags["method"] in ("diffusion_bc", "diffusion_x", "diffusion_kde")
                 and r.tags["arch"] == "mlp_sieve" and r.tags["seed"] == "0"]
-    assert len(variants) == 4 and len({r.metrics["train/seconds"] for r in variants}) == 1
+    assert len(variants) == 5 and len({r.metrics["train/seconds"] for r in variants}) == 1
     assert len({r.tags["trained_with"] for r in variants}) == 1
 
 
