@@ -242,7 +242,8 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     assert (tmp_path / "reports" / "kitchen-cost" / "smoke" / "kitchen_cost_quality.png").stat().st_size > 10_000
 
 
-@pytest.mark.ci
+@pytest.mark.slow
+@pytest.mark.ci  # 5 minutes: CI runs it after the default suite
 def test_the_diffusion_study_runs_and_reports_one_row_per_setting(tmp_path):
     run = harness("run", "--suite", "kitchen-ablate", "--budget", "smoke", "--workers", "2", cwd=tmp_path,
                   HARNESS_KITCHEN_DEMOS="3")
