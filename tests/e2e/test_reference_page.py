@@ -20,6 +20,7 @@ def _files(root: Path) -> dict[str, bytes]:
     return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
+@pytest.mark.slow
 @pytest.mark.ci
 def test_the_reference_page_rebuilds_from_the_export_byte_for_byte(tmp_path):
     # a clean environment: no data directory of the session, no tracking URI, no test settings of the envs

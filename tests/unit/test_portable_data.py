@@ -65,6 +65,7 @@ def _probe(extra: dict[str, str], workers: int) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 @pytest.mark.ci
 @x86_64
 def test_one_fingerprint_under_every_build_environment():
@@ -79,6 +80,7 @@ def test_one_fingerprint_under_every_build_environment():
     assert len(distinct) == 1, json.dumps(table, indent=1)
 
 
+@pytest.mark.slow
 @pytest.mark.ci
 @x86_64
 def test_generators_beside_mujoco_do_not_use_libm_variants():
@@ -100,6 +102,7 @@ def test_fingerprints_are_the_pinned_ones():
     assert fingerprints() == PINNED
 
 
+@pytest.mark.slow
 @pytest.mark.ci
 @x86_64
 def test_mujoco_and_libm_carry_no_cpu_dispatch():
