@@ -8,7 +8,7 @@ each, clipped into the action box as a rollout executes it:
 
 - ``openloop/mean_abs``: the mean |a| over the samples' components (``openloop/demo_mean_abs``: the
   demonstrator's on the same windows);
-- ``openloop/at_bounds``: the share of components within ``BOUND_MARGIN`` of the action box
+- ``openloop/at_bounds``: the share of components at the action box's bounds (``envs.kitchen.scoring.at_bounds``)
   (``openloop/demo_at_bounds``);
 - ``openloop/w1``: the 1-D Wasserstein distance between the sampled and the demonstrator's values of each
   action dimension (POT), averaged over the dimensions;
@@ -24,11 +24,11 @@ from typing import Any
 
 import numpy as np
 
+from envs.kitchen.scoring import at_bounds
 from harness.api import Dataset
 
 WINDOWS = 512
 NEIGHBOURS = 8
-BOUND_MARGIN = 0.02
 SEED = 20231
 
 
@@ -64,14 +64,11 @@ class OpenLoop:
         a = np.clip(np.asarray(sampled, dtype=np.float64), self.low, self.high)
         d = self.actions
         out = {"openloop/mean_abs": float(np.abs(a).mean()), "openloop/demo_mean_abs": float(np.abs(d).mean()),
-               "openloop/at_bounds": self._at_bounds(a), "openloop/demo_at_bounds": self._at_bounds(d),
+               "openloop/at_bounds": at_bounds(a, self.low, self.high),
+               "openloop/demo_at_bounds": at_bounds(d, self.low, self.high),
                "openloop/w1": float(np.mean([ot.wasserstein_1d(a[:, j], d[:, j], p=1) for j in range(a.shape[1])])),
                "openloop/mode_error": self._mode_error(a), "openloop/demo_mode_error": self._mode_error(d)}
         return out
-
-    def _at_bounds(self, a: np.ndarray) -> float:
-        margin = BOUND_MARGIN * (self.high - self.low) / 2
-        return float(((a <= self.low + margin) | (a >= self.high - margin)).mean())
 
     def _mode_error(self, a: np.ndarray) -> float:
         return float(np.linalg.norm(self.modes - a[:, None], axis=-1).min(axis=1).mean())

@@ -147,13 +147,23 @@ def state_w_metrics(states: np.ndarray, ref: Reference, protocol: str = "exact")
             "state_wasserstein_exact": float(sw.exact)}
 
 
-def rollout_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray, margin: float = 0.02) -> dict[str, float]:
+#: how near its bound an action component counts as at it: this share of the box's half-width
+BOUND_MARGIN = 0.02
+
+
+def at_bounds(a: np.ndarray, low: np.ndarray, high: np.ndarray) -> float:
+    """The share of the components of actions ``a`` (rows) within ``BOUND_MARGIN`` of the box's half-width of
+    its bounds."""
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    m = BOUND_MARGIN * (high - low) / 2
+    return float(((a <= low + m) | (a >= high - m)).mean())
+
+
+def rollout_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> dict[str, float]:
     """What the rollouts' actions look like: the mean |a| over every component (``rollout/mean_abs_action``) and
-    the share of components within ``margin`` of the box's half-width of its bounds (``rollout/at_bounds``)."""
+    the share of components at the box's bounds (``rollout/at_bounds``, :func:`at_bounds`)."""
     a = np.asarray(actions, dtype=np.float64).reshape(-1, len(low))
-    m = margin * (np.asarray(high) - np.asarray(low)) / 2
-    return {"rollout/mean_abs_action": float(np.abs(a).mean()),
-            "rollout/at_bounds": float(((a <= low + m) | (a >= high - m)).mean())}
+    return {"rollout/mean_abs_action": float(np.abs(a).mean()), "rollout/at_bounds": at_bounds(a, low, high)}
 
 
 def rollout_states(states: np.ndarray) -> np.ndarray:
