@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: run test bench clean browser
+.PHONY: run test bench docs clean browser
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -38,8 +38,13 @@ test: $(TEST_STAMP) browser
 	$(BIN)/python -m pytest -q
 	$(BIN)/python -m pytest -q -m ci
 
+# the documentation site (mkdocs.yml, docs/) into site/, warnings (a broken link or anchor) as errors
+docs: $(TEST_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+	@echo "Site: $(CURDIR)/site/index.html"
+
 bench: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q benchmarks -m '' --benchmark-only
 
 clean:
-	rm -rf $(VENV) results reports
+	rm -rf $(VENV) results reports site

@@ -6,8 +6,8 @@ overlapping one) finds the claim taken and runs its other tasks first; when only
 left it waits for them, then reads the store again: jobs the first grid finished are skipped, and a
 model it stored is loaded instead of trained. The lock files sit beside a SQLite store
 (``<store>.claims/``), so every grid writing to that file shares them; for a server URI they sit under
-the grid's staging directory and only grids on that machine see each other (see the README,
-"Running on a cluster"). A lock dies with its process: a killed grid leaves no stale claim.
+the grid's staging directory and only grids on that machine see each other (see docs/faults.md,
+"Two grids on one store at once"). A lock dies with its process: a killed grid leaves no stale claim.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ less noise in the last steps. It is a sampler option (``variance``): one trained
 sampled both ways, and so is the deterministic DDIM sampler (Song et al. 2021; ``scheme="ddim"``), with fewer
 steps on a respaced schedule.
 
-Beyond the paper, for the diffusion study (README, "Why diffusion lags on the kitchen"): the schedule's shape
+Beyond the paper, for the diffusion study (docs/suites/kitchen.md, "Why diffusion lags on the kitchen"): the schedule's shape
 (``schedule``: the paper's linear betas, or the squared cosine of Nichol & Dhariwal 2021, whose alpha_bar_T is
 near 0) and what the network predicts (``prediction``: the noise, as the paper, or the action itself).
 """

@@ -231,6 +231,7 @@ class AimGame(gym.Env):
 
 
 def register() -> None:
-    """Register ``aim-v0`` with gymnasium (once)."""
-    if "aim-v0" not in gym.registry:
-        gym.register(id="aim-v0", entry_point="envs.aim.game:AimGame")
+    """Register ``aim-v0`` with gymnasium (once; ``import envs`` already does)."""
+    from envs import register_gymnasium
+
+    register_gymnasium()

@@ -6,7 +6,7 @@ diffusion_bc (T=20) and diffusion_x (M=16, sampling diffusion_bc's model), all o
 paper: the fastest to sample at the game's fixed rate). Three seeds; each trained model plays
 ``n_eval`` episodes of 30 game seconds at the fixed rate (envs/aim/env.py).
 
-Budgets: ``smoke`` a pipeline check; ``quick`` sized for this 2-core CPU (README, "Aim"); ``paper`` the
+Budgets: ``smoke`` a pipeline check; ``quick`` sized for this 2-core CPU (docs/suites/aim.md); ``paper`` the
 paper's appendix: the CNN 500 epochs with cosine decay from lr 1e-4, tested at 250 and 500 epochs; the
 ResNet a fixed lr 1e-4 for 100 epochs, tested every 20 (the table reports each run's final point; the
 curve holds the others). Batch 512 (the paper is silent; its kitchen MLP batch). 60 evaluation
@@ -42,7 +42,7 @@ def _entry(method: str, encoder: str) -> GridEntry:
         budget = {"quick": {"budget.max_steps": 150},
                   "paper": {"budget.epochs": 100, "budget.lr_schedule": "constant",
                             "budget.eval_fractions": (0.2, 0.4, 0.6, 0.8)}}
-    if method == "ebm_dfo":  # every counter-example and candidate is a head call (README, "Aim")
+    if method == "ebm_dfo":  # every counter-example and candidate is a head call (docs/suites/aim.md)
         budget = {**budget, "smoke": {"counter_examples": 4, "inference_samples": 32},
                   "quick": {**budget.get("quick", {}), "counter_examples": 64, "inference_samples": 2048}}
     samplers = [{"M": 16}] if method == "diffusion_x" else None

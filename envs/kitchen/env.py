@@ -51,7 +51,7 @@ def validation_demos(n_train: int) -> int:
     return max(2, round(n_train / 10))
 #: features (rad, m, quaternion parts) that move less than this over the demonstrations are centred, not
 #: scaled: with the general floor of 1e-3 an unused knob or the hinge door turned a small bump in a rollout
-#: into |z| of 10-100 (README, "Observation scaling")
+#: into |z| of 10-100 (docs/suites/kitchen.md, "Observation scaling")
 OBS_MIN_STD = 1e-2
 #: kitchen-dart-v0: the deviation of the noise on every executed action (action units; 0.05 keeps 75% of
 #: attempts, 0.1 only 20%: the microwave door slips from a shaken grasp; measured on 40 and 98 attempts)
@@ -75,7 +75,7 @@ def rollout_workers() -> int:
 
     A job owns ``cores / grid workers`` torch threads. With one core (a grid running a job per
     core) the slots step in-process; a job alone on the machine steps them in that many
-    processes, which measured faster on 2 cores (README, Benchmarks).
+    processes, which measured faster on 2 cores (docs/benchmarks.md).
     """
     import torch
 

@@ -12,11 +12,11 @@ kmeans, kmeans_residual on the MLP sieve and the transformer, ebm_dfo on the sie
 costlier way, T in {10, 20, 50}, DDIM in {5, 10, 20} steps, Diffusion-X M in {4, 8, 16}, Diffusion-KDE with
 {4, 16, 100} samples, beside them mse and flow matching (trained here: Euler sampling in {1, 2, 5, 10} steps),
 and times each at batch 1: the cost-against-quality figure. ``kitchen-ablate`` is the diffusion study
-(README, "Why diffusion lags on the kitchen"): diffusion_bc on the MLP sieve with one factor changed at a time
+(docs/suites/kitchen.md, "Why diffusion lags on the kitchen"): diffusion_bc on the MLP sieve with one factor changed at a time
 from the paper's setting, mse and kmeans_residual with the factors that apply to them.
 
 The quick budget is sized so the whole ``kitchen`` grid runs on a 2-core machine in under two
-hours (README, "Kitchen"): the same 4000 optimiser steps for every method, except the energy
+hours (docs/suites/kitchen.md): the same 4000 optimiser steps for every method, except the energy
 model and Diffusion-KDE, whose costs grow with their sample counts (listed under each table).
 """
 

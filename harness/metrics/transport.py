@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: the subsample protocol's defaults (README, "Kitchen metrics")
+#: the subsample protocol's defaults (docs/metrics.md)
 SAMPLE_SIZE = 2000
 REPEATS = 5
 #: the largest problem solved with a dense cost matrix (4000 x 4000 points: 128 MB, seconds)

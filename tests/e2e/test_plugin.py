@@ -1,101 +1,53 @@
-"""A third-party package adds a method, a suite using it and a table fed by that suite through entry
-points, with no change here."""
+"""The extending tutorial (docs/extending.md), run as written: a third-party package adds a method, a suite
+using it and a table fed by that suite through entry points, with no change here. The package's files are
+the page's titled code blocks and the commands its bash block."""
 
 import importlib.util
+import re
+import shlex
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-
-PLUGIN = '''
-"""An out-of-tree method: the mean of the training actions, whatever the observation."""
-from dataclasses import dataclass
-
-from torch import nn
-
-from harness.config import option
-from harness.report import Context, Item, write_table
-from harness.report.grid import cells, method_label, metric_cell
-from harness.report.table import Column, Row, Table
-from harness.specs import Budget, GridEntry, Suite
-from methods.base import Method
+TUTORIAL = ROOT / "docs" / "extending.md"
+FENCE = re.compile(r'^```(\w+)(?: title="([^"]+)")?\n(.*?)^```$', re.M | re.S)
 
 
-@dataclass(frozen=True)
-class ConstantConfig:
-    """Options of the constant method."""
-
-    scale: float = option(1.0, "multiplies the predicted action")
-
-
-class Constant(Method):
-    """Predicts one learnt action for every observation."""
-
-    Config = ConstantConfig
-
-    def build(self) -> nn.Module:
-        return nn.Linear(1, self.action_dim)  # only its bias is used: the learnt constant action
-
-    def loss(self, obs, actions, gen):
-        return ((self.net.bias - actions) ** 2).mean()
-
-    def sample_normalised(self, obs, n, gen, sampler):
-        return (self.net.bias * self.config.scale).expand(len(obs), n, -1).clone()
+def tutorial_blocks() -> tuple[dict[str, str], list[str]]:
+    """The tutorial's files (title -> text) and the commands of its bash blocks, comments dropped."""
+    files, commands = {}, []
+    for lang, title, body in FENCE.findall(TUTORIAL.read_text()):
+        if title:
+            files[title] = body
+        elif lang == "bash":
+            commands += [line.split("#")[0].strip() for line in body.splitlines() if line.split("#")[0].strip()]
+    return files, commands
 
 
-def constant_table(ctx: Context) -> list[Item]:
-    """The plug-in's own table: valid grabs per cell."""
-    table = Table("plug_table", "Plug-in: valid grabs of the constant method", ("Method",),
-                  (Column("valid_share", "Valid grabs", "higher"),))
-    for key, rs in cells(ctx.runs).items():
-        table.rows.append(Row((method_label(key),), {"valid_share": metric_cell(rs, "valid_share")}))
-    return [write_table(ctx, table, ctx.runs)]
-
-
-SUITE = Suite("plugsuite", "claw-v0", "the constant method on the claw game",
-              (GridEntry.of("constant", ["mlp_sieve"]),),
-              (Budget(name="smoke", epochs=1, batch_size=32, max_steps=3, max_train_examples=64, n_eval=8,
-                      n_seeds=1),), feeds=("plug_table", "claw_metrics"))
-'''
-
-PYPROJECT = '''
-[build-system]
-requires = ["setuptools>=61"]
-build-backend = "setuptools.build_meta"
-
-[project]
-name = "harness-plugin-constant"
-version = "0.0.1"
-
-[project.entry-points."harness.methods"]
-constant = "harness_plugin_constant:Constant"
-
-[project.entry-points."harness.suites"]
-plugsuite = "harness_plugin_constant:SUITE"
-
-[project.entry-points."harness.reports"]
-plug_table = "harness_plugin_constant:constant_table"
-
-[tool.setuptools]
-py-modules = ["harness_plugin_constant"]
-'''
+def test_the_tutorial_has_the_package_and_its_commands():
+    files, commands = tutorial_blocks()
+    assert {"my_plugin/pyproject.toml", "my_plugin/my_plugin/method.py", "my_plugin/my_plugin/suite.py"} <= set(files)
+    assert commands[0] == "pip install ./my_plugin" and all(c.startswith("harness ") for c in commands[1:])
 
 
 @pytest.fixture(scope="module")
-def plugin_site(tmp_path_factory):
-    src = tmp_path_factory.mktemp("plugin_src")
-    (src / "harness_plugin_constant.py").write_text(textwrap.dedent(PLUGIN))
-    (src / "pyproject.toml").write_text(PYPROJECT)
+def tutorial(tmp_path_factory):
+    """The package written from the page and installed into a folder of its own (the test venv stays as it
+    is), and the page's harness commands."""
+    files, commands = tutorial_blocks()
+    src = tmp_path_factory.mktemp("tutorial")
+    for title, text in files.items():
+        (src / title).parent.mkdir(parents=True, exist_ok=True)
+        (src / title).write_text(text)
     site = tmp_path_factory.mktemp("plugin_site")
     cmd = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site)]
     if importlib.util.find_spec("setuptools"):
         cmd.append("--no-build-isolation")
-    subprocess.run([*cmd, str(src)], check=True, capture_output=True, timeout=300)
-    return site
+    subprocess.run([*cmd, str(src / "my_plugin")], check=True, capture_output=True, timeout=300)
+    return site, [shlex.split(c)[1:] for c in commands[1:]]
 
 
 def harness(*args, cwd, site):
@@ -104,22 +56,21 @@ def harness(*args, cwd, site):
                           text=True, timeout=600, check=False)
 
 
-def test_an_installed_plugin_method_is_listed_and_runs_by_name(plugin_site, workdir):
-    listed = harness("list", "methods", cwd=workdir, site=plugin_site)
-    assert listed.returncode == 0, listed.stderr
-    assert any(line.startswith("constant ") for line in listed.stdout.splitlines())
-    run = harness("run", "--suite", "plugsuite", "--budget", "smoke", "--workers", "1", cwd=workdir,
-                  site=plugin_site)
-    assert run.returncode == 0, run.stderr[-2000:]
-    assert "1 finished, 0 failed" in run.stdout
-    listed = harness("list", "reports", cwd=workdir, site=plugin_site)
-    assert any(line.startswith("plug_table ") for line in listed.stdout.splitlines())
-    rep = harness("report", cwd=workdir, site=plugin_site)
-    assert rep.returncode == 0, rep.stderr[-2000:]
+def test_the_tutorial_runs_as_written(tutorial, workdir):
+    site, commands = tutorial
+    out = {}
+    for args in commands:
+        r = harness(*args, cwd=workdir, site=site)
+        assert r.returncode == 0, f"harness {' '.join(args)}: {r.stderr[-2000:]}"
+        out[args[0]] = r.stdout
+    assert any(line.startswith("constant ") for line in out["list"].splitlines())
+    assert "1 finished, 0 failed" in out["run"]
     md = (workdir / "reports" / "plugsuite" / "smoke" / "plug_table.md").read_text()
     assert "| constant |" in md and "Valid grabs" in md
     assert (workdir / "reports" / "plugsuite" / "smoke" / "claw_metrics.md").is_file()  # a built-in table too
     assert "Plug-in: valid grabs of the constant method" in (workdir / "reports" / "index.md").read_text()
+    listed = harness("list", "reports", cwd=workdir, site=site)
+    assert any(line.startswith("plug_table ") for line in listed.stdout.splitlines())
 
 
 def test_without_the_plugin_the_name_is_unknown(workdir):

@@ -34,7 +34,7 @@ def test_the_reference_page_rebuilds_from_the_export_byte_for_byte(tmp_path):
     want, got = _files(PAGE), _files(out)
     assert sorted(got) == sorted(want)
     assert [name for name in want if want[name] != got[name]] == [], "rebuild with `harness report --from " \
-        "results/reference --out docs/leaderboard` (README) after a change to the reports or the export"
+        "results/reference --out docs/leaderboard` (docs/results.md) after a change to the reports or the export"
 
     carried = {p.read_bytes() for p in (EXPORT / "datasets").rglob("*") if p.is_file()}
     for name, data in got.items():

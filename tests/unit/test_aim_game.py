@@ -1,5 +1,9 @@
 """The aim game: gymnasium's checker, determinism, hits where the crosshair is, a scoring that can fail."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -15,6 +19,16 @@ def test_gymnasium_checker_and_registration():
     obs, _ = env.reset(seed=0)
     assert obs.shape == (4, 3, 18, 32) and obs.dtype == np.uint8
     assert AimGame(width=280, height=150).observation_space.shape == (4, 3, 150, 280)  # the paper's size
+
+
+def test_importing_envs_registers_the_game_with_gymnasium():
+    """As gymnasium_robotics does: ``import envs`` (here in a fresh interpreter) is enough for ``gym.make``."""
+    code = ("import gymnasium, envs; env = gymnasium.make('aim-v0', width=32, height=18); "
+            "obs, _ = env.reset(seed=0); print(obs.shape)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False,
+                       cwd=Path(__file__).resolve().parents[2])
+    assert r.returncode == 0, r.stderr[-1500:]
+    assert r.stdout.strip() == "(4, 3, 18, 32)"
 
 
 def play(env, seed, policy):
