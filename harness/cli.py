@@ -67,6 +67,10 @@ class RunArgs:
     allow_slow_precision: bool = option(False, "train in bfloat16 even where the device only emulates it (a CPU "
                                                "without AMX-BF16 or AVX512-BF16: a step 5-22x as long as in "
                                                "float32, measured)")
+    set: tuple[str, ...] = option((), "SCOPE.FIELD=VALUE, repeatable: change a method-config field of every job "
+                                      "whose method has it (method.n_timesteps=20) or a budget field of every "
+                                      "job (budget.lr=1e-4); typed and checked like the field, part of each "
+                                      "job's config and id")
     dry_run: bool = option(False, "expand the grid and print each job id; train nothing, touch no store")
     json: bool = option(False, "with --dry-run: one JSON object per job with its fully resolved config")
     realtime: bool = option(False, "envs that play at a fixed rate (aim) charge each decision its wall-clock time "
@@ -147,6 +151,8 @@ def _add_options(p: argparse.ArgumentParser, cls: type, positional: Sequence[str
         flag = "--" + f.name.strip("_").replace("_", "-")
         if f.type in (bool, "bool"):
             p.add_argument(flag, dest=f.name, action="store_true", default=f.default, help=help_)
+        elif f.type == "tuple[str, ...]":  # a repeatable flag
+            p.add_argument(flag, dest=f.name, action="append", default=[], metavar=f.name.upper(), help=help_)
         else:
             typ = {int: int, "int": int, "int | None": int, float: float, "float": float}.get(f.type, str)
             p.add_argument(flag, dest=f.name, type=typ, default=f.default, metavar=f.name.strip("_").upper(),
@@ -154,7 +160,8 @@ def _add_options(p: argparse.ArgumentParser, cls: type, positional: Sequence[str
 
 
 def _parse(cls: type, ns: argparse.Namespace) -> Any:
-    return cls(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(cls)})
+    return cls(**{f.name: tuple(v) if isinstance(v, list) else v
+                  for f in dataclasses.fields(cls) for v in [getattr(ns, f.name)]})
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -237,8 +244,9 @@ def cmd_list(args: ListArgs) -> int:
 
 
 def cmd_run(args: RunArgs) -> int:
+    from harness.overrides import applying_to, parse_overrides
     from harness.protocol import expand
-    from harness.registry import SUITES
+    from harness.registry import METHODS, SUITES
 
     if not args.suite:
         raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
@@ -267,8 +275,9 @@ def cmd_run(args: RunArgs) -> int:
                        "is skipped and one without loads a stored model of its training anyway)")
     suite = SUITES.get(args.suite)
     precision = _precision(args.precision, args.device)
+    sets = parse_overrides(args.set)
     jobs = expand(suite, args.budget, methods=_csv(args.methods) or None, archs=_csv(args.archs) or None,
-                  seeds=args.seeds, encoder_weights=args.encoder_weights, precision=precision)
+                  seeds=args.seeds, encoder_weights=args.encoder_weights, precision=precision, sets=sets)
     if args.seed_ids:
         jobs = _only_seeds(jobs, args.seed_ids)
     if args.dry_run:
@@ -296,12 +305,13 @@ def cmd_run(args: RunArgs) -> int:
           f"in {', '.join(sorted(precisions))}{chosen}; tracking {tracker.uri}")
     # the jobs whose stored models this grid may load: its own suite's whole grid, and the suite it trains with
     siblings = expand(suite, args.budget, archs=_csv(args.archs) or None, seeds=args.seeds,
-                      encoder_weights=args.encoder_weights, precision=precision)
+                      encoder_weights=args.encoder_weights, precision=precision, sets=sets)
     if suite.trains_with:
         other = SUITES.get(suite.trains_with)
         siblings += expand(other, args.budget, archs=[a for a in (_csv(args.archs) or suite.archs())
                                                        if a in other.archs()] or None,
-                           seeds=args.seeds, encoder_weights=args.encoder_weights, precision=precision)
+                           seeds=args.seeds, encoder_weights=args.encoder_weights, precision=precision,
+                           sets=applying_to(sets, [METHODS.get(m).Config for m in other.methods()]))
     options = ExecutorOptions(args.executor, args.address or None, args.cpus_per_task)
     try:
         summary = run_grid(jobs, tracker, workers=args.workers, rerun=args.rerun, device=device,

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.config import replace_checked, to_dict
+from harness.overrides import Override, changes_for, check_overrides
 from harness.registry import ENVS, METHODS, REPORTS, SUITES, RegistryError, did_you_mean
 from harness.specs import PRECISIONS, Budget, GridEntry, JobSpec, Suite, parse_job_id
 
@@ -73,11 +74,14 @@ def check_suite(suite: Suite) -> None:
 
 
 def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] | None, seeds: int | None,
-                encoder_weights: str, precision: str | None = None) -> list[JobSpec]:
+                encoder_weights: str, precision: str | None = None, sets: Sequence[Override] = ()) -> list[JobSpec]:
     """The jobs of one grid entry under budget ``b`` (every field checked); ``precision``, when given, is
-    every job's training precision (``harness run --precision``: it wins over the budget's)."""
+    every job's training precision (``harness run --precision``: it wins over the budget's); ``sets`` (``harness
+    run --set``) win over the entry's own method and budget overrides."""
     where = f"suite {suite.name}, method {entry.method}"
     overrides, changes = entry.overrides_for(b.name)
+    overrides = tuple({**dict(overrides), **changes_for(sets, "method", METHODS.get(entry.method).Config)}.items())
+    changes = {**changes, **changes_for(sets, "budget", Budget)}
     cfg = resolve_method_config(entry.method, overrides, where)
     samplers = entry.samplers_for(b.name)
     for sampler in samplers:
@@ -102,9 +106,11 @@ def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] 
 
 def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
            archs: Sequence[str] | None = None, seeds: int | None = None,
-           encoder_weights: str = "", precision: str | None = None) -> list[JobSpec]:
+           encoder_weights: str = "", precision: str | None = None,
+           sets: Sequence[Override] = ()) -> list[JobSpec]:
     """Every job of ``suite`` under ``budget``, optionally restricted to some methods/archs; ``precision``
-    (float32 or bfloat16; None: the budget's) is every job's training precision, so part of its id."""
+    (float32 or bfloat16; None: the budget's) is every job's training precision, so part of its id; ``sets``
+    (``harness run --set``) change method and budget fields of every job they apply to."""
     b = suite.budget(budget)  # an unknown budget names the valid ones
     check_suite(suite)
     if methods:
@@ -118,9 +124,11 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
         raise ProtocolError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
     if encoder_weights:
         _check_encoder_weights(suite, encoder_weights)
+    chosen = [e for e in suite.grid if not methods or e.method in methods]
+    check_overrides(sets, [METHODS.get(e.method).Config for e in chosen], Budget)
     # every entry is resolved (so checked), then the selection applies
     jobs = [job for entry in suite.grid
-            for job in _entry_jobs(suite, entry, b, archs, seeds, encoder_weights, precision)
+            for job in _entry_jobs(suite, entry, b, archs, seeds, encoder_weights, precision, sets)
             if not methods or entry.method in methods]
     ids = [j.id for j in jobs]
     if len(set(ids)) != len(ids):
