@@ -1,18 +1,16 @@
 """What every method shares: normalisation, the training loop, seeding, save/load.
 
 A method subclasses ``Method``, declares its frozen ``Config`` dataclass, builds its
-network in ``build`` and defines ``loss`` and ``sample_normalised``. Training (Adam,
-cosine decay, the budget's epochs and batch size), the NaN check, action
-(de)normalisation and checkpoints are here, identical for all.
+network in ``build`` and defines ``loss`` and ``sample_normalised``. Action and observation
+(de)normalisation and checkpoints are here, the training loop (Adam, the budget's schedule, the NaN
+check, resume) in ``methods.training``, identical for all.
 """
 
 from __future__ import annotations
 
 import contextlib
-import math
-import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -20,39 +18,22 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 from torch import nn
-from torch.optim.swa_utils import get_ema_multi_avg_fn
 
 from harness.api import Dataset, FrameWindows
-from harness.config import replace_checked, stable_hash, to_dict
+from harness.config import replace_checked, to_dict
 from harness.device import resolve_device
 from harness.resume import ResumeFile
 from harness.specs import Budget
 from methods.nets import ARCHS, ENCODERS, PRETRAINED_ENCODERS, net_config, split_history
-
-#: progress(step, total_steps, loss) is called during training
-Progress = Callable[[int, int, float], None]
-#: the validation loss is computed at most this many times over a training run (and at its end)
-VALIDATION_POINTS = 32
-#: all the validation passes of a run together see at most this share of the examples its training sees (a
-#: pass is forward only, so about a tenth of the training time): fewer points where the held-out set is large
-#: beside a short run (the aim game's quick budget: 4,800 held-out windows of pixels against 38,400 trained, 32
-#: passes cost more than the training did)
-VALIDATION_SHARE = 0.25
-
-
-def validation_points(total_steps: int, batch: int, n_validation: int) -> int:
-    """How many times a run of ``total_steps`` steps at ``batch`` computes the validation loss over
-    ``n_validation`` held-out examples: ``VALIDATION_SHARE`` of its training examples' worth, between 1 (at
-    the end only) and ``VALIDATION_POINTS``."""
-    if n_validation <= 0:
-        return 0
-    return int(min(VALIDATION_POINTS, max(1, VALIDATION_SHARE * total_steps * batch // n_validation)))
-#: the validation loss draws its noise (diffusion's tau and epsilon) from this fixed seed, every time
-VALIDATION_SEED = 12345
-
-
-class NonFiniteLoss(FloatingPointError):
-    """Training produced a NaN or infinite loss."""
+from methods.training import (  # noqa: F401  (the names methods and tests import from here)
+    VALIDATION_POINTS,
+    VALIDATION_SEED,
+    NonFiniteLoss,
+    Progress,
+    autocast,
+    train,
+    validation_points,
+)
 
 
 @dataclass(frozen=True)
@@ -85,7 +66,8 @@ class Method(ABC):
         self.action_kinds = tuple(action_kinds) or ("continuous",) * action_dim
         if len(self.action_kinds) != action_dim:
             raise ValueError(f"{len(self.action_kinds)} action kinds for {action_dim} action dimensions")
-        #: where the network, its training and its sampling run (``resolve_device``); arrays in and out are NumPy
+        #: where the network, its training and its sampling run (``resolve_device``); arrays in and out are
+        #: NumPy
         self.device = torch.device(resolve_device(device))
         self.obs_shape = tuple(obs_shape)
         self.action_dim = action_dim
@@ -93,7 +75,8 @@ class Method(ABC):
         self.seed = seed
         #: what ``methods.nets.Network`` needs beside the shapes: the observation encoder and the network
         #: choices of the config (``methods.nets.NetConfig``)
-        self.encoder_options = {"encoder": encoder, "encoder_weights": encoder_weights, "net": net_config(config)}
+        self.encoder_options = {"encoder": encoder, "encoder_weights": encoder_weights,
+                                "net": net_config(config)}
         torch.manual_seed(seed)
         with self.on_device():  # parameters and schedule constants are made on the device
             self.net = self.build()
@@ -114,7 +97,8 @@ class Method(ABC):
         """The training loss of a batch of observations and normalised actions."""
 
     @abstractmethod
-    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
+    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator,
+                          sampler: Any) -> torch.Tensor:
         """``n`` normalised actions per observation: shape (batch, n, action_dim)."""
 
     def prepare(self, actions: np.ndarray) -> None:
@@ -136,135 +120,24 @@ class Method(ABC):
         weights, to the bit, as one never stopped.
         """
         with self.on_device():
-            return self._fit(dataset, budget, progress, at_fraction, validation, on_validation, resume)
+            return train(self, dataset, budget, progress, at_fraction, validation, on_validation, resume)
 
-    def _fit(self, dataset: Dataset, budget: Budget, progress: Progress | None,
-             at_fraction: Callable[[float, int], None] | None, validation: Dataset | None,
-             on_validation: Callable[[int, float], None] | None, resume: ResumeFile | None) -> dict[str, float]:
-        dev = self.device
-        n = len(dataset)
-        bs = min(budget.batch_size, n)
-        steps_per_epoch = math.ceil(n / bs)
-        total = budget.epochs * steps_per_epoch
-        if budget.max_steps:
-            total = min(total, budget.max_steps)
-        # what a resume file must match: the data, the budget's steps, the model and where it trains
-        shape = {"n": n, "batch": bs, "total": total, "data": dataset.fingerprint, "device": dev.type,
-                 "model": stable_hash([self.registry_name, to_dict(self.config), self.arch, self.seed,
-                                       list(self.obs_shape), self.action_dim, list(self.action_kinds)])}
-        saved = resume.load(shape) if resume is not None else None
+    def fit_statistics(self, dataset: Dataset, saved: dict[str, Any] | None) -> tuple[Any, torch.Tensor]:
+        """The training set's normalisation fitted (or, from a resume file, restored as it was, with the
+        prepared state: cluster centres) and the set normalised by it, on the model's device."""
         if saved is None:
             self.act_mean, self.act_std = self.action_scaling(np.asarray(dataset.actions, dtype=np.float32))
             self.fit_obs_scaling(dataset.obs, dataset.obs_min_std)
-        else:  # the fitted statistics and prepared state (cluster centres) as they were
+        else:
             self.act_mean, self.act_std = saved["act_mean"], saved["act_std"]
             self.obs_mean, self.obs_std = saved["obs_mean"], saved["obs_std"]
             self.extra_state = saved["extra_state"]
         self._to_device()
-        obs_t, act_t = self._normalised(dataset)
+        obs_t, act_t = self.normalised(dataset)
         if saved is None:
             self.prepare(act_t.cpu().numpy())
             self._to_device()
-        val = self._normalised(validation) if validation is not None and len(validation) else None
-        val_loss = float("nan")
-        gen = torch.Generator(device=dev).manual_seed(self.seed)
-        # fused: one kernel for all parameters (4.1 -> 0.8 ms per mlp_sieve step on one core, measured)
-        opt = torch.optim.Adam(self.net.parameters(), lr=budget.lr, fused=True)
-        sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(total, 1))
-                 if budget.lr_schedule == "cosine" else None)
-        decay = net_config(self.config).ema_decay
-        ema = (torch.optim.swa_utils.AveragedModel(self.net, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
-               if decay else None)
-        curve_steps = {max(1, round(f * total)): f for f in budget.eval_fractions} if at_fraction else {}
-        val_every = max(1, total // max(validation_points(total, bs, len(val[1]) if val is not None else 0), 1))
-        step, last, smooth, trained_s = 0, float("nan"), None, 0.0
-        if saved is not None:
-            try:
-                self.net.load_state_dict(saved["net"])
-                opt.load_state_dict(saved["opt"])
-                if sched is not None:
-                    sched.load_state_dict(saved["sched"])
-                if ema is not None:
-                    ema.load_state_dict(saved["ema"])
-                gen.set_state(saved["gen"])
-            except Exception:  # a file this run cannot go on from: gone, so that the next attempt starts afresh
-                resume.remove()
-                raise
-            step, last, smooth, val_loss, trained_s = (saved["step"], saved["last"], saved["smooth"],
-                                                       saved["val_loss"], saved["seconds"])
-        self.net.train()
-        # the steady-state rate leaves out the first steps (allocator, kernel selection): the timing table's
-        warm = min(step + 10, step + (total - step) // 5)
-        t_warm = paused_warm = None
-        t0 = time.perf_counter() - trained_s
-        paused = 0.0
-        last_save = time.perf_counter()
-        perm, pos = (saved["perm"], saved["pos"]) if saved is not None else (None, n)
-        while step < total:
-            if pos >= n:  # a new epoch
-                perm, pos = torch.randperm(n, generator=gen), 0
-            idx = perm[pos : pos + bs]
-            pos += bs
-            if len(idx) < 2 < n:  # a last batch of one example: BatchNorm cannot train on it
-                continue
-            # bfloat16 around the forward pass and loss only: with the optimiser step inside, an MLP
-            # stopped learning (loss stuck at 1.0, measured)
-            with autocast(budget.precision, dev.type):
-                loss = self.loss(obs_t[idx], act_t[idx], gen)
-            if not torch.isfinite(loss):
-                raise NonFiniteLoss(f"non-finite training loss {loss.item()} at step {step + 1} of {total}")
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            if sched is not None:
-                sched.step()
-            if ema is not None:
-                ema.update_parameters(self.net)
-            step += 1
-            last = loss.item()
-            if step == warm:
-                t_warm, paused_warm = time.perf_counter(), paused
-            smooth = last if smooth is None else 0.98 * smooth + 0.02 * last
-            if progress is not None:
-                progress(step, total, smooth)
-            if val is not None and (step % val_every == 0 or step == total):
-                t_eval = time.perf_counter()
-                with averaged(self.net, ema):
-                    val_loss = self.validation_loss(*val, bs, budget.precision)
-                if on_validation is not None:
-                    on_validation(step * bs, val_loss)
-                paused += time.perf_counter() - t_eval
-            if step in curve_steps and step < total:
-                t_eval = time.perf_counter()
-                self.net.eval()
-                with averaged(self.net, ema):
-                    at_fraction(curve_steps[step], step * bs)
-                self.net.train()
-                paused += time.perf_counter() - t_eval
-            if resume is not None and step < total and time.perf_counter() - last_save >= resume.every_s:
-                t_save = time.perf_counter()
-                resume.save(shape, {
-                    "net": self.net.state_dict(), "opt": opt.state_dict(),
-                    "sched": sched.state_dict() if sched is not None else {}, "gen": gen.get_state(),
-                    "ema": ema.state_dict() if ema is not None else {},
-                    "perm": perm, "pos": pos, "step": step, "last": last, "smooth": smooth,
-                    "val_loss": val_loss, "seconds": t_save - t0 - paused, "act_mean": self.act_mean,
-                    "act_std": self.act_std, "obs_mean": self.obs_mean, "obs_std": self.obs_std,
-                    "extra_state": self.extra_state})
-                last_save = time.perf_counter()
-                paused += last_save - t_save
-        if ema is not None:  # sampling and the checkpoint use the averaged weights
-            self.net.load_state_dict(ema.module.state_dict())
-        self.net.eval()
-        t_end = time.perf_counter()
-        seconds = t_end - t0 - paused
-        out = {"train/final_loss": last, "train/smoothed_loss": float(smooth if smooth is not None else last),
-               "train/seconds": seconds, "train/steps": float(step), "train/samples": float(step * bs),
-               "train/seconds_per_epoch": seconds / max(step / steps_per_epoch, 1e-9)}
-        if t_warm is not None and step > warm:
-            steady = (t_end - t_warm - (paused - paused_warm)) / (step - warm)
-            out["train/steady_seconds_per_epoch"] = steady * steps_per_epoch
-        return out | ({"train/val_loss": val_loss} if val is not None else {})
+        return obs_t, act_t
 
     def action_scaling(self, acts: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """(offset, scale) of the training actions by the config's ``action_scaling``: the model sees
@@ -276,9 +149,10 @@ class Method(ABC):
             offset, scale = np.zeros(acts.shape[1]), np.ones(acts.shape[1])
         elif kind == "box01":
             if self.action_box is None:
-                raise ValueError("action_scaling box01 needs the env's action box (action_box), which this model "
-                                 "was not given; use zscore, none or minmax")
-            low, high = (np.broadcast_to(np.asarray(b, dtype=np.float64), acts.shape[1:]) for b in self.action_box)
+                raise ValueError("action_scaling box01 needs the env's action box (action_box), which this "
+                                 "model was not given; use zscore, none or minmax")
+            low, high = (np.broadcast_to(np.asarray(b, dtype=np.float64), acts.shape[1:])
+                         for b in self.action_box)
             offset, scale = low, high - low
         else:  # minmax
             lo, hi = acts.min(0).astype(np.float64), acts.max(0).astype(np.float64)
@@ -286,7 +160,7 @@ class Method(ABC):
         return (torch.from_numpy(np.array(offset, dtype=np.float32)),
                 torch.from_numpy(np.array(scale, dtype=np.float32)))
 
-    def _normalised(self, data: Dataset) -> tuple[torch.Tensor | _Windows, torch.Tensor]:
+    def normalised(self, data: Dataset) -> tuple[torch.Tensor | _Windows, torch.Tensor]:
         """Observations and actions of ``data`` scaled with the training set's statistics (frame windows
         stay windows: a batch's rows are gathered when indexed)."""
         if isinstance(data.obs, FrameWindows):
@@ -356,7 +230,8 @@ class Method(ABC):
         return (obs - self.obs_mean) / self.obs_std
 
     def sampler_options(self, options: dict[str, Any] | None) -> Any:
-        return replace_checked(self.Sampler(), dict(options or {}), f"sampler options of {self.registry_name}")
+        return replace_checked(self.Sampler(), dict(options or {}),
+                               f"sampler options of {self.registry_name}")
 
     @torch.no_grad()
     def sample(self, obs: np.ndarray, n: int = 1, seed: int | None = None,
@@ -388,7 +263,8 @@ class Method(ABC):
         cfg = replace_checked(cls.Config(), {k: _untuple(v) for k, v in ckpt["config"].items()}, str(path))
         # the weights file was only the starting point: the checkpoint holds the trained encoder
         m = cls(cfg, tuple(ckpt["obs_shape"]), ckpt["action_dim"], ckpt["arch"], ckpt["seed"],
-                encoder=ckpt.get("encoder", "auto"), device=device, action_kinds=tuple(ckpt.get("action_kinds", ())))
+                encoder=ckpt.get("encoder", "auto"), device=device,
+                action_kinds=tuple(ckpt.get("action_kinds", ())))
         m.net.load_state_dict(ckpt["state_dict"])
         m.act_mean, m.act_std = ckpt["act_mean"], ckpt["act_std"]
         m.obs_mean, m.obs_std = ckpt.get("obs_mean"), ckpt.get("obs_std")
@@ -399,7 +275,8 @@ class Method(ABC):
 
 
 class _Windows:
-    """``FrameWindows`` as tensors on the model's device: the frames once, a batch's rows gathered when indexed."""
+    """``FrameWindows`` as tensors on the model's device: the frames once, a batch's rows gathered when
+    indexed."""
 
     def __init__(self, windows: FrameWindows, device: torch.device) -> None:
         self.frames = torch.from_numpy(windows.frames).to(device)
@@ -411,28 +288,6 @@ class _Windows:
 
     def __getitem__(self, idx: torch.Tensor | slice) -> torch.Tensor:
         return self.frames[self.starts[idx].unsqueeze(-1) + self.offsets]
-
-
-@contextlib.contextmanager
-def averaged(net: nn.Module, ema: Any) -> Iterator[None]:
-    """The network with the averaged weights of ``ema`` (an ``AveragedModel``) inside, its own after; nothing
-    when ``ema`` is None."""
-    if ema is None:
-        yield
-        return
-    own = {k: v.detach().clone() for k, v in net.state_dict().items()}
-    net.load_state_dict(ema.module.state_dict())
-    try:
-        yield
-    finally:
-        net.load_state_dict(own)
-
-
-def autocast(precision: str, device_type: str = "cpu") -> contextlib.AbstractContextManager:
-    """The forward-pass context of a training precision (``Budget.precision``) on a device type."""
-    if precision == "bfloat16":
-        return torch.autocast(device_type=device_type, dtype=torch.bfloat16)
-    return contextlib.nullcontext()
 
 
 def _untuple(v: Any) -> Any:

@@ -105,4 +105,4 @@ def test_the_validation_loss_tracks_held_out_demonstrations_and_shows_overfittin
     assert out["train/val_loss"] > min(v for _, v in points)  # it went up again: the model overfits
     again = cls(cls.Config(), (2, 4), 2, "mlp_sieve", seed=0)
     assert again.fit(train, budget)["train/final_loss"] == out["train/final_loss"]
-    assert m.validation_loss(*m._normalised(held_out), 32, "float32") == pytest.approx(out["train/val_loss"])
+    assert m.validation_loss(*m.normalised(held_out), 32, "float32") == pytest.approx(out["train/val_loss"])
