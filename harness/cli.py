@@ -244,35 +244,11 @@ def cmd_list(args: ListArgs) -> int:
 
 
 def cmd_run(args: RunArgs) -> int:
-    from harness.overrides import applying_to, parse_overrides
+    from harness.overrides import parse_overrides
     from harness.protocol import expand
-    from harness.registry import METHODS, SUITES
+    from harness.registry import SUITES
 
-    if not args.suite:
-        raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
-    if args.workers is not None and args.workers < 1:
-        raise CLIError(f"--workers must be at least 1, not {args.workers} (leave it out for one worker per CPU "
-                       "core)")
-    from harness.executor import EXECUTORS
-
-    if args.executor not in EXECUTORS:
-        raise CLIError(f"--executor: unknown executor {args.executor!r}; valid executors: {', '.join(EXECUTORS)}")
-    if args.executor != "ray" and (args.address or args.cpus_per_task != 1):
-        raise CLIError("--address and --cpus-per-task go with --executor ray")
-    if args.executor == "ray" and args.workers is not None:
-        raise CLIError("--workers goes with the local executor; Ray runs as many tasks at once as the cluster's CPUs "
-                       "allow (--cpus-per-task each)")
-    if args.cpus_per_task < 1:
-        raise CLIError(f"--cpus-per-task must be at least 1, not {args.cpus_per_task}")
-    if args.json and not args.dry_run:
-        raise CLIError("--json goes with --dry-run (a run logs its results to the tracking store)")
-    if args.rerun and args.rerun_before:
-        raise CLIError("--rerun and --rerun-before: give one (--rerun runs everything again from scratch, "
-                       "--rerun-before what has no FINISHED run since that time)")
-    rerun_before = _time_ms(args.rerun_before, "--rerun-before") if args.rerun_before else None
-    if args.reuse_models and not (args.rerun or args.rerun_before):
-        raise CLIError("--reuse-models goes with --rerun or --rerun-before (without them, a job with a FINISHED run "
-                       "is skipped and one without loads a stored model of its training anyway)")
+    rerun_before = _check_run_flags(args)
     suite = SUITES.get(args.suite)
     precision = _precision(args.precision, args.device)
     sets = parse_overrides(args.set)
@@ -301,26 +277,68 @@ def cmd_run(args: RunArgs) -> int:
     if not args.allow_other_data:
         _check_datasets(suite.name, jobs, tracker, args.rerun, rerun_before)
     chosen = f" (--precision {args.precision})" if args.precision == "auto" else ""
-    print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} job{'' if len(jobs) == 1 else 's'} on {device}, "
-          f"in {', '.join(sorted(precisions))}{chosen}; tracking {tracker.uri}")
-    # the jobs whose stored models this grid may load: its own suite's whole grid, and the suite it trains with
-    siblings = expand(suite, args.budget, archs=_csv(args.archs) or None, seeds=args.seeds,
-                      encoder_weights=args.encoder_weights, precision=precision, sets=sets)
-    if suite.trains_with:
-        other = SUITES.get(suite.trains_with)
-        siblings += expand(other, args.budget, archs=[a for a in (_csv(args.archs) or suite.archs())
-                                                       if a in other.archs()] or None,
-                           seeds=args.seeds, encoder_weights=args.encoder_weights, precision=precision,
-                           sets=applying_to(sets, [METHODS.get(m).Config for m in other.methods()]))
+    print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} job{'' if len(jobs) == 1 else 's'} on "
+          f"{device}, in {', '.join(sorted(precisions))}{chosen}; tracking {tracker.uri}")
     options = ExecutorOptions(args.executor, args.address or None, args.cpus_per_task)
     try:
         summary = run_grid(jobs, tracker, workers=args.workers, rerun=args.rerun, device=device,
-                           siblings=siblings, options=options, reuse_models=args.reuse_models,
-                           rerun_before=rerun_before)
+                           siblings=_siblings(suite, args, precision, sets), options=options,
+                           reuse_models=args.reuse_models, rerun_before=rerun_before)
     except ExecutorError as e:
         raise CLIError(f"--executor {args.executor}: {e}") from None
     print(f"{summary.finished} finished, {summary.failed} failed, {summary.skipped} skipped")
     return min(summary.failed, 100)
+
+
+def _check_run_flags(args: RunArgs) -> int | None:
+    """The flags of ``harness run`` that only go together (one line naming them where they do not); the
+    ``--rerun-before`` time in ms, if given."""
+    from harness.executor import EXECUTORS
+    from harness.registry import SUITES
+
+    if not args.suite:
+        raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers must be at least 1, not {args.workers} (leave it out for one worker per CPU "
+                       "core)")
+    if args.executor not in EXECUTORS:
+        raise CLIError(f"--executor: unknown executor {args.executor!r}; valid executors: "
+                       f"{', '.join(EXECUTORS)}")
+    if args.executor != "ray" and (args.address or args.cpus_per_task != 1):
+        raise CLIError("--address and --cpus-per-task go with --executor ray")
+    if args.executor == "ray" and args.workers is not None:
+        raise CLIError("--workers goes with the local executor; Ray runs as many tasks at once as the cluster's "
+                       "CPUs allow (--cpus-per-task each)")
+    if args.cpus_per_task < 1:
+        raise CLIError(f"--cpus-per-task must be at least 1, not {args.cpus_per_task}")
+    if args.json and not args.dry_run:
+        raise CLIError("--json goes with --dry-run (a run logs its results to the tracking store)")
+    if args.rerun and args.rerun_before:
+        raise CLIError("--rerun and --rerun-before: give one (--rerun runs everything again from scratch, "
+                       "--rerun-before what has no FINISHED run since that time)")
+    rerun_before = _time_ms(args.rerun_before, "--rerun-before") if args.rerun_before else None
+    if args.reuse_models and not (args.rerun or args.rerun_before):
+        raise CLIError("--reuse-models goes with --rerun or --rerun-before (without them, a job with a FINISHED "
+                       "run is skipped and one without loads a stored model of its training anyway)")
+    return rerun_before
+
+
+def _siblings(suite: Any, args: RunArgs, precision: str | None, sets: Sequence[Any]) -> list[Any]:
+    """The jobs whose stored models this grid may load: its own suite's whole grid, and the suite it trains
+    with."""
+    from harness.overrides import applying_to
+    from harness.protocol import expand
+    from harness.registry import METHODS, SUITES
+
+    siblings = expand(suite, args.budget, archs=_csv(args.archs) or None, seeds=args.seeds,
+                      encoder_weights=args.encoder_weights, precision=precision, sets=sets)
+    if suite.trains_with:
+        other = SUITES.get(suite.trains_with)
+        archs = [a for a in (_csv(args.archs) or suite.archs()) if a in other.archs()]
+        siblings += expand(other, args.budget, archs=archs or None, seeds=args.seeds,
+                           encoder_weights=args.encoder_weights, precision=precision,
+                           sets=applying_to(sets, [METHODS.get(m).Config for m in other.methods()]))
+    return siblings
 
 
 def _device(device: str) -> str:

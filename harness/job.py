@@ -50,8 +50,8 @@ def env_and_data(env_name: str) -> tuple[Env, Dataset, Dataset | None]:
 
 
 def budget_subset(data: Dataset, budget: Any) -> Dataset:
-    """The part of ``data`` a job under ``budget`` uses: its fixed-seed cap (``max_train_examples``) of it. The
-    training set's fingerprint is the run's ``dataset_fingerprint``."""
+    """The part of ``data`` a job under ``budget`` uses: its fixed-seed cap (``max_train_examples``) of it.
+    The training set's fingerprint is the run's ``dataset_fingerprint``."""
     return data.subset(budget.max_train_examples, seed=0)
 
 
@@ -85,7 +85,8 @@ def train_key(job: JobSpec) -> tuple:
     # what a variant evaluates (its sample count, its learning-curve points) is not part of the training
     training_budget = {k: v for k, v in job.budget_config.items() if k not in NOT_TRAINING}
     suite = _suite(job)
-    return ((suite.trains_with or job.suite) if suite else job.suite, job.env, trainer_name(job), job.arch, job.seed, job.budget,
+    trains_in = (suite.trains_with or job.suite) if suite else job.suite
+    return (trains_in, job.env, trainer_name(job), job.arch, job.seed, job.budget,
             stable_hash([job.method_config, training_budget, job.encoder, job.encoder_weights]))
 
 
@@ -105,6 +106,19 @@ class TrainedModel:
     run_id: str
 
 
+@dataclasses.dataclass
+class _Task:
+    """What a task's jobs are evaluated with: the model (trained or loaded), its env and data, its training
+    summaries and its resume file (None for a loaded model)."""
+
+    model: Any
+    env: Env
+    data: Dataset
+    validation: Dataset | None
+    fit_metrics: dict[str, float]
+    resume: ResumeFile | None
+
+
 def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, int, float], None] | None = None,
              device: str = "cpu", trained: TrainedModel | None = None) -> list[JobRecord]:
     """Train once (or load ``trained``, a finished sibling's model), evaluate every job (sampling variant) of
@@ -118,84 +132,103 @@ def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, i
     # a job this task evaluated before its process died (sealed, its record beside it) is not evaluated again
     # when the model it was evaluated with is, to the byte, the one this task trains again (or resumes)
     done = {job.id: rec for job in jobs if (rec := sealed_record(staging_root, job)) is not None}
+    stage = _stage(jobs, staging_root, done)
+    tags = {"arch": first.arch, "seed": str(first.seed), "budget": first.budget, "env": first.env,
+            "trained_with": first.id, "device": device, "eval_seed": str(EVAL_SEED)}
+    series: dict[str, dict[str, list[tuple[int, float]]]] = {job.id: {} for job in jobs}
+    try:
+        task = _train_or_load(jobs, staging_root, tags, series, progress, device, trained, t0)
+    except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
+        return [_failed(job, e, stage[job.id], tags, t0, start_ms) for job in jobs]
+    timed = suite.time_actions if (suite := _suite(first)) else 0
+    records = {job.id: _evaluate(job, task, stage[job.id], done.get(job.id), tags, series[job.id], timed,
+                                 start_ms) for job in jobs}
+    if task.resume is not None and all(r.status == "FINISHED" for r in records.values()):
+        task.resume.remove()
+    return [records[job.id] for job in jobs]
+
+
+def _stage(jobs: list[JobSpec], staging_root: Path, done: dict[str, JobRecord]) -> dict[str, Path]:
+    """Each job's empty staging directory, written under a temporary name and moved to ``<job id>`` once
+    complete, so nothing reads a half-written one (a sealed one of ``done`` is kept)."""
     stage = {}
     for job in jobs:
-        # written under a temporary name, moved to ``<job id>`` once complete: nothing reads a half-written one
         stage[job.id] = staging_root / f"{job.id}{PARTIAL}"
         for old in (stage[job.id], *(() if job.id in done else (staging_root / job.id,))):
             shutil.rmtree(old, ignore_errors=True)
         stage[job.id].mkdir(parents=True)
-    tags = {"arch": first.arch, "seed": str(first.seed), "budget": first.budget, "env": first.env,
-            "trained_with": first.id, "device": device, "eval_seed": str(EVAL_SEED)}
-    series: dict[str, dict[str, list[tuple[int, float]]]] = {job.id: {} for job in jobs}
-    resume = None
+    return stage
+
+
+def _train_or_load(jobs: list[JobSpec], staging_root: Path, tags: dict[str, str],
+                   series: dict[str, dict[str, list[tuple[int, float]]]],
+                   progress: Callable[[int, int, float], None] | None, device: str, trained: TrainedModel | None,
+                   t0: float) -> _Task:
+    """The task's data (its tags added to ``tags``) and its model: trained under the first job's budget,
+    stopping at every learning-curve point any job asks for, or loaded from ``trained``."""
+    first = jobs[0]
+    fractions = sorted({float(f) for job in jobs for f in job.budget_config.get("eval_fractions", ())})
+    budget = dataclasses.replace(budget_of(first.budget_config), eval_fractions=tuple(fractions))
+    env, data, validation = env_and_data(first.env)
+    tags["eval_protocol"] = env.eval_protocol()
+    train = budget_subset(data, budget)
+    if validation is not None:  # a budget that caps the training set caps the held-out one too
+        validation = budget_subset(validation, budget)
+    tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
+    tags["device"] = describe_device(device)
+    tags.update(compute_tags())
+    if trained is not None:
+        # a stored model has no learning curve to add to: the task's jobs are evaluated at the end only
+        model = METHODS.get(trained.method).load(trained.path, device)
+        tags.update({"trained_with": trained.job_id, "model_from_run": trained.run_id})
+        fit_metrics = {"train/task_seconds": time.perf_counter() - t0, "train/reused_model": 1.0}
+        return _Task(model, env, data, validation, fit_metrics, None)
+    trainer = METHODS.get(trainer_name(first))
+    cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
+    model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
+                    encoder_weights=first.encoder_weights, device=device, action_kinds=env.action_kinds,
+                    action_box=(env.action_low, env.action_high))
+    curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
+    resume = ResumeFile(resume_path(staging_root, first), extra=series)
+    fit = model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation, resume)
+    fit_metrics = {**fit, "train/task_seconds": time.perf_counter() - t0}
+    if resume.resumed_step:
+        fit_metrics["train/resumed_at_step"] = float(resume.resumed_step)
+    return _Task(model, env, data, validation, fit_metrics, resume)
+
+
+def _evaluate(job: JobSpec, task: _Task, stage: Path, done: JobRecord | None, tags: dict[str, str],
+              series: dict[str, list[tuple[int, float]]], timed: int, start_ms: int) -> JobRecord:
+    """One job of the task evaluated (or its sealed record taken, where its model is the same to the byte)
+    and its record sealed; a failure is a FAILED record."""
+    t_job = time.perf_counter()
     try:
-        # the model stops at every learning-curve point any of its jobs asks for
-        fractions = sorted({float(f) for job in jobs for f in job.budget_config.get("eval_fractions", ())})
-        budget = dataclasses.replace(budget_of(first.budget_config), eval_fractions=tuple(fractions))
-        env, data, validation = env_and_data(first.env)
-        tags["eval_protocol"] = env.eval_protocol()
-        train = budget_subset(data, budget)
-        if validation is not None:  # a budget that caps the training set caps the held-out one too
-            validation = budget_subset(validation, budget)
-        tags.update({"dataset": data.name, "dataset_fingerprint": train.fingerprint, "n_train": str(len(train))})
-        tags["device"] = describe_device(device)
-        tags.update(compute_tags())
-        if trained is not None:
-            # a stored model has no learning curve to add to: the task's jobs are evaluated at the end only
-            model = METHODS.get(trained.method).load(trained.path, device)
-            tags.update({"trained_with": trained.job_id, "model_from_run": trained.run_id})
-            fit_metrics = {"train/task_seconds": time.perf_counter() - t0, "train/reused_model": 1.0}
-        else:
-            trainer = METHODS.get(trainer_name(first))
-            cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
-            model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
-                            encoder_weights=first.encoder_weights, device=device, action_kinds=env.action_kinds,
-                            action_box=(env.action_low, env.action_high))
-            curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
-            resume = ResumeFile(resume_path(staging_root, first), extra=series)
-            fit_metrics = {**model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation,
-                                       resume),
-                           "train/task_seconds": time.perf_counter() - t0}
-            if resume.resumed_step:
-                fit_metrics["train/resumed_at_step"] = float(resume.resumed_step)
+        method = task.model.as_variant(METHODS.get(job.method))
+        method.save(stage / "model.pt")
+        if done is not None:
+            if _same_file(done.artifact_dir / "model.pt", stage / "model.pt"):
+                shutil.rmtree(stage, ignore_errors=True)
+                return done
+            shutil.rmtree(done.artifact_dir, ignore_errors=True)  # evaluated with another model: again
+        n_eval = job.budget_config["n_eval"]  # a variant may evaluate on fewer samples than its task
+        policy = BoundPolicy(method, dict(job.sampler))
+        metrics = task.env.evaluate(policy, n_eval, EVAL_SEED, stage)
+        if timed:
+            held_out = task.data if task.validation is None else task.validation
+            metrics.update(time_sampling(policy, held_out.obs, timed, EVAL_SEED, stage))
+        metrics.update(task.fit_metrics)
+        metrics["eval/seconds"] = time.perf_counter() - t_job
+        metrics["job/seconds"] = task.fit_metrics["train/task_seconds"] + metrics["eval/seconds"]
+        bad = [k for k, v in metrics.items() if not np.isfinite(v)]
+        if bad:
+            raise FloatingPointError(f"non-finite metric(s): {', '.join(bad)}")
+        (stage / "summary.json").write_text(json.dumps({"job_id": job.id, "metrics": metrics}, indent=1))
+        rec = JobRecord(job.id, job.suite, "FINISHED", job.resolved(), metrics, {**tags, **job_tags(job)},
+                        None, series, start_ms, int(time.time() * 1000))
+        _write_record(stage, rec)
+        return dataclasses.replace(rec, artifact_dir=_seal(stage))
     except Exception as e:  # noqa: BLE001  (a failing job is recorded, not raised)
-        return [_failed(job, e, stage[job.id], tags, t0, start_ms) for job in jobs]
-    timed = suite.time_actions if (suite := _suite(first)) else 0
-    records: dict[str, JobRecord] = {}
-    for job in jobs:
-        t_job = time.perf_counter()
-        try:
-            method = model.as_variant(METHODS.get(job.method))
-            method.save(stage[job.id] / "model.pt")
-            if job.id in done:
-                sealed = done[job.id].artifact_dir
-                if _same_file(sealed / "model.pt", stage[job.id] / "model.pt"):
-                    shutil.rmtree(stage[job.id], ignore_errors=True)
-                    records[job.id] = done[job.id]
-                    continue
-                shutil.rmtree(sealed, ignore_errors=True)  # evaluated with another model: evaluated again
-            n_eval = job.budget_config["n_eval"]  # a variant may evaluate on fewer samples than its task
-            policy = BoundPolicy(method, dict(job.sampler))
-            metrics = env.evaluate(policy, n_eval, EVAL_SEED, stage[job.id])
-            if timed:
-                metrics.update(time_sampling(policy, (data if validation is None else validation).obs, timed, EVAL_SEED, stage[job.id]))
-            metrics.update(fit_metrics)
-            metrics["eval/seconds"] = time.perf_counter() - t_job
-            metrics["job/seconds"] = fit_metrics["train/task_seconds"] + metrics["eval/seconds"]
-            bad = [k for k, v in metrics.items() if not np.isfinite(v)]
-            if bad:
-                raise FloatingPointError(f"non-finite metric(s): {', '.join(bad)}")
-            (stage[job.id] / "summary.json").write_text(json.dumps({"job_id": job.id, "metrics": metrics}, indent=1))
-            rec = JobRecord(job.id, job.suite, "FINISHED", job.resolved(), metrics, {**tags, **job_tags(job)},
-                            None, series[job.id], start_ms, int(time.time() * 1000))
-            _write_record(stage[job.id], rec)
-            records[job.id] = dataclasses.replace(rec, artifact_dir=_seal(stage[job.id]))
-        except Exception as e:  # noqa: BLE001
-            records[job.id] = _failed(job, e, stage[job.id], tags, t_job, start_ms)
-    if resume is not None and all(r.status == "FINISHED" for r in records.values()):
-        resume.remove()
-    return [records[job.id] for job in jobs]
+        return _failed(job, e, stage, tags, t_job, start_ms)
 
 
 #: a FINISHED job's record, written into its staging directory before the directory is sealed

@@ -40,7 +40,7 @@ def _files(root):
 
 def test_a_report_from_an_export_reads_the_facts_it_carries_as_the_local_data_gives_them(tmp_path, monkeypatch):
     data = kd.load(kd.data_dir() / "kitchen-imported")  # the session's small imported set (tests/conftest.py)
-    monkeypatch.setattr("envs.kitchen.report.CPU_DEPENDENT_GENERATORS", (data.manifest["generator"],))
+    monkeypatch.setattr("envs.kitchen.report.common.CPU_DEPENDENT_GENERATORS", (data.manifest["generator"],))
     src = _store(tmp_path / "a")
     _kitchen_runs(src, data)
     build_reports(src, tmp_path / "local", results=None)
