@@ -11,6 +11,7 @@ count from 1 to 10, so each of those lands on the grid exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 from typing import Any
 
 import torch
@@ -60,8 +61,7 @@ class EulerTimes:
     def plan(self, steps: int) -> tuple[Step, ...]:
         if steps not in self._plans:
             taus = [round(self.T * i / steps) for i in range(steps, -1, -1)]
-            self._plans[steps] = tuple((t, (t - t_next) / self.T, 1.0, 0.0) for t, t_next in zip(taus, taus[1:],
-                                                                                             strict=False))
+            self._plans[steps] = tuple((t, (t - t_next) / self.T, 1.0, 0.0) for t, t_next in pairwise(taus))
         return self._plans[steps]
 
 

@@ -53,10 +53,11 @@ def machine() -> dict[str, str]:
 
     cpu = platform.processor()
     try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    core = np._core._multiarray_umath  # noqa: SLF001  (NumPy's own record of what it dispatches to)
+    core = np._core._multiarray_umath  # NumPy's own record of what it dispatches to
     blas = [f"{i.get('internal_api')} {i.get('architecture')} threads={i.get('num_threads')}"
             for i in threadpool_info() if i.get("user_api") == "blas"]
     return {"cpu": cpu, "numpy_dispatch": " ".join(f for f in core.__cpu_dispatch__ if core.__cpu_features__.get(f)),

@@ -30,8 +30,16 @@ from envs.aim import importers
 from envs.aim.game import AimGame
 from envs.aim.player import PREFERENCES, ScriptedPlayer
 from harness.config import option
-from harness.datastore import DatasetError  # noqa: F401  (the store's: callers name it ad.DatasetError)
-from harness.datastore import Store, StoreBuilder, StoredSet, StoreOptions, card_path, data_dir, progress_bar
+from harness.datastore import (
+    DatasetError,  # noqa: F401  (the store's: callers name it ad.DatasetError)
+    Store,
+    StoreBuilder,
+    StoredSet,
+    StoreOptions,
+    card_path,
+    data_dir,
+    progress_bar,
+)
 
 HISTORY = 4
 DEFAULT_TUPLES = 45_000

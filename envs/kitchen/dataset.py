@@ -32,8 +32,16 @@ import numpy as np
 from envs.kitchen import importers
 from envs.kitchen.tasks import EPISODE_STEPS, N_SEQ, TASKS
 from harness.config import option
-from harness.datastore import DatasetError  # noqa: F401  (the store's: callers name it kd.DatasetError)
-from harness.datastore import Store, StoreBuilder, StoredSet, StoreOptions, card_path, data_dir, progress_bar
+from harness.datastore import (
+    DatasetError,  # noqa: F401  (the store's: callers name it kd.DatasetError)
+    Store,
+    StoreBuilder,
+    StoredSet,
+    StoreOptions,
+    card_path,
+    data_dir,
+    progress_bar,
+)
 
 DEFAULT_DEMOS = 566  # the paper's human demonstration count
 DEFAULT_SEED = 0

@@ -35,7 +35,14 @@ import numpy as np
 
 from envs.kitchen import dataset as kd
 from envs.kitchen.openloop import OpenLoop, diagnose
-from envs.kitchen.scoring import first_steps, reference, rollout_actions, rollout_states, score, state_w_metrics
+from envs.kitchen.scoring import (
+    first_steps,
+    reference,
+    rollout_actions,
+    rollout_states,
+    score,
+    state_w_metrics,
+)
 from envs.kitchen.tasks import ACTION_DIM, EPISODE_STEPS, STATE_DIM, TASKS
 from harness.api import Dataset, Env, Policy
 from harness.registry import ENVS

@@ -28,7 +28,7 @@ def test_the_reference_page_rebuilds_from_the_export_byte_for_byte(tmp_path):
     env["HARNESS_DATA_DIR"] = str(tmp_path / "no-data")
     out = tmp_path / "page"
     run = subprocess.run([sys.executable, "-m", "harness", "report", "--from", "results/reference", "--out", str(out)],
-                         cwd=REPO, env=env, capture_output=True, text=True, timeout=1200)
+                         cwd=REPO, env=env, capture_output=True, text=True, timeout=1200, check=False)
     assert run.returncode == 0, run.stderr[-3000:]
     assert not (tmp_path / "no-data").exists()  # nothing was built
     want, got = _files(PAGE), _files(out)

@@ -10,8 +10,8 @@ from envs.kitchen import dataset as kd
 from harness.report import carried
 from harness.report.build import build_reports
 from harness.tracking import JobRecord, Tracker
-from harness.transfer import import_runs, read_export
 from harness.transfer import export_runs as export
+from harness.transfer import import_runs, read_export
 
 METRICS = {"tasks_ge_1": 1.0, "tasks_ge_2": 0.5, "tasks_ge_3": 0.25, "tasks_ge_4": 0.0, "tasks_ge_5": 0.0,
            "tasks_mean": 1.75, "tasks_wasserstein": 1.5, "tasks_wasserstein_counts": 2.0, "time_wasserstein": 30.0,

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from envs.kitchen import dataset as kd
-from envs.kitchen.env import history_windows
 from envs.kitchen.dataset import import_dataset
+from envs.kitchen.env import history_windows
 from envs.kitchen.importers import completions
 from envs.kitchen.scoring import task_metrics
 from envs.kitchen.tasks import TASKS

@@ -42,8 +42,8 @@ def test_the_command_line_wins_over_the_suites_own_overrides():
 
 
 @pytest.mark.parametrize("arg, message", [
-    ("method.n_timestep=20", "unknown method field 'n_timestep' for the grid's methods (did you mean "
-                             "'n_timesteps'?); valid method fields: "),
+    ("method.n_timestep=20", ("unknown method field 'n_timestep' for the grid's methods (did you mean "
+                              "'n_timesteps'?); valid method fields: ")),
     ("budget.lrr=1e-3", "unknown budget field 'lrr' for the budget (did you mean 'lr'?)"),
     ("method.n_timesteps=many", "n_timesteps of DiffusionConfig takes a value of type int, not 'many'"),
     ("method.schedule=square", "schedule"),  # the config's own check of its value

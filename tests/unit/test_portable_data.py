@@ -38,7 +38,7 @@ x86_64 = pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"),
 
 def _numpy_dispatch() -> str:
     """Every SIMD target NumPy dispatches to on this CPU, to switch off (its baseline cannot be)."""
-    core = np._core._multiarray_umath  # noqa: SLF001
+    core = np._core._multiarray_umath
     return " ".join(f for f in core.__cpu_dispatch__ if core.__cpu_features__.get(f))
 
 
@@ -60,7 +60,7 @@ def _probe(extra: dict[str, str], workers: int) -> dict:
         env.pop("OPENBLAS_L2_SIZE", None)
     env.update(extra)
     out = subprocess.run([sys.executable, "-m", "tests.portable_probe", "--workers", str(workers)], cwd=ROOT,
-                         env=env, capture_output=True, text=True, timeout=600)
+                         env=env, capture_output=True, text=True, timeout=600, check=False)
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 
