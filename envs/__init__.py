@@ -9,8 +9,9 @@ these modules when first asked; nothing here is imported by the core, and heavy 
 
 import gymnasium
 
-#: the envs this package offers as gymnasium envs (id -> entry point), registered with gymnasium on ``import envs``
-#: (or any ``import envs.<name>``), as ``gymnasium_robotics`` registers its own; the entry point loads on ``make``
+#: the envs this package offers as gymnasium envs (id -> entry point), registered with gymnasium on
+#: ``import envs`` (or any ``import envs.<name>``), as ``gymnasium_robotics`` registers its own; the entry
+#: point loads on ``make``
 GYMNASIUM_ENVS = {"aim-v0": "envs.aim.game:AimGame"}
 
 

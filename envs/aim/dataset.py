@@ -6,9 +6,9 @@ The aim's arrays: ``frames`` (every frame once, each episode's first frame repea
 times before it, as a reset shows it; uint8 (F, 3, h, w)), ``starts`` (each tuple's first frame),
 ``actions`` (N, 3: mouse dx, dy in degrees, click 0/1), ``lengths`` (tuples per episode) and
 per-episode ``seeds``, ``kills``, ``shots``, ``head_hits``, ``body_hits``, ``hurts``, ``preference``; the
-manifest holds the generator's settings. The fingerprint covers what a model trains on (``frames``, ``starts``,
-``actions``: the same value as before the store). An export's observations are each step's newest frame (the
-windows are rebuilt from them and the lengths).
+manifest holds the generator's settings. The fingerprint covers what a model trains on (``frames``,
+``starts``, ``actions``: the same value as before the store). An export's observations are each step's newest
+frame (the windows are rebuilt from them and the lengths).
 
 The default set: 45,000 tuples (the paper's count) from episodes of 30 game seconds (480 steps); the
 last episode is cut to make the count exact. Held-out episodes (another generator seed) give the
@@ -44,17 +44,19 @@ from harness.datastore import (
 HISTORY = 4
 DEFAULT_TUPLES = 45_000
 DEFAULT_SEED = 0
-#: held-out episodes: their generator seed and count (4,800 tuples at 480 an episode; a tenth of a smaller set's)
+#: held-out episodes: their generator seed and count (4,800 tuples at 480 an episode; a tenth of a smaller
+#: set's)
 VALIDATION_SEED, VALIDATION_EPISODES = 1, 10
 EPISODE_SECONDS = 30.0
 GENERATOR_VERSION = "aim-scripted-2"  # 2: the on-screen, scanning, resting-hand player; 1.5 arrivals a second
-ARRAYS = ("frames", "starts", "actions", "lengths", "seeds", "kills", "shots", "head_hits", "body_hits", "hurts",
-          "preference")
+ARRAYS = ("frames", "starts", "actions", "lengths", "seeds", "kills", "shots", "head_hits", "body_hits",
+          "hurts", "preference")
 
 
 @dataclass(frozen=True)
 class AimData(StoredSet):
-    """A loaded aim dataset (the module docstring says what its arrays are; ``episodes``: the per-episode ones)."""
+    """A loaded aim dataset (the module docstring says what its arrays are; ``episodes``: the per-episode
+    ones)."""
 
     frames: np.ndarray
     starts: np.ndarray
@@ -72,13 +74,14 @@ class AimData(StoredSet):
 
 
 class AimStore(Store[AimData]):
-    """Frames are stored once, each episode's first ``HISTORY - 1`` more times before it (a reset's window): an
-    export's observations are each step's newest frame, the rest rebuilt from them."""
+    """Frames are stored once, each episode's first ``HISTORY - 1`` more times before it (a reset's window):
+    an export's observations are each step's newest frame, the rest rebuilt from them."""
 
     def observations(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
         return arrays["frames"][arrays["starts"] + HISTORY - 1]
 
-    def from_observations(self, observations: np.ndarray, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def from_observations(self, observations: np.ndarray,
+                          arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         frames, starts, n = [], [], 0
         for a, b in itertools.pairwise(np.concatenate([[0], np.cumsum(arrays["lengths"])])):
             frames += [np.repeat(observations[a:a + 1], HISTORY - 1, axis=0), observations[a:b]]
@@ -88,7 +91,8 @@ class AimStore(Store[AimData]):
 
 
 def generate(n_tuples: int = DEFAULT_TUPLES, seed: int = DEFAULT_SEED, width: int = 96, height: int = 54,
-             progress: Callable[[int, int], None] | None = None, n_episodes: int | None = None) -> dict[str, np.ndarray]:
+             progress: Callable[[int, int], None] | None = None,
+             n_episodes: int | None = None) -> dict[str, np.ndarray]:
     """Play episodes with the scripted player until ``n_tuples`` (or ``n_episodes`` whole episodes)."""
     game = AimGame(width=width, height=height, history=HISTORY, episode_seconds=EPISODE_SECONDS)
     per_episode = game.cfg.steps
@@ -98,8 +102,8 @@ def generate(n_tuples: int = DEFAULT_TUPLES, seed: int = DEFAULT_SEED, width: in
         n_tuples = n_episodes * per_episode
     player = ScriptedPlayer()
     frames, starts, actions, lengths = [], [], [], []
-    stats: dict[str, list[int]] = {k: [] for k in ("seeds", "kills", "shots", "head_hits", "body_hits", "hurts",
-                                                     "preference")}
+    stats: dict[str, list[int]] = {k: [] for k in ("seeds", "kills", "shots", "head_hits", "body_hits",
+                                                   "hurts", "preference")}
     n_frames = 0
     for e in range(n_episodes):
         ep_seed = seed * 100_003 + e
@@ -119,7 +123,8 @@ def generate(n_tuples: int = DEFAULT_TUPLES, seed: int = DEFAULT_SEED, width: in
         lengths.append(keep)
         for key, value in (("seeds", ep_seed), ("kills", game.stats["kills"]), ("shots", game.stats["shots"]),
                            ("head_hits", game.stats["head_hits"]), ("body_hits", game.stats["body_hits"]),
-                           ("hurts", game.stats["hurts"]), ("preference", PREFERENCES.index(player.preference))):
+                           ("hurts", game.stats["hurts"]),
+                           ("preference", PREFERENCES.index(player.preference))):
             stats[key].append(value)
         if progress is not None:
             progress(e + 1, n_episodes)
@@ -143,8 +148,9 @@ IMPORTED = "aim-imported"
 
 
 def import_path(path: Path, name: str = "") -> AimData:
-    """``--import``: a file ``harness data aim --export`` wrote (under its own name, or ``name``), else the CSGO
-    aim-train data of Pearce & Zhu (a directory of its files, or one; ``name`` default ``aim-imported``)."""
+    """``--import``: a file ``harness data aim --export`` wrote (under its own name, or ``name``), else the
+    CSGO aim-train data of Pearce & Zhu (a directory of its files, or one; ``name`` default
+    ``aim-imported``)."""
     from harness.datastore import is_export
 
     if is_export(path):
@@ -160,7 +166,8 @@ def import_csgo(path: Path, name: str = IMPORTED) -> AimData:
 
 def scripted_name(n_tuples: int, seed: int, width: int, height: int) -> str:
     size = "" if (width, height) == (96, 54) else f"-{width}x{height}"
-    return f"aim-scripted{size}" + ("" if (n_tuples, seed) == (DEFAULT_TUPLES, DEFAULT_SEED) else f"-{n_tuples}-s{seed}")
+    return (f"aim-scripted{size}"
+            + ("" if (n_tuples, seed) == (DEFAULT_TUPLES, DEFAULT_SEED) else f"-{n_tuples}-s{seed}"))
 
 
 def episodes_name(n_episodes: int, seed: int, width: int, height: int) -> str:
@@ -176,8 +183,9 @@ def scripted(n_tuples: int = DEFAULT_TUPLES, seed: int = DEFAULT_SEED, width: in
     settings = {"n_tuples_asked": n_tuples, "seed": seed, "width": width, "height": height,
                 "episode_seconds": EPISODE_SECONDS, "history": HISTORY, "episodes_asked": n_episodes}
     directory, want = data_dir() / name, {**settings, "generator": GENERATOR_VERSION}
-    again = (f"build it again with `harness data aim --tuples {n_tuples} --seed {seed} --width {width} --height "
-             f"{height} --rebuild`" if n_episodes is None else f"remove {directory} (`harness run` builds it again)")
+    again = (f"build it again with `harness data aim --tuples {n_tuples} --seed {seed} --width {width} "
+             f"--height {height} --rebuild`" if n_episodes is None
+             else f"remove {directory} (`harness run` builds it again)")
 
     def build() -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         with progress_bar(desc, "episode", quiet) as update:
@@ -227,18 +235,21 @@ def write_card(data: AimData, out_dir: Path) -> Path:
         m = data.manifest
         path.write_text("\n".join([
             f"# {s['name']}", "",
-            (f"The CSGO aim-train expert data of Pearce & Zhu (2022), imported from `{m['source']}` ({len(m['files'])} "
-             f"files of the {m['layout']} layout; envs/aim/importers.py). Actions: {m['action_units']}."), "",
+            (f"The CSGO aim-train expert data of Pearce & Zhu (2022), imported from `{m['source']}` "
+             f"({len(m['files'])} files of the {m['layout']} layout; envs/aim/importers.py). Actions: "
+             f"{m['action_units']}."), "",
             "## Summary", "", "```", summary_text(s), "```", ""]))
         return path
     path.write_text("\n".join([
         f"# {s['name']}", "",
-        ("Demonstrations of the aim game (`aim-v0`) by the scripted human-like player (`envs/aim/player.py`), "
-        "which sees the true game state: a target chosen by a preference drawn per episode, a reaction delay "
-        "of 150-250 ms, overshooting saccades and corrections, signal-dependent motor noise, the head or the "
-        "body as the aim point, clicks in bursts."), "",
-        f"- generator `{data.manifest['generator']}`, seed {data.manifest['seed']}, fingerprint `{s['fingerprint']}`"
-        + (f" (imported from the export `{data.manifest['imported_from']}`)" if "imported_from" in data.manifest else ""),
+        ("Demonstrations of the aim game (`aim-v0`) by the scripted human-like player "
+        "(`envs/aim/player.py`), which sees the true game state: a target chosen by a preference drawn per "
+        "episode, a reaction delay of 150-250 ms, overshooting saccades and corrections, signal-dependent "
+        "motor noise, the head or the body as the aim point, clicks in bursts."), "",
+        f"- generator `{data.manifest['generator']}`, seed {data.manifest['seed']}, fingerprint "
+        f"`{s['fingerprint']}`"
+        + (f" (imported from the export `{data.manifest['imported_from']}`)"
+           if "imported_from" in data.manifest else ""),
         (f"- {s['tuples']:,} (observation, action) tuples in {s['episodes']} episodes of up to "
         f"{EPISODE_SECONDS:.0f} game seconds (16 steps a second: 8 Hz at half speed)"),
         (f"- observation: the last {HISTORY} frames, RGB {tuple(s['frame_shape'])}; action: mouse dx, dy "
@@ -248,8 +259,9 @@ def write_card(data: AimData, out_dir: Path) -> Path:
 
 
 STORE = AimStore("aim", ARRAYS, per_step=("starts", "actions"), per_episode=("lengths", *ARRAYS[4:]),
-                 make=lambda name, a, manifest: AimData(name, manifest, a["frames"], a["starts"], a["actions"],
-                                                        a["lengths"], {k: a[k] for k in ARRAYS[4:]}),
+                 make=lambda name, a, manifest: AimData(name, manifest, a["frames"], a["starts"],
+                                                        a["actions"], a["lengths"],
+                                                        {k: a[k] for k in ARRAYS[4:]}),
                  summary=summary, summary_text=summary_text, write_card=write_card, seeds="seeds",
                  fingerprinted=("frames", "starts", "actions"))  # the windows and actions a model trains on
 
@@ -262,8 +274,8 @@ class AimDataOptions(StoreOptions):
     seed: int = option(DEFAULT_SEED, "generator seed of the episodes")
     width: int = option(96, "frame width in pixels (the paper: 280)")
     height: int = option(54, "frame height in pixels (the paper: 150)")
-    import_: str = option("", "read demonstrations from this local path instead: a file `--export` wrote, or the "
-                              "CSGO aim-train expert data of Pearce & Zhu (a directory of "
+    import_: str = option("", "read demonstrations from this local path instead: a file `--export` "
+                              "wrote, or the CSGO aim-train expert data of Pearce & Zhu (a directory of "
                               "hdf5_aim_july2021_expert_<n>.hdf5 files, or one)")
 
     def __post_init__(self) -> None:
@@ -275,8 +287,8 @@ class AimDataOptions(StoreOptions):
 
 
 class AimDataBuilder(StoreBuilder):
-    """``harness data aim``: build (or verify) the scripted aim set, or import one, print its summary, write its
-    card; ``--export FILE`` writes the set to one HDF5 file."""
+    """``harness data aim``: build (or verify) the scripted aim set, or import one, print its summary, write
+    its card; ``--export FILE`` writes the set to one HDF5 file."""
 
     name = "aim"
     Config = AimDataOptions

@@ -86,8 +86,9 @@ def play(policy: Policy, games: list[AimGame], seeds: list[int], sample_seed: in
         return _play(policy, games, seeds, sample_seed, lambda ms: k)
     parts = [_play(policy, [g], [s], sample_seed + 7919 * i, frames_missed)
              for i, (g, s) in enumerate(zip(games, seeds, strict=True))]
-    return {"actions": [a for p in parts for a in p["actions"]], "infos": [i for p in parts for i in p["infos"]],
-            "trace": parts[0]["trace"], "decisions": sum(p["decisions"] for p in parts),
+    return {"actions": [a for p in parts for a in p["actions"]],
+            "infos": [i for p in parts for i in p["infos"]], "trace": parts[0]["trace"],
+            "decisions": sum(p["decisions"] for p in parts),
             "missed": [m for p in parts for m in p["missed"]]}
 
 
@@ -182,8 +183,9 @@ class AimEnv(Env):
         """Held-out episodes (another generator seed): a tenth of the training set's, at least 2."""
         if self._validation is None:
             episodes = self.validation_episodes()
-            self._validation, _ = ad.scripted(0, ad.VALIDATION_SEED, self.width, self.height, quiet=not show_progress,
-                                              desc="aim validation demonstrations", n_episodes=episodes)
+            self._validation, _ = ad.scripted(0, ad.VALIDATION_SEED, self.width, self.height,
+                                              quiet=not show_progress, desc="aim validation demonstrations",
+                                              n_episodes=episodes)
         return self._validation
 
     def validation_episodes(self) -> int:
@@ -192,7 +194,8 @@ class AimEnv(Env):
     def cached(self) -> tuple[ad.AimData, ad.AimData] | None:
         """The demonstrations and held-out episodes if they are on this machine (nothing is built)."""
         try:
-            data = ad.load(ad.data_dir() / ad.scripted_name(self.n_tuples(), ad.DEFAULT_SEED, self.width, self.height))
+            data = ad.load(ad.data_dir()
+                           / ad.scripted_name(self.n_tuples(), ad.DEFAULT_SEED, self.width, self.height))
             held = ad.load(ad.data_dir() / ad.episodes_name(self.validation_episodes(), ad.VALIDATION_SEED,
                                                             self.width, self.height))
         except ad.DatasetError:
@@ -205,7 +208,8 @@ class AimEnv(Env):
 
     @staticmethod
     def _dataset(data: ad.AimData) -> Dataset:
-        return Dataset(data.name, FrameWindows(data.frames, data.starts, ad.HISTORY), data.actions, data.fingerprint)
+        return Dataset(data.name, FrameWindows(data.frames, data.starts, ad.HISTORY), data.actions,
+                       data.fingerprint)
 
     def demonstrations(self) -> Dataset:
         return self._dataset(self.load_data())
@@ -215,8 +219,8 @@ class AimEnv(Env):
 
     @staticmethod
     def eval_seconds() -> float:
-        """Game seconds of an evaluation episode: ``EVAL_EPISODE_SECONDS``, or ``$HARNESS_AIM_EPISODE_SECONDS``
-        (shorter episodes for quick checks: CI's smoke grid)."""
+        """Game seconds of an evaluation episode: ``EVAL_EPISODE_SECONDS``, or
+        ``$HARNESS_AIM_EPISODE_SECONDS`` (shorter episodes for quick checks: CI's smoke grid)."""
         return float(os.environ.get("HARNESS_AIM_EPISODE_SECONDS", EVAL_EPISODE_SECONDS))
 
     def games(self, n: int) -> list[AimGame]:
@@ -225,7 +229,8 @@ class AimEnv(Env):
 
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path,
                  latency_ms: float | None = None) -> dict[str, float]:
-        """``n_eval`` episodes at the fixed rate; ``latency_ms`` charges that latency instead of calibrating."""
+        """``n_eval`` episodes at the fixed rate; ``latency_ms`` charges that latency instead of
+        calibrating."""
         data = self.load_data()
         realtime = _realtime()
         t0 = time.perf_counter()
@@ -250,20 +255,22 @@ class AimEnv(Env):
         metrics |= window_metrics(r["actions"], data.episode_actions())
         artifact_dir.mkdir(parents=True, exist_ok=True)
         lengths = np.array([len(a) for a in r["actions"]])
-        np.savez_compressed(artifact_dir / "rollouts.npz", actions=np.concatenate(r["actions"]), lengths=lengths,
-                            seeds=np.array(seeds), trace_angles=r["trace"]["angles"],
+        np.savez_compressed(artifact_dir / "rollouts.npz", actions=np.concatenate(r["actions"]),
+                            lengths=lengths, seeds=np.array(seeds), trace_angles=r["trace"]["angles"],
                             trace_frames=r["trace"]["frames"], trace_at=r["trace"]["at"])
         (artifact_dir / "rollouts.json").write_text(json.dumps({
             "frame_ms": FRAME_MS, "latency_ms": latency_ms, "realtime": realtime, "decisions": r["decisions"],
             "episode_seconds": self.eval_seconds(),
-            "episodes": [{"seed": s, **{k: float(v) for k, v in i.items()}} for s, i in zip(seeds, infos, strict=True)]},
+            "episodes": [{"seed": s, **{k: float(v) for k, v in i.items()}}
+                         for s, i in zip(seeds, infos, strict=True)]},
             indent=0))
         t_end = time.perf_counter()
         return metrics | {"eval/calibration_seconds": t_play - t0, "eval/play_seconds": t_metrics - t_play,
                           "metrics/seconds": t_end - t_metrics}
 
     def eval_protocol(self) -> str:
-        return f"fixed rate {FRAME_MS:g} ms, {'wall-clock' if _realtime() else 'calibrated'} latency, action W subsample"
+        return (f"fixed rate {FRAME_MS:g} ms, {'wall-clock' if _realtime() else 'calibrated'} latency, "
+                "action W subsample")
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "frame_ms": FRAME_MS, "eval_episode_seconds": self.eval_seconds(),

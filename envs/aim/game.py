@@ -53,7 +53,8 @@ class Enemy:
     def angles(self) -> dict[str, float]:
         """The enemy's angular extent seen from the player: half widths and elevations (deg)."""
         d = max(self.distance, 1e-3)
-        deg = math.degrees  # portable.atan, not math.atan: libm's varies with the CPU, and these reach the data
+        # portable.atan, not math.atan: libm's varies with the CPU, and these reach the data
+        deg = math.degrees
         return {"body_half": deg(atan(BODY_HALF / d)), "head_half": deg(atan(HEAD_HALF / d)),
                 "feet": -deg(atan(EYE / d)), "neck": deg(atan((BODY_TOP - EYE) / d)),
                 "crown": deg(atan((HEAD_TOP - EYE) / d))}
@@ -99,7 +100,8 @@ class AimGame(gym.Env):
         c = self.cfg
         self.observation_space = spaces.Box(0, 255, (c.history, 3, c.height, c.width), dtype=np.uint8)
         self.action_space = spaces.Box(np.array([-c.max_turn, -c.max_turn, 0.0], dtype=np.float32),
-                                       np.array([c.max_turn, c.max_turn, 1.0], dtype=np.float32), dtype=np.float32)
+                                       np.array([c.max_turn, c.max_turn, 1.0], dtype=np.float32),
+                                       dtype=np.float32)
         self.ppd = c.width / c.fov  # pixels per degree (square pixels)
         self.yaw = self.pitch = 0.0
         self.enemies: list[Enemy] = []
@@ -123,7 +125,8 @@ class AimGame(gym.Env):
 
     def step(self, action):
         c = self.cfg
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), self.action_space.low, self.action_space.high)
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), self.action_space.low,
+                    self.action_space.high)
         self.yaw = float(wrap(self.yaw + a[0]))
         self.pitch = float(np.clip(self.pitch + a[1], -c.pitch_limit, c.pitch_limit))
         reward = 0.0
@@ -136,7 +139,8 @@ class AimGame(gym.Env):
             if e.distance < REACH:
                 self.enemies.remove(e)
                 self.stats["hurts"] += 1
-        # enemies arrive at a steady rate (a perfect player scores about 60 x spawn_per_second per minute at most)
+        # enemies arrive at a steady rate (a perfect player scores about 60 x spawn_per_second per minute at
+        # most)
         if len(self.enemies) < c.max_enemies and self.np_random.random() < c.spawn_per_second * dt:
             self._spawn()
         self.t += 1
@@ -147,8 +151,10 @@ class AimGame(gym.Env):
     def _spawn(self) -> None:
         c, rng = self.cfg, self.np_random
         self.spawned += 1
-        self.enemies.append(Enemy(bearing=float(wrap(self.yaw + rng.uniform(-c.spawn_bearing, c.spawn_bearing))),
-                                  distance=float(rng.uniform(*c.spawn_distance)), speed=float(rng.uniform(*c.speed)),
+        self.enemies.append(Enemy(bearing=float(wrap(self.yaw
+                                                     + rng.uniform(-c.spawn_bearing, c.spawn_bearing))),
+                                  distance=float(rng.uniform(*c.spawn_distance)),
+                                  speed=float(rng.uniform(*c.speed)),
                                   drift=float(rng.uniform(-c.drift, c.drift)), uid=self.spawned))
 
     def target(self, yaw: float | None = None, pitch: float | None = None) -> tuple[Enemy | None, str]:

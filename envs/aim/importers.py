@@ -22,8 +22,8 @@ import numpy as np
 from harness.datastore import DatasetError
 
 #: the documented discretisation of the recorded mouse movement (game units per frame)
-MOUSE_X = (-1000.0, -500.0, -300.0, -200.0, -100.0, -60.0, -30.0, -20.0, -10.0, -4.0, -2.0, -0.0, 2.0, 4.0, 10.0,
-           20.0, 30.0, 60.0, 100.0, 200.0, 300.0, 500.0, 1000.0)
+MOUSE_X = (-1000.0, -500.0, -300.0, -200.0, -100.0, -60.0, -30.0, -20.0, -10.0, -4.0, -2.0, -0.0, 2.0, 4.0,
+           10.0, 20.0, 30.0, 60.0, 100.0, 200.0, 300.0, 500.0, 1000.0)
 MOUSE_Y = (-200.0, -100.0, -50.0, -20.0, -10.0, -4.0, -2.0, -0.0, 2.0, 4.0, 10.0, 20.0, 50.0, 100.0, 200.0)
 N_KEYS = 11
 Y_LENGTH = N_KEYS + 2 + len(MOUSE_X) + len(MOUSE_Y)  # 51
@@ -57,8 +57,8 @@ def read_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             if x.ndim != 3 or x.shape[-1] != 3:
                 raise DatasetError(f"{path}: frame_{i}_x has shape {x.shape}, expected (height, width, 3)")
             if len(y) != Y_LENGTH:
-                raise DatasetError(f"{path}: frame_{i}_y has {len(y)} values, expected {Y_LENGTH} (11 keys, 2 "
-                                   "clicks, 23 mouse-x and 15 mouse-y bins)")
+                raise DatasetError(f"{path}: frame_{i}_y has {len(y)} values, expected {Y_LENGTH} (11 "
+                                   "keys, 2 clicks, 23 mouse-x and 15 mouse-y bins)")
             mx = y[N_KEYS + 2 : N_KEYS + 2 + len(MOUSE_X)]
             my = y[N_KEYS + 2 + len(MOUSE_X) :]
             if not (np.isclose(mx.sum(), 1) and np.isclose(my.sum(), 1)):
@@ -79,8 +79,8 @@ def read_csgo(path: Path, history: int) -> tuple[dict[str, np.ndarray], dict[str
     first frame stored ``history - 1`` more times before it (a reset's window)."""
     files = _files(path)
     store, starts, actions, lengths = [], [], [], []
-    stats: dict[str, list[int]] = {k: [] for k in ("seeds", "kills", "shots", "head_hits", "body_hits", "hurts",
-                                                     "preference")}
+    stats: dict[str, list[int]] = {k: [] for k in ("seeds", "kills", "shots", "head_hits", "body_hits",
+                                                   "hurts", "preference")}
     n = 0
     for e, file in enumerate(files):
         frames, acts, helper = read_file(file)
@@ -102,6 +102,6 @@ def read_csgo(path: Path, history: int) -> tuple[dict[str, np.ndarray], dict[str
               "actions": np.concatenate(actions), "lengths": np.asarray(lengths, np.int64)}
     arrays |= {k: np.asarray(v, np.int64) for k, v in stats.items()}
     manifest = {"source": str(path), "layout": "csgo-bc-hdf5", "generator": "import-csgo-bc-hdf5",
-                "files": [f.name for f in files], "seed": -1, "width": int(w), "height": int(h), "history": history,
-                "action_units": "game mouse units per frame (dx, dy), left click 0/1"}
+                "files": [f.name for f in files], "seed": -1, "width": int(w), "height": int(h),
+                "history": history, "action_units": "game mouse units per frame (dx, dy), left click 0/1"}
     return arrays, manifest

@@ -4,8 +4,8 @@ What makes it human-like, each drawn from the player's own generator:
 - it sees **only what is on screen**: a new target is chosen among the enemies in the field of view (a
   target it is tracking it keeps when it drifts out); with enemies about but none in view it **scans**,
   turning at a steady speed (drawn per episode) in one direction, then back, until one comes into view;
-- a **target choice** among the enemies in view by a preference drawn per episode: the nearest, the most central
-  (smallest turn) or the most dangerous (soonest to arrive), kept until the target dies;
+- a **target choice** among the enemies in view by a preference drawn per episode: the nearest, the most
+  central (smallest turn) or the most dangerous (soonest to arrive), kept until the target dies;
 - a **reaction delay** of 150-250 ms (2-4 steps at 1/16 s) after a new target is chosen, before moving;
 - **saccades**: the first move to a target covers its angular error times (1 + overshoot), overshoot
   drawn around 15%, at the hand's top speed (drawn per episode, 150-300 deg/s, so a wide flick takes
@@ -38,7 +38,8 @@ class PlayerConfig:
     reaction_ms: tuple[float, float] = (150.0, 250.0)
     overshoot: tuple[float, float] = (0.15, 0.10)  # mean, sd of a saccade's overshoot (fraction of the error)
     correction: tuple[float, float] = (0.55, 0.85)  # fraction of the remaining error corrected per step
-    speed: tuple[float, float] = (150.0, 300.0)  # the hand's top speed in a saccade (deg/s), drawn per episode
+    # the hand's top speed in a saccade (deg/s), drawn per episode
+    speed: tuple[float, float] = (150.0, 300.0)
     motor_noise: float = 0.06  # sd of the noise per degree moved
     noise_floor: float = 0.3  # sd of the noise of any move (deg)
     p_head: float = 0.6
@@ -155,7 +156,8 @@ class ScriptedPlayer:
         return np.array([move[0], move[1], 1.0 if click else 0.0], np.float32)
 
     def _scan(self, game: AimGame) -> np.ndarray:
-        """Turn at the scanning speed (with a little noise), back the other way after ``scan_span`` degrees."""
+        """Turn at the scanning speed (with a little noise), back the other way after ``scan_span``
+        degrees."""
         c, rng = self.cfg, self.rng
         if self._scanned >= c.scan_span:
             self._scan_dir, self._scanned = -self._scan_dir, 0.0
@@ -172,7 +174,8 @@ class ScriptedPlayer:
         return np.array([move[0], move[1] + pitch_back, 0.0], np.float32)
 
 
-def play_episode(game: AimGame, player: ScriptedPlayer, seed: int) -> tuple[list[np.ndarray], list[np.ndarray], dict]:
+def play_episode(game: AimGame, player: ScriptedPlayer,
+                 seed: int) -> tuple[list[np.ndarray], list[np.ndarray], dict]:
     """One episode: (observations, actions, final info); the player's generator is seeded from ``seed``."""
     obs, info = game.reset(seed=seed)
     player.reset(np.random.default_rng([seed, 1]))

@@ -39,13 +39,14 @@ def _cells(ctx: Context) -> dict[Key, list[RunRecord]]:
     methods = ctx.suite.methods()
     order = {"cnn": 0, "auto": 0, "resnet18": 1}
     return dict(sorted(out.items(), key=lambda kv: (order.get(kv[0][0], 9),
-                                                   methods.index(kv[0][1]) if kv[0][1] in methods else 99, kv[0][2])))
+                                                   methods.index(kv[0][1]) if kv[0][1] in methods else 99,
+                                                   kv[0][2])))
 
 
 def aim_facts(runs: Sequence[RunRecord]) -> Facts | None:
-    """What the tables read from the runs' dataset, where it is on this machine with the runs' fingerprint (never
-    built here): the human row, the scripted player's held-out episodes scored against the training set's (their
-    kills per minute and their action windows, the same protocol as a policy's rollouts)."""
+    """What the tables read from the runs' dataset, where it is on this machine with the runs' fingerprint
+    (never built here): the human row, the scripted player's held-out episodes scored against the training
+    set's (their kills per minute and their action windows, the same protocol as a policy's rollouts)."""
     # a run on a fixed-seed subset records "<fingerprint>:<size>": its set is the one before the colon
     trained = {(r.tags.get("dataset", ""), r.tags.get("dataset_fingerprint", "").split(":")[0]) for r in runs}
     found = AimEnv().cached()
@@ -75,9 +76,11 @@ def human_row(ctx: Context) -> dict[str, float] | None:
         facts = aim_facts(ctx.runs)
         if facts is None:
             keys = {key_of(r) for r in ctx.runs}
-            facts = next((ctx.carried[k] for k in sorted(keys) if k in ctx.carried), None) if len(keys) == 1 else None
+            facts = (next((ctx.carried[k] for k in sorted(keys) if k in ctx.carried), None) if len(keys) == 1
+                     else None)
         return facts.values.get("human") if facts is not None else None
-    return ctx.once(("aim-human", tuple(sorted({r.tags.get("dataset_fingerprint", "") for r in ctx.runs}))), compute)
+    return ctx.once(("aim-human", tuple(sorted({r.tags.get("dataset_fingerprint", "") for r in ctx.runs}))),
+                    compute)
 
 
 def _paper() -> dict[tuple[str, str], dict[str, str]]:
@@ -97,14 +100,16 @@ def encoder_overrides(ctx: Context) -> list[str]:
 @REPORTS.register("aim_main")
 @carries(export_facts)
 def aim_main(ctx: Context) -> list[Item]:
-    """The video-game table: game score and action Wasserstein at 1, 16 and 32 steps per encoder and method."""
+    """The video-game table: game score and action Wasserstein at 1, 16 and 32 steps per encoder and
+    method."""
     groups = _cells(ctx)
     if not groups:
         return []
     table = Table(name="aim_main", title="Aim game (the paper's video-game table): game score and action "
                   "Wasserstein, human to model", label_columns=("Encoder", "Method"),
-                  columns=(*(Column(k, t, b, d) for k, _, t, b, d in METRICS), Column("lat", "Latency ms", None, 1),
-                           Column("missed", "Frames missed", None, 2), Column("runs", "Runs", None, 0)))
+                  columns=(*(Column(k, t, b, d) for k, _, t, b, d in METRICS),
+                           Column("lat", "Latency ms", None, 1), Column("missed", "Frames missed", None, 2),
+                           Column("runs", "Runs", None, 0)))
     for (enc, method, sampler), runs in groups.items():
         table.rows.append(Row((ENCODER_LABEL.get(enc, enc), method_label((method, "", sampler))), {
             **{k: metric_cell(runs, m, ctx) for k, m, *_ in METRICS},
@@ -118,15 +123,16 @@ def aim_main(ctx: Context) -> list[Item]:
     seconds = sorted({f"{r.metrics.get('episode_seconds', 30.0):g}" for r in ctx.runs})
     episodes = sorted({r.params.get("budget.n_eval", "?") for r in ctx.runs})
     table.notes = [
-        (f"Game score: kills per minute (the paper's frags per minute), mean over {' / '.join(episodes)} evaluation "
-         f"episodes of {' / '.join(seconds)} game seconds at the fixed rate (8 decisions a second at half speed, 125 ms each): a policy slower than that "
-         "misses frames, its last action repeated (Frames missed), charged by the latency measured for it at the "
-         "start of its evaluation (Latency ms, median at batch 1)."),
-        ("W kx: exact EMD between k-step windows of executed actions (mouse dx, dy in degrees, click 0/1; windows past "
-         "an episode's end dropped) and the demonstrations' windows, by the subsample protocol (mean of 5 exact EMDs "
-         "on 2,000-window subsamples, which sits above the full-size value)."),
-        ("human: the scripted human-like player (envs/aim/player.py) on held-out episodes, scored the same way; "
-         "± there is the subsample protocol's deviation." if human is not None else
+        (f"Game score: kills per minute (the paper's frags per minute), mean over {' / '.join(episodes)} "
+         f"evaluation episodes of {' / '.join(seconds)} game seconds at the fixed rate (8 decisions a second "
+         "at half speed, 125 ms each): a policy slower than that misses frames, its last action repeated "
+         "(Frames missed), charged by the latency measured for it at the start of its evaluation (Latency "
+         "ms, median at batch 1)."),
+        ("W kx: exact EMD between k-step windows of executed actions (mouse dx, dy in degrees, click 0/1; "
+         "windows past an episode's end dropped) and the demonstrations' windows, by the subsample protocol "
+         "(mean of 5 exact EMDs on 2,000-window subsamples, which sits above the full-size value)."),
+        ("human: the scripted human-like player (envs/aim/player.py) on held-out episodes, scored the "
+         "same way; ± there is the subsample protocol's deviation." if human is not None else
          "human: left out, the demonstrations are not on this machine (`harness data aim`)."),
         *encoder_overrides(ctx),
     ]
@@ -160,10 +166,10 @@ def aim_paper(ctx: Context) -> list[Item]:
             **{f"paper_{k}": Cell(float(row[paper_key[m]]), np.nan, 1) for k, m, *_ in METRICS},
             **({k: Cell(human[m], np.nan, 1) for k, m, *_ in METRICS} if human else {})}, ranked=False))
     table.notes = [
-        ("Paper: Table 3 of Pearce et al. (ICLR 2023), the real CSGO aim map with 45,000 tuples of a human player, "
-         "three rollouts of 10 minutes (envs/aim/paper/); reference data, not results of this harness. This run: "
-         "the open aim game, a stand-in of the same structure, so only orderings compare, not values "
-         "(its kills per minute and its action units differ)."),
+        ("Paper: Table 3 of Pearce et al. (ICLR 2023), the real CSGO aim map with 45,000 tuples of a human "
+         "player, three rollouts of 10 minutes (envs/aim/paper/); reference data, not results of this "
+         "harness. This run: the open aim game, a stand-in of the same structure, so only orderings compare, "
+         "not values (its kills per minute and its action units differ)."),
     ]
     return [write_table(ctx, table, ctx.runs)]
 
@@ -178,8 +184,9 @@ def aim_episode_figure(ctx: Context) -> list[Item]:
         return []
     plt = pyplot()
     n = len(chosen)
-    fig, axes = plt.subplots(n, len(TRACE_FRAMES) + 1, figsize=(2.0 * (len(TRACE_FRAMES) + 2), 1.35 * n + 0.4),
-                             squeeze=False, gridspec_kw={"width_ratios": [1] * len(TRACE_FRAMES) + [2]})
+    fig, axes = plt.subplots(n, len(TRACE_FRAMES) + 1,
+                             figsize=(2.0 * (len(TRACE_FRAMES) + 2), 1.35 * n + 0.4), squeeze=False,
+                             gridspec_kw={"width_ratios": [1] * len(TRACE_FRAMES) + [2]})
     for i, ((enc, method, sampler), run) in enumerate(chosen):
         with np.load(ctx.artifact(run, "rollouts.npz")) as z:
             frames, at, angles = z["trace_frames"], z["trace_at"], z["trace_angles"]
@@ -196,7 +203,8 @@ def aim_episode_figure(ctx: Context) -> list[Item]:
         ax.tick_params(labelsize=6)
         if i == n - 1:
             ax.set_xlabel("game seconds (view yaw, degrees)", fontsize=7)
-    fig.suptitle(f"Aim game: the first evaluation episode, seed 0 of each cell (budget {ctx.budget})", fontsize=8)
+    fig.suptitle(f"Aim game: the first evaluation episode, seed 0 of each cell (budget {ctx.budget})",
+                 fontsize=8)
     fig.tight_layout()
     files = save_figure(fig, ctx.out_dir / "aim_episode")
     return [figure_item(ctx, "Aim game: one episode's frames and aim trace per method", files,

@@ -58,7 +58,8 @@ AIM = SUITES.add("aim", Suite(
     grid=tuple(_entry(m, e) for e in ENCODERS for m in METHODS),
     budgets=_budgets(),
     feeds=("aim_main", "aim_paper", "aim_episode_figure"),
-    claims=(Claim("C10", "Diffusion-X scores highest on the video game, with either encoder", "Table 3 (CSGO)",
+    claims=(Claim("C10", "Diffusion-X scores highest on the video game, with either encoder",
+                  "Table 3 (CSGO)",
                   all_of=tuple(Compare(CellRef("diffusion_x", "mlp_sieve", (("M", 16),), enc),
                                        CellRef(m, "mlp_sieve", None, enc), "kills_per_minute")
                                for enc in ENCODERS for m in METHODS if m != "diffusion_x")),),

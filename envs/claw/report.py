@@ -30,12 +30,13 @@ def claw_metrics(ctx: Context) -> list[Item]:
     groups = cells(ctx.runs)
     keys = sorted(groups, key=lambda k: cell_order(ctx, k))
     table = Table(
-        name="claw_metrics", title="Claw: valid grabs, toy coverage and Wasserstein distance to the true p(a|o)",
+        name="claw_metrics",
+        title="Claw: valid grabs, toy coverage and Wasserstein distance to the true p(a|o)",
         label_columns=("Method", "Architecture"), columns=(*COLUMNS, Column("runs", "Runs", None, 0)),
-        notes=[("Valid grabs: share of sampled actions inside a toy. Toys covered: share of an image's toys that "
-                "receive at least 5% of its samples. Wasserstein: exact EMD (POT, Euclidean cost) between the "
-                "model's samples and as many samples of the true p(a|o). Each metric is averaged over the 7 "
-                "images, then over seeds."), *overrides_note(ctx, ctx.runs)],
+        notes=[("Valid grabs: share of sampled actions inside a toy. Toys covered: share of an image's "
+                "toys that receive at least 5% of its samples. Wasserstein: exact EMD (POT, Euclidean cost) "
+                "between the model's samples and as many samples of the true p(a|o). Each metric is averaged "
+                "over the 7 images, then over seeds."), *overrides_note(ctx, ctx.runs)],
     )
     for key in keys:
         rs = groups[key]
@@ -50,7 +51,8 @@ def claw_metrics(ctx: Context) -> list[Item]:
     )
     for key in keys:
         rs = groups[key]
-        per_image.rows.append(Row(_label(key), {c.key: metric_cell(rs, c.key, ctx) for c in per_image.columns}))
+        per_image.rows.append(Row(_label(key),
+                                  {c.key: metric_cell(rs, c.key, ctx) for c in per_image.columns}))
     return [write_table(ctx, table, ctx.runs), write_table(ctx, per_image, ctx.runs)]
 
 
@@ -74,7 +76,8 @@ def sample_figure(ctx: Context, name: str, title: str, wanted: list[tuple[str, s
     for i, img_i in enumerate(rows):
         for j in range(n_col):
             ax = axes[i, j]
-            ax.imshow(imgs[img_i].transpose(1, 2, 0), extent=(0, 1, 0, 1), interpolation="nearest", alpha=0.85)
+            ax.imshow(imgs[img_i].transpose(1, 2, 0), extent=(0, 1, 0, 1), interpolation="nearest",
+                      alpha=0.85)
             pts = true[img_i] if j == 0 else data[j - 1]["samples"][img_i]
             if len(np.unique(pts.round(4), axis=0)) < 10:  # a point estimate: make the few points visible
                 ax.scatter(pts[:, 0], pts[:, 1], s=40, c="crimson", marker="x", linewidths=1.5)
@@ -153,7 +156,8 @@ def claw_energy(ctx: Context) -> list[Item]:
                 ax.set(xticks=[], yticks=[])
             if j == 0:
                 ax_e.set_ylabel(f"{label}\n-energy", fontsize=8)
-    fig.suptitle(f"Claw: energy landscapes of the implicit-BC models (mlp_sieve, seed 0, budget {ctx.budget})",
+    fig.suptitle("Claw: energy landscapes of the implicit-BC models (mlp_sieve, seed 0, budget "
+                 f"{ctx.budget})",
                  fontsize=9)
     fig.tight_layout()
     files = save_figure(fig, ctx.out_dir / "claw_energy")

@@ -17,19 +17,19 @@ BASELINES = ("mse", "mean_var", "discretised", "kmeans", "kmeans_residual", "ebm
 
 
 def _claims() -> tuple[Claim, ...]:
-    """The claw's claims (section 2, Figure 1): only diffusion both covers every toy and grabs on a toy, and the
-    claw half of C7 (energy models work here)."""
+    """The claw's claims (section 2, Figure 1): only diffusion both covers every toy and grabs on a toy, and
+    the claw half of C7 (energy models work here)."""
     def on_sieve(method: str) -> CellRef:
         return CellRef(method, "mlp_sieve")
 
     diffusion = on_sieve("diffusion_bc")
     return (
-        Claim("C8", "Only diffusion covers every toy without off-support grabs: Diffusion BC beats each baseline on "
-              "toy coverage or on grabs on a toy", "Section 2; Figure 1 (the claw machine)",
+        Claim("C8", "Only diffusion covers every toy without off-support grabs: Diffusion BC beats each "
+              "baseline on toy coverage or on grabs on a toy", "Section 2; Figure 1 (the claw machine)",
               all_of=tuple(AnyOf((Compare(diffusion, on_sieve(b), "mode_coverage"),
                                   Compare(diffusion, on_sieve(b), "valid_share"))) for b in BASELINES)),
-        Claim("C7", "EBM-DFO works on the claw (its half of: EBM-DFO fails in the kitchen but works on the claw): "
-              "it covers more toys than MSE", "Section 2; the kitchen section",
+        Claim("C7", "EBM-DFO works on the claw (its half of: EBM-DFO fails in the kitchen but works on "
+              "the claw): it covers more toys than MSE", "Section 2; the kitchen section",
               all_of=(Compare(on_sieve("ebm_dfo"), on_sieve("mse"), "mode_coverage"),)),
     )
 
@@ -64,7 +64,8 @@ CLAW = SUITES.add("claw", Suite(
     budgets=(
         Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=8, max_train_examples=512,
                n_eval=64, n_seeds=2),
-        # A laptop: an mse training on the sieve took 7.4 minutes of both cores (measured; see docs/suites/claw.md).
+        # A laptop: an mse training on the sieve took 7.4 minutes of both cores (measured; see
+        # docs/suites/claw.md).
         Budget(name="quick", epochs=40, batch_size=256, lr=3e-3, n_eval=500, n_seeds=3),
         # The paper's appendix: 100 epochs, batch 32, Adam, decaying lr from 1e-4.
         Budget(name="paper", epochs=100, batch_size=32, lr=1e-4, n_eval=1000, n_seeds=3),

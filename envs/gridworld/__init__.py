@@ -1,1 +1,2 @@
-"""The didactic CFG grid world of the paper's appendix: env ``gridworld-v0``, suite ``gridworld-cfg``, its table."""
+"""The didactic CFG grid world of the paper's appendix: env ``gridworld-v0``, suite ``gridworld-cfg``, its
+table."""

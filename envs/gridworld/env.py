@@ -59,7 +59,8 @@ class GridWorld(Env):
         self.seed = seed
 
     def demonstrations(self) -> Dataset:
-        return self._episodes(self.n_episodes, np.random.default_rng(self.seed), f"gridworld-{self.n_episodes}")
+        return self._episodes(self.n_episodes, np.random.default_rng(self.seed),
+                              f"gridworld-{self.n_episodes}")
 
     def validation(self) -> Dataset:
         """A tenth as many held-out episodes, from another stream of the same seed."""

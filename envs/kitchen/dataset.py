@@ -161,12 +161,13 @@ def generate(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, workers: in
         "states": np.concatenate([d["states"] for d in demos]),
         "actions": np.concatenate([d["actions"] for d in demos]),
         "lengths": np.array([len(d["actions"]) for d in demos], dtype=np.int64),
-        "sequences": np.array([[TASKS.index(t) for t, _ in d["completions"][:N_SEQ]] for d in demos], dtype=np.int8),
+        "sequences": np.array([[TASKS.index(t) for t, _ in d["completions"][:N_SEQ]] for d in demos],
+                              dtype=np.int8),
         "steps": np.array([[s for _, s in d["completions"][:N_SEQ]] for d in demos], dtype=np.int32),
         "reset_seeds": np.array([d["reset_seed"] for d in demos], dtype=np.int64),
     }
-    manifest = {"source": "scripted", "generator": GENERATOR_VERSION, "seed": seed, "count": n_demos, "dart": dart,
-                "attempts": attempts, "failed_attempts": len(failed),
+    manifest = {"source": "scripted", "generator": GENERATOR_VERSION, "seed": seed, "count": n_demos,
+                "dart": dart, "attempts": attempts, "failed_attempts": len(failed),
                 "failed_at": dict(Counter(_failure_point(f) for f in failed)),
                 "seconds": round(time.perf_counter() - t0, 1), "workers": workers}
     return arrays, manifest
@@ -241,7 +242,8 @@ def scripted(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, rebuild: bo
 def scripted_with_bar(n_demos: int = DEFAULT_DEMOS, seed: int = DEFAULT_SEED, rebuild: bool = False,
                       workers: int | None = None, quiet: bool = False, dart: float = 0.0,
                       desc: str = "kitchen demonstrations") -> tuple[KitchenData, bool]:
-    """:func:`scripted` with a progress bar (successful demonstrations; attempts beside it) while it builds."""
+    """:func:`scripted` with a progress bar (successful demonstrations; attempts beside it) while it
+    builds."""
     with progress_bar(desc, "demo", quiet) as update:
         return scripted(n_demos, seed, rebuild=rebuild, workers=workers, dart=dart,
                         progress=lambda done, attempts: update(done, n_demos, attempts=attempts))
@@ -274,7 +276,8 @@ def summary(data: KitchenData) -> dict[str, Any]:
         "distinct_sequences": len(counts),
         "top_sequences": [{"sequence": list(s), "demos": c} for s, c in counts.most_common(10)],
         "first_task_shares": {t: round(c / len(seqs), 4) for t, c in first.most_common()},
-        "steps_per_task": {t: {"mean": round(float(np.mean(v)), 1), "sd": round(float(np.std(v)), 1), "n": len(v)}
+        "steps_per_task": {t: {"mean": round(float(np.mean(v)), 1), "sd": round(float(np.std(v)), 1),
+                               "n": len(v)}
                            for t, v in per_task.items() if v},
         "steps_to_complete": {f"{k + 1} tasks": round(float(np.mean(v)), 1) for k, v in enumerate(nth) if v},
         "episode_length": {"mean": round(float(lengths.mean()), 1), "min": int(lengths.min()),
@@ -285,8 +288,8 @@ def summary(data: KitchenData) -> dict[str, Any]:
 
 def summary_text(s: dict[str, Any]) -> str:
     lines = [f"dataset {s['name']} (fingerprint {s['fingerprint']}, {s['source']})",
-             f"  demonstrations: {s['demos']}" + (f" from {s['attempts']} attempts ({s['failed_attempts']} failed, "
-                                                  f"{100 * s['attempt_success']:.1f}% succeeded)"
+             f"  demonstrations: {s['demos']}" + (f" from {s['attempts']} attempts ({s['failed_attempts']} "
+                                                  f"failed, {100 * s['attempt_success']:.1f}% succeeded)"
                                                   if s.get("attempts") else ""),
              f"  distinct task sequences: {s['distinct_sequences']}",
              "  first task: " + ", ".join(f"{t} {100 * v:.1f}%" for t, v in s["first_task_shares"].items()),
@@ -313,7 +316,8 @@ def write_card(data: KitchenData, out_dir: Path) -> Path:
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     ax = axes[0]
     ax.bar(range(len(seqs)), [c for _, c in seqs], color="#4c72b0")
-    ax.set(title=f"{len(seqs)} distinct task sequences", xlabel="sequence (by frequency)", ylabel="demonstrations")
+    ax.set(title=f"{len(seqs)} distinct task sequences", xlabel="sequence (by frequency)",
+           ylabel="demonstrations")
     ax = axes[1]
     names = list(s["first_task_shares"])
     ax.bar(names, [s["first_task_shares"][n] for n in names], color="#55a868")
@@ -361,8 +365,8 @@ class KitchenDataOptions(StoreOptions):
     seed: int = option(DEFAULT_SEED, "generator seed")
     layout: str = option("", f"layout of --import: {', '.join(importers.LAYOUTS)} (default: detected)")
     workers: int = option(0, "worker processes for generation (default: the number of CPU cores)")
-    dart: float = option(0.0, "DART: execute the expert's action plus Gaussian noise of this deviation, record "
-                              "the clean action (0: off; kitchen-dart-v0 uses DART_NOISE)")
+    dart: float = option(0.0, "DART: execute the expert's action plus Gaussian noise of this "
+                              "deviation, record the clean action (0: off; kitchen-dart-v0 uses DART_NOISE)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -386,5 +390,5 @@ class KitchenDataBuilder(StoreBuilder):
     def dataset(self, config: KitchenDataOptions, quiet: bool) -> tuple[KitchenData, bool]:
         if config.import_:
             return import_dataset(Path(config.import_), name=config.name, layout=config.layout), True
-        return scripted_with_bar(config.demos, config.seed, rebuild=config.rebuild, workers=config.workers or None,
-                                 quiet=quiet, dart=config.dart)
+        return scripted_with_bar(config.demos, config.seed, rebuild=config.rebuild,
+                                 workers=config.workers or None, quiet=quiet, dart=config.dart)

@@ -10,9 +10,9 @@ what is recorded.
 
 Between tasks the arm moves in joint space to the next skill's starting posture, found once by
 driving the controller there from the initial state; each skill then grasps a handle or knob
-or pushes a switch, and moves doors along their arcs about the hinge axis read from the model. Human-like variation: a per-task speed
-factor, occasional short pauses, smooth (Ornstein-Uhlenbeck) noise on every target, and
-two ways of doing the kettle (grasp nearer either end of the handle, approach from above or
+or pushes a switch, and moves doors along their arcs about the hinge axis read from the model. Human-like
+variation: a per-task speed factor, occasional short pauses, smooth (Ornstein-Uhlenbeck) noise on every
+target, and two ways of doing the kettle (grasp nearer either end of the handle, approach from above or
 from the front-side), the microwave (grasp low or high on the handle, approach straight or from
 the side) and the slide cabinet (push the handle's edge or grasp it).
 
@@ -174,7 +174,8 @@ class Demonstrator:
         self.noise = np.zeros(3)
         self.speed = 1.0
         self.state = None
-        self.orientations = {"forward": R_FORWARD, "pitched": matmul(rot_about([1, 0, 0], BURNER_PITCH), R_FORWARD),
+        self.orientations = {"forward": R_FORWARD,
+                             "pitched": matmul(rot_about([1, 0, 0], BURNER_PITCH), R_FORWARD),
                              "kettle": matmul(rot_about([1, 0, 0], KETTLE_TILT), R_DOWN)}
         self.postures: dict[str, np.ndarray] = {}
 
@@ -190,8 +191,8 @@ class Demonstrator:
             for task, (site, offset, orient) in APPROACH.items():
                 self.state = self.sim.reset(0)
                 self.noise[:] = 0.0
-                self.go(self.site(site) + np.array(offset), self.orientations[orient], tol=0.005, max_steps=80,
-                        noisy=False)
+                self.go(self.site(site) + np.array(offset), self.orientations[orient], tol=0.005,
+                        max_steps=80, noisy=False)
                 self.postures[task] = self.sim.data.qpos[:7].copy()
         finally:
             self.rng, self.dart = rng, dart
@@ -226,7 +227,8 @@ class Demonstrator:
     def done(self, task: str) -> bool:
         return task in self.sim.completed
 
-    def _dls(self, d: mujoco.MjData, target: np.ndarray, R: np.ndarray, vmax: float, wmax: float) -> np.ndarray:
+    def _dls(self, d: mujoco.MjData, target: np.ndarray, R: np.ndarray, vmax: float,
+             wmax: float) -> np.ndarray:
         """Joint step (7) that moves the end effector toward ``target``/``R`` by at most vmax / wmax."""
         m = self.sim.model
         q = d.qpos[:7]
@@ -248,7 +250,8 @@ class Demonstrator:
         e = np.concatenate([ep, er])
         free = np.ones(7, dtype=bool)
         dq = np.zeros(7)
-        rest = REST_GAIN * (REST_POSTURE - q)  # the redundant joint's motion drifts toward a comfortable posture
+        # the redundant joint's motion drifts toward a comfortable posture
+        rest = REST_GAIN * (REST_POSTURE - q)
         for _ in range(4):
             dq[:] = 0.0
             dq[free] = self._damped_step(np.ascontiguousarray(J[:, free]), e, rest[free])
@@ -289,15 +292,18 @@ class Demonstrator:
         self.state = self.sim.step(action)
 
     def act(self, target: np.ndarray, R: np.ndarray, grip: float, vmax: float, wmax: float = 0.3) -> float:
-        """One env step toward ``target`` (end-effector position) and orientation ``R``; the angle still to turn."""
+        """One env step toward ``target`` (end-effector position) and orientation ``R``; the angle still to
+        turn."""
         dq = self._dls(self.sim.data, target, R, vmax, wmax)
         turn = self.turn_left
         self.command(self.sim.data.qpos[:7] + dq * LEAD, grip)
         return turn
 
     def go(self, target: np.ndarray, R: np.ndarray = R_FORWARD, grip: float = OPEN, tol: float = 0.012,
-           max_steps: int = 40, v: float = 0.06, until: Callable[[], bool] | None = None, noisy: bool = True) -> bool:
-        """Move to ``target`` (with smooth noise) until within ``tol``, ``until()`` holds, or ``max_steps``."""
+           max_steps: int = 40, v: float = 0.06, until: Callable[[], bool] | None = None,
+           noisy: bool = True) -> bool:
+        """Move to ``target`` (with smooth noise) until within ``tol``, ``until()`` holds, or
+        ``max_steps``."""
         for _ in range(max_steps):
             if noisy:
                 self.noise += -0.3 * self.noise + self.rng.normal(0.0, 0.0015, 3)
@@ -332,7 +338,8 @@ class Demonstrator:
         r = handle - anchor
         for i in range(1, n + 1):
             Ri = rot_about(axis, angle * i / n)
-            self.go(anchor + matvec(Ri, r), matmul(Ri, R) if rotate_gripper else R, grip, max_steps=steps_per, v=0.05)
+            self.go(anchor + matvec(Ri, r), matmul(Ri, R) if rotate_gripper else R, grip, max_steps=steps_per,
+                    v=0.05)
             if self.done(task) and i >= n * 0.6:
                 return
 
@@ -359,7 +366,8 @@ class Demonstrator:
     def kettle(self) -> None:
         h = self.site("kettle_site")
         dx = self.rng.choice([-0.035, 0.025]) + self.rng.normal(0, 0.005)  # nearer which end of the handle
-        R = matmul(rot_about([1, 0, 0], KETTLE_TILT), R_DOWN)  # down and a little forward: the wrist stays clear of the knobs
+        # down and a little forward: the wrist stays clear of the knobs
+        R = matmul(rot_about([1, 0, 0], KETTLE_TILT), R_DOWN)
         grasp = h + np.array([dx, 0.0, 0.0]) - 0.02 * R[:, 2]
         if self.rng.random() < 0.5:  # from above
             self.go(grasp + np.array([0.0, -0.03, 0.14]), R, tol=0.03, max_steps=15)
@@ -435,8 +443,9 @@ class Demonstrator:
         self.hold(2)
         self.retreat()
 
-    SKILLS: ClassVar[dict[str, Callable[[Demonstrator], None]]] = {"microwave": microwave, "kettle": kettle, "bottom burner": bottom_burner, "top burner": top_burner,
-              "light switch": light_switch, "slide cabinet": slide_cabinet, "hinge cabinet": hinge_cabinet}
+    SKILLS: ClassVar[dict[str, Callable[[Demonstrator], None]]] = {
+        "microwave": microwave, "kettle": kettle, "bottom burner": bottom_burner, "top burner": top_burner,
+        "light switch": light_switch, "slide cabinet": slide_cabinet, "hinge cabinet": hinge_cabinet}
 
     # ------------------------------------------------------------------ episodes
     def run(self, sequence: tuple[str, ...], seed: int) -> bool:

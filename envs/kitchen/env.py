@@ -18,8 +18,8 @@ Demonstrations: ``kitchen-v0`` uses the scripted set ``kitchen-scripted`` (built
 ``kitchen-real-v0`` uses the set imported by ``harness data kitchen --import PATH``;
 ``kitchen-dart-v0`` the scripted set made with DART noise (``DART_NOISE`` on every executed action,
 the clean action recorded). Held-out validation demonstrations (scripted
-ones from generator seed ``VALIDATION_SEED``, a tenth of the training count, never trained on, clean) give the validation loss of
-every scripted-kitchen training run.
+ones from generator seed ``VALIDATION_SEED``, a tenth of the training count, never trained on, clean) give the
+validation loss of every scripted-kitchen training run.
 MuJoCo is imported only when a simulator is made.
 """
 
@@ -78,7 +78,8 @@ def state_w_protocol() -> str:
 
 
 def rollout_workers() -> int:
-    """Worker processes for a job's rollouts: ``$HARNESS_KITCHEN_ROLLOUT_WORKERS``, else the cores the job owns.
+    """Worker processes for a job's rollouts: ``$HARNESS_KITCHEN_ROLLOUT_WORKERS``, else the cores the job
+    owns.
 
     A job owns ``cores / grid workers`` torch threads. With one core (a grid running a job per
     core) the slots step in-process; a job alone on the machine steps them in that many
@@ -138,7 +139,8 @@ class KitchenEnv(Env):
         return self._validation
 
     def prepare(self) -> None:
-        """Build the demonstrations (and the validation set) once, in the parent process, before any job runs."""
+        """Build the demonstrations (and the validation set) once, in the parent process, before any job
+        runs."""
         self.load_data(show_progress=True)
         self.load_validation(show_progress=True)
 
@@ -193,7 +195,8 @@ class KitchenEnv(Env):
         return self.evaluate(policy, n_eval, seed, artifact_dir, state_w="subsample")
 
     def rescore(self, artifact_dir: Path, dataset_fingerprint: str) -> dict[str, float]:
-        """The exact state Wasserstein of a run's stored rollouts (``rollouts.npz``) against its demonstrations."""
+        """The exact state Wasserstein of a run's stored rollouts (``rollouts.npz``) against its
+        demonstrations."""
         data = self.load_data()
         local = self.demonstrations().fingerprint
         # a run's fingerprint is its training subset's: the set's, then ":<size>" when a budget capped it
@@ -222,7 +225,8 @@ class KitchenEnv(Env):
         first = [r["completed"][0][0] if r["completed"] else "none" for r in rollouts]
         return {"tasks_mean": n, **{f"tasks_ge_{k}": (n >= k).astype(np.float64) for k in range(1, 6)},
                 "first_task_step": first_steps([[tuple(c) for c in r["completed"]] for r in rollouts]),
-                **{f"first/{t}": np.array([f == t for f in first], dtype=np.float64) for t in (*TASKS, "none")}}
+                **{f"first/{t}": np.array([f == t for f in first], dtype=np.float64)
+                   for t in (*TASKS, "none")}}
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "episode_steps": EPISODE_STEPS, "tasks": list(TASKS)}

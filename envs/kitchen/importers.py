@@ -40,8 +40,9 @@ from harness.datastore import DatasetError, is_export
 
 #: the env's completion rule (gymnasium-robotics kitchen_env.py): object qpos indices (into the 30-d
 #: state, robot qpos first) and goals, threshold 0.3
-TASK_COLUMNS = {"bottom burner": [11, 12], "top burner": [15, 16], "light switch": [17, 18], "slide cabinet": [19],
-                "hinge cabinet": [20, 21], "microwave": [22], "kettle": [23, 24, 25, 26, 27, 28, 29]}
+TASK_COLUMNS = {"bottom burner": [11, 12], "top burner": [15, 16], "light switch": [17, 18],
+                "slide cabinet": [19], "hinge cabinet": [20, 21], "microwave": [22],
+                "kettle": [23, 24, 25, 26, 27, 28, 29]}
 TASK_GOALS = {"bottom burner": [-0.88, -0.01], "top burner": [-0.92, -0.01], "light switch": [-0.69, -0.05],
               "slide cabinet": [0.37], "hinge cabinet": [0.0, 1.45], "microwave": [-0.75],
               "kettle": [-0.23, 0.75, 1.62, 0.99, 0.0, 0.0, -0.06]}
@@ -64,7 +65,8 @@ def detect(path: Path) -> str:
     if path.is_dir():
         if (path / "observations_seq.npy").exists():
             return "relay"
-        raise DatasetError(f"{path}: a directory without observations_seq.npy; valid layouts: {', '.join(LAYOUTS)}")
+        raise DatasetError(f"{path}: a directory without observations_seq.npy; valid layouts: "
+                           f"{', '.join(LAYOUTS)}")
     if path.suffix.lower() in (".hdf5", ".h5"):
         import h5py
 
@@ -79,7 +81,8 @@ def detect(path: Path) -> str:
                 keys = ", ".join(list(f)[:8])
         except OSError as e:
             raise DatasetError(f"{path}: not a readable HDF5 file ({e})") from None
-        raise DatasetError(f"{path}: HDF5 without 'observations'/'actions' or 'episode_*' groups (has: {keys})")
+        raise DatasetError(f"{path}: HDF5 without 'observations'/'actions' or 'episode_*' groups "
+                           f"(has: {keys})")
     raise DatasetError(f"{path}: not an .hdf5/.h5 file or a directory with observations_seq.npy; "
                        f"valid layouts: {', '.join(LAYOUTS)}")
 
@@ -128,7 +131,8 @@ def _episodes_relay(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     files = {k: path / f"{k}.npy" for k in ("observations_seq", "actions_seq", "existence_mask")}
     for p in files.values():
         if not p.is_file():
-            raise DatasetError(f"{p}: missing (the relay layout needs {', '.join(f.name for f in files.values())})")
+            raise DatasetError(f"{p}: missing (the relay layout needs "
+                               f"{', '.join(f.name for f in files.values())})")
     try:
         obs, act, mask = (np.load(p) for p in files.values())
     except (OSError, ValueError) as e:
@@ -136,7 +140,8 @@ def _episodes_relay(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     if obs.ndim != 3 or obs.shape[2] < STATE_DIM:
         raise DatasetError(f"{files['observations_seq']}: shape {obs.shape}, expected (demos, steps, 60)")
     if act.shape[:2] != obs.shape[:2] or act.shape[2] != ACTION_DIM:
-        raise DatasetError(f"{files['actions_seq']}: shape {act.shape}, expected {obs.shape[:2] + (ACTION_DIM,)}")
+        raise DatasetError(f"{files['actions_seq']}: shape {act.shape}, expected "
+                           f"{obs.shape[:2] + (ACTION_DIM,)}")
     mask = mask.reshape(obs.shape[:2]).astype(bool)
     return [(obs[i, mask[i], :STATE_DIM], act[i, mask[i]]) for i in range(len(obs)) if mask[i].any()]
 

@@ -3,19 +3,19 @@ demonstrator's actions there.
 
 It separates "the model's samples are timid" (small or pulled-in actions where the demonstrator's are large)
 from "the rollout drifts into states the model never saw" (samples like the demonstrator's on its own states,
-yet rollouts that go wrong). On ``WINDOWS`` windows of the validation demonstrations (a fixed draw), one sample
-each, clipped into the action box as a rollout executes it:
+yet rollouts that go wrong). On ``WINDOWS`` windows of the validation demonstrations (a fixed draw), one
+sample each, clipped into the action box as a rollout executes it:
 
 - ``openloop/mean_abs``: the mean |a| over the samples' components (``openloop/demo_mean_abs``: the
   demonstrator's on the same windows);
-- ``openloop/at_bounds``: the share of components at the action box's bounds (``envs.kitchen.scoring.at_bounds``)
-  (``openloop/demo_at_bounds``);
+- ``openloop/at_bounds``: the share of components at the action box's bounds
+  (``envs.kitchen.scoring.at_bounds``) (``openloop/demo_at_bounds``);
 - ``openloop/w1``: the 1-D Wasserstein distance between the sampled and the demonstrator's values of each
   action dimension (POT), averaged over the dimensions;
-- ``openloop/mode_error``: the mean distance from a sample to the nearest of the actions the demonstrations take
-  at the ``NEIGHBOURS`` training windows nearest its window (each a mode there: a multimodal policy is not
-  charged for choosing another demonstrated mode); ``openloop/demo_mode_error`` is the held-out demonstrator's
-  own, the floor.
+- ``openloop/mode_error``: the mean distance from a sample to the nearest of the actions the demonstrations
+  take at the ``NEIGHBOURS`` training windows nearest its window (each a mode there: a multimodal policy is
+  not charged for choosing another demonstrated mode); ``openloop/demo_mode_error`` is the held-out
+  demonstrator's own, the floor.
 """
 
 from __future__ import annotations
@@ -53,20 +53,23 @@ class OpenLoop:
         self.mean, self.std = flat.mean(0), flat.std(0) + 1e-3
         nn = NearestNeighbors(n_neighbors=NEIGHBOURS).fit((flat - self.mean) / self.std)
         _, near = nn.kneighbors((self.obs.reshape(len(idx), -1) - self.mean) / self.std)
-        #: (windows, NEIGHBOURS, action_dim): the demonstrated actions at each window's nearest training windows
+        #: (windows, NEIGHBOURS, action_dim): the demonstrated actions at each window's nearest training
+        #: windows
         self.modes = np.asarray(train.actions, dtype=np.float64)[near]
 
     def scores(self, sampled: np.ndarray) -> dict[str, float]:
-        """The diagnosis of ``sampled`` (one action per window, in the draw's order), clipped into the action box
-        as a rollout executes them."""
+        """The diagnosis of ``sampled`` (one action per window, in the draw's order), clipped into the action
+        box as a rollout executes them."""
         import ot
 
         a = np.clip(np.asarray(sampled, dtype=np.float64), self.low, self.high)
         d = self.actions
-        out = {"openloop/mean_abs": float(np.abs(a).mean()), "openloop/demo_mean_abs": float(np.abs(d).mean()),
+        out = {"openloop/mean_abs": float(np.abs(a).mean()),
+               "openloop/demo_mean_abs": float(np.abs(d).mean()),
                "openloop/at_bounds": at_bounds(a, self.low, self.high),
                "openloop/demo_at_bounds": at_bounds(d, self.low, self.high),
-               "openloop/w1": float(np.mean([ot.wasserstein_1d(a[:, j], d[:, j], p=1) for j in range(a.shape[1])])),
+               "openloop/w1": float(np.mean([ot.wasserstein_1d(a[:, j], d[:, j], p=1)
+                                             for j in range(a.shape[1])])),
                "openloop/mode_error": self._mode_error(a), "openloop/demo_mode_error": self._mode_error(d)}
         return out
 

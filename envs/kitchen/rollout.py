@@ -118,8 +118,9 @@ def with_history(window: np.ndarray, state: np.ndarray) -> np.ndarray:
     return np.concatenate([window[:, 1:], state[:, None]], axis=1)
 
 
-def rollout(act: Callable[[np.ndarray, int], np.ndarray], n: int, history: int = 2, steps: int = EPISODE_STEPS,
-            workers: int = 0, progress: Callable[[int, int], None] | None = None) -> Rollouts:
+def rollout(act: Callable[[np.ndarray, int], np.ndarray], n: int, history: int = 2,
+            steps: int = EPISODE_STEPS, workers: int = 0,
+            progress: Callable[[int, int], None] | None = None) -> Rollouts:
     """Run ``n`` episodes of ``steps`` steps; ``act(obs (n, history, 30), step) -> actions (n, 9)``.
 
     The first observation's history repeats the initial state (as the training windows do).
@@ -138,7 +139,8 @@ def rollout(act: Callable[[np.ndarray, int], np.ndarray], n: int, history: int =
         window = np.repeat(s[:, None], history, axis=1)
         for k in range(steps):
             t = time.perf_counter()
-            a = np.clip(np.asarray(act(window.astype(np.float32), k), dtype=np.float64).reshape(n, ACTION_DIM), -1, 1)
+            a = np.clip(np.asarray(act(window.astype(np.float32), k),
+                                   dtype=np.float64).reshape(n, ACTION_DIM), -1, 1)
             t_policy += time.perf_counter() - t
             t = time.perf_counter()
             s = batch.step(a)

@@ -90,8 +90,8 @@ def reference(data: KitchenData) -> Reference:
 
 def task_metrics(completions: Completions) -> dict[str, float]:
     """Tasks completed per episode (mean, share >= k for k = 1..5), the first-task shares and the mean step at
-    which the first task was completed (``first_task_step``; an episode that completed none counts the episode's
-    length, EPISODE_STEPS)."""
+    which the first task was completed (``first_task_step``; an episode that completed none counts the
+    episode's length, EPISODE_STEPS)."""
     seqs = [tuple(t for t, _ in c) for c in completions]
     out = {"tasks_mean": mean_tasks(seqs), "first_task_step": float(np.mean(first_steps(completions)))}
     out.update({f"tasks_ge_{k}": tasks_at_least(seqs, k) for k in range(1, 6)})
@@ -105,16 +105,18 @@ def first_steps(completions: Completions) -> np.ndarray:
     return np.array([c[0][1] if c else EPISODE_STEPS for c in completions], dtype=np.float64)
 
 
-def score(states: np.ndarray, completions: Completions, ref: Reference, protocol: str = "exact") -> dict[str, float]:
-    """Every kitchen score of one set of episodes; ``states`` holds their states (any leading shape, 30-d); the
-    state Wasserstein under ``protocol`` (``harness.metrics.transport``: exact, or subsample)."""
+def score(states: np.ndarray, completions: Completions, ref: Reference,
+          protocol: str = "exact") -> dict[str, float]:
+    """Every kitchen score of one set of episodes; ``states`` holds their states (any leading shape, 30-d);
+    the state Wasserstein under ``protocol`` (``harness.metrics.transport``: exact, or subsample)."""
     t0 = time.perf_counter()
     seqs = [tuple(t for t, _ in c) for c in completions]
     out = task_metrics(completions)
     out["tasks_wasserstein"] = tasks_wasserstein(seqs, ref.sequences)
     out["tasks_wasserstein_counts"] = tasks_wasserstein_counts(seqs, ref.sequences)
     times = time_wasserstein([[s for _, s in c] for c in completions], ref.steps)
-    out.update({("time_wasserstein" if k == "mean" else f"time_wasserstein/{k}"): v for k, v in times.items()})
+    out.update({("time_wasserstein" if k == "mean" else f"time_wasserstein/{k}"): v
+                for k, v in times.items()})
     t1 = time.perf_counter()
     fake = np.asarray(states, dtype=np.float64).reshape(-1, STATE_DIM)
     out.update(state_w_metrics(fake, ref, protocol))
@@ -141,8 +143,10 @@ def _draw_score(data: KitchenData, idx: np.ndarray, protocol: str) -> dict[str, 
 
 def state_w_metrics(states: np.ndarray, ref: Reference, protocol: str = "exact") -> dict[str, float]:
     """The state Wasserstein of rollout states against every demonstration state: its value, spread (the
-    subsample protocol's), certified error bound (``gap``; 0 for a dense exact solve) and whether it is exact."""
-    sw = state_wasserstein(np.asarray(states, dtype=np.float64).reshape(-1, STATE_DIM), ref.states, protocol=protocol)
+    subsample protocol's), certified error bound (``gap``; 0 for a dense exact solve) and whether it is
+    exact."""
+    sw = state_wasserstein(np.asarray(states, dtype=np.float64).reshape(-1, STATE_DIM), ref.states,
+                           protocol=protocol)
     return {"state_wasserstein": sw.value, "state_wasserstein_sd": sw.sd, "state_wasserstein_gap": sw.gap,
             "state_wasserstein_exact": float(sw.exact)}
 
@@ -160,8 +164,8 @@ def at_bounds(a: np.ndarray, low: np.ndarray, high: np.ndarray) -> float:
 
 
 def rollout_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> dict[str, float]:
-    """What the rollouts' actions look like: the mean |a| over every component (``rollout/mean_abs_action``) and
-    the share of components at the box's bounds (``rollout/at_bounds``, :func:`at_bounds`)."""
+    """What the rollouts' actions look like: the mean |a| over every component (``rollout/mean_abs_action``)
+    and the share of components at the box's bounds (``rollout/at_bounds``, :func:`at_bounds`)."""
     a = np.asarray(actions, dtype=np.float64).reshape(-1, len(low))
     return {"rollout/mean_abs_action": float(np.abs(a).mean()), "rollout/at_bounds": at_bounds(a, low, high)}
 
@@ -197,13 +201,15 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
             pass  # a damaged cache is recomputed
     n = min(n, len(data.lengths))
     draw_states = len(data.states) * n // len(data.lengths)  # about: a draw's demonstrations' states
-    slow = protocol == "exact" and draw_states * len(data.states) > DENSE_PAIRS  # column generation: minutes a draw
+    # column generation: minutes a draw
+    slow = protocol == "exact" and draw_states * len(data.states) > DENSE_PAIRS
     if workers is None:
         workers = available_cores() if slow else 1
     workers = max(1, min(workers, draws))
     if slow:
-        print(f"scoring the reference row of {data.name} with the exact state Wasserstein ({draws} draws of {n} "
-              f"demonstrations against all, {workers} at a time; minutes, once per dataset: cached beside it)",
+        print(f"scoring the reference row of {data.name} with the exact state Wasserstein ({draws} "
+              f"draws of {n} demonstrations against all, {workers} at a time; minutes, once per dataset: "
+              "cached beside it)",
               file=sys.stderr, flush=True)
     draw_idx = [np.sort(np.random.default_rng([seed, d]).choice(len(data.lengths), n, replace=False))
                 for d in range(draws)]

@@ -44,7 +44,8 @@ class _Slot:
 
 
 class KitchenSim:
-    """A FrankaKitchen-v1 with all 7 tasks and ``slots`` independent episodes; logs (task, step) completions."""
+    """A FrankaKitchen-v1 with all 7 tasks and ``slots`` independent episodes; logs (task, step)
+    completions."""
 
     def __init__(self, slots: int = 1) -> None:
         import contextlib
@@ -58,8 +59,8 @@ class KitchenSim:
 
         gym.register_envs(gymnasium_robotics)
         # the unwrapped env: no time limit or checker wrappers (the episode length is ours)
-        self.env = gym.make("FrankaKitchen-v1", tasks_to_complete=list(TASKS), terminate_on_tasks_completed=False,
-                            disable_env_checker=True).unwrapped
+        self.env = gym.make("FrankaKitchen-v1", tasks_to_complete=list(TASKS),
+                            terminate_on_tasks_completed=False, disable_env_checker=True).unwrapped
         self.model = self.env.model
         self._slots = [_Slot(self.env.data)] + [_Slot(mujoco.MjData(self.model)) for _ in range(slots - 1)]
         self._active = 0

@@ -12,8 +12,8 @@ kmeans, kmeans_residual on the MLP sieve and the transformer, ebm_dfo on the sie
 costlier way, T in {10, 20, 50}, DDIM in {5, 10, 20} steps, Diffusion-X M in {4, 8, 16}, Diffusion-KDE with
 {4, 16, 100} samples, beside them mse and flow matching (trained here: Euler sampling in {1, 2, 5, 10} steps),
 and times each at batch 1: the cost-against-quality figure. ``kitchen-ablate`` is the diffusion study
-(docs/suites/kitchen.md, "Why diffusion lags on the kitchen"): diffusion_bc on the MLP sieve with one factor changed at a time
-from the paper's setting, mse and kmeans_residual with the factors that apply to them.
+(docs/suites/kitchen.md, "Why diffusion lags on the kitchen"): diffusion_bc on the MLP sieve with one factor
+changed at a time from the paper's setting, mse and kmeans_residual with the factors that apply to them.
 
 The quick budget is sized so the whole ``kitchen`` grid runs on a 2-core machine in under two
 hours (docs/suites/kitchen.md): the same 4000 optimiser steps for every method, except the energy
@@ -66,24 +66,28 @@ def _claims() -> tuple[Claim, ...]:
     return (
         Claim("C1", "Every diffusion variant completes 4 tasks more often than every baseline, within each "
               "architecture", "Table 1; the kitchen section",
-              all_of=tuple([cmp(d, b, arch, "tasks_ge_4") for arch in SIEVE_TF for d in DIFFUSION for b in BASELINES]
+              all_of=tuple([cmp(d, b, arch, "tasks_ge_4") for arch in SIEVE_TF for d in DIFFUSION
+                            for b in BASELINES]
                            + [cmp(d, "ebm_dfo", "mlp_sieve", "tasks_ge_4") for d in DIFFUSION])),
         Claim("C2", "Diffusion BC completes 4 tasks less often than Diffusion-X and Diffusion-KDE", "Table 1",
-              all_of=tuple(cmp(v, "diffusion_bc", arch, "tasks_ge_4") for arch in ALL for v in DIFFUSION[1:])),
-        Claim("C3", "Diffusion-KDE has the highest density but not the highest coverage", "Table 1; the kitchen section",
+              all_of=tuple(cmp(v, "diffusion_bc", arch, "tasks_ge_4") for arch in ALL
+                           for v in DIFFUSION[1:])),
+        Claim("C3", "Diffusion-KDE has the highest density but not the highest coverage",
+              "Table 1; the kitchen section",
               all_of=tuple(cmp("diffusion_kde", o, "mlp_sieve", "density") for o in others),
               any_of=tuple(cmp(o, "diffusion_kde", "mlp_sieve", "coverage") for o in others)),
         Claim("C4", "For diffusion, the MLP sieve completes 4 tasks more often than the basic MLP, and the "
               "transformer more often than the sieve", "Table 1; the kitchen section",
               all_of=tuple(Compare(CellRef(d, better), CellRef(d, worse), "tasks_ge_4") for d in DIFFUSION
                            for better, worse in (("mlp_sieve", "basic_mlp"), ("transformer", "mlp_sieve")))),
-        Claim("C7", "EBM-DFO fails in the kitchen (its half of: EBM-DFO fails in the kitchen but works on the claw): "
-              "it completes 4 tasks less often than MSE", "Table 1; the kitchen section",
+        Claim("C7", "EBM-DFO fails in the kitchen (its half of: EBM-DFO fails in the kitchen but works on "
+              "the claw): it completes 4 tasks less often than MSE", "Table 1; the kitchen section",
               all_of=(cmp("mse", "ebm_dfo", "mlp_sieve", "tasks_ge_4"),)),
         Claim("C6", "Discretised completes 4 tasks less often than MSE, and K-Means (near 0) less often than "
               "discretised", "Table 1",
               all_of=tuple(c for arch in SIEVE_TF for c in (cmp("mse", "discretised", arch, "tasks_ge_4"),
-                                                            cmp("discretised", "kmeans", arch, "tasks_ge_4")))),
+                                                            cmp("discretised", "kmeans", arch,
+                                                                "tasks_ge_4")))),
     )
 
 
@@ -103,7 +107,8 @@ def _cfg_claims() -> tuple[Claim, ...]:
 KITCHEN = SUITES.add("kitchen", Suite(
     name="kitchen",
     env="kitchen-v0",
-    description="Franka kitchen (MuJoCo, gymnasium-robotics): 7 tasks, 566 scripted demonstrations, 100 rollouts",
+    description="Franka kitchen (MuJoCo, gymnasium-robotics): 7 tasks, 566 scripted demonstrations, 100 "
+                "rollouts",
     grid=(
         # at smoke, mse (the cheapest to sample) also evaluates half-way, so that CI draws the learning curves
         GridEntry.of("mse", SIEVE_TF, budget_overrides={"smoke": {"budget.eval_fractions": (0.5,)}}),
@@ -148,15 +153,16 @@ def _cost_budgets() -> tuple[Budget, ...]:
     one rollout at smoke (100 samples per action cost 100 diffusion rollouts)."""
     import dataclasses
 
-    return tuple(dataclasses.replace(b, n_seeds=1, eval_fractions=(), n_eval=1 if b.name == "smoke" else b.n_eval)
+    return tuple(dataclasses.replace(b, n_seeds=1, eval_fractions=(),
+                                     n_eval=1 if b.name == "smoke" else b.n_eval)
                  for b in _budgets())
 
 
 KITCHEN_COST = SUITES.add("kitchen-cost", Suite(
     name="kitchen-cost",
     env="kitchen-v0",
-    description="Franka kitchen: what each sampler of one trained diffusion model (MLP sieve) costs per action and "
-                "buys; the kitchen suite's stored models are loaded, not trained again",
+    description="Franka kitchen: what each sampler of one trained diffusion model (MLP sieve) costs per "
+                "action and buys; the kitchen suite's stored models are loaded, not trained again",
     grid=(GridEntry.of("mse", SIEVE),
           *(GridEntry.of(method, SIEVE, samplers=list(samplers)) for method, samplers in COST_SAMPLERS)),
     budgets=_cost_budgets(),
@@ -168,7 +174,8 @@ KITCHEN_COST = SUITES.add("kitchen-cost", Suite(
 KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
     name="kitchen-cfg",
     env="kitchen-v0",
-    description="Franka kitchen: diffusion (MLP sieve) trained with observation dropout 0.1, guidance w = 0, 1, 4, 8",
+    description="Franka kitchen: diffusion (MLP sieve) trained with observation dropout 0.1, guidance w = "
+                "0, 1, 4, 8",
     grid=(GridEntry.of("diffusion_cfg", SIEVE, overrides={"obs_dropout": 0.1},
                        samplers=[{"w": w} for w in CFG_WEIGHTS]),),
     budgets=_budgets(),
@@ -180,8 +187,8 @@ KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
 KITCHEN_DART = SUITES.add("kitchen-dart", Suite(
     name="kitchen-dart",
     env="kitchen-dart-v0",
-    description="Franka kitchen on DART demonstrations (noise on the executed actions, clean labels): mse and "
-                "diffusion on the MLP sieve, to set beside the same cells of `kitchen`",
+    description="Franka kitchen on DART demonstrations (noise on the executed actions, clean labels): "
+                "mse and diffusion on the MLP sieve, to set beside the same cells of `kitchen`",
     grid=(GridEntry.of("mse", SIEVE, budget_overrides={"smoke": {"budget.eval_fractions": (0.5,)}}),
           GridEntry.of("diffusion_bc", SIEVE),
           GridEntry.of("diffusion_x", SIEVE)),
@@ -242,7 +249,8 @@ def ablation_entries() -> tuple[GridEntry, ...]:
                     changes["budget.max_steps"] = b.max_steps * budget["length"]
             if changes:
                 per_budget[b.name] = changes
-        entries.append(GridEntry.of(method, SIEVE, overrides=config or None, budget_overrides=per_budget or None))
+        entries.append(GridEntry.of(method, SIEVE, overrides=config or None,
+                                    budget_overrides=per_budget or None))
     return tuple(entries)
 
 

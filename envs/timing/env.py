@@ -58,7 +58,8 @@ class KitchenTimingEnv(Env):
         path = artifact("timing.json")
         if path is None:
             return {}
-        return {"sampling_ms_mean": np.asarray(json.loads(Path(path).read_text())["ms_per_call"], dtype=np.float64)}
+        return {"sampling_ms_mean": np.asarray(json.loads(Path(path).read_text())["ms_per_call"],
+                                               dtype=np.float64)}
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "pairs": self.n_pairs, "warmup_calls": WARMUP_CALLS}

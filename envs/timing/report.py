@@ -64,24 +64,27 @@ def timing(ctx: Context) -> list[Item]:
         name = paper_name(method, sampler, int(runs[0].params.get("method_config.n_timesteps", 50) or 50))
         cpu, v100 = paper.get(("kitchen_cpu", arch, name)), paper.get(("kitchen_v100", arch, name))
         steady = "train/steady_seconds_per_epoch"
-        train = metric_cell(runs, steady if all(steady in r.metrics for r in runs) else "train/seconds_per_epoch", ctx)
+        train = metric_cell(runs, steady if all(steady in r.metrics for r in runs)
+                            else "train/seconds_per_epoch", ctx)
         table.rows.append(Row((arch, method_label(key)), {
-            "train": train, "ms": metric_cell(runs, "sampling_ms", ctx), "hz": metric_cell(runs, "max_hz", ctx),
-            "cpu_train": _paper_cell(cpu, "train_seconds_per_epoch"), "cpu_ms": _paper_cell(cpu, "sampling_ms"),
-            "v100_train": _paper_cell(v100, "train_seconds_per_epoch"), "v100_ms": _paper_cell(v100, "sampling_ms")}))
+            "train": train, "ms": metric_cell(runs, "sampling_ms", ctx),
+            "hz": metric_cell(runs, "max_hz", ctx), "cpu_train": _paper_cell(cpu, "train_seconds_per_epoch"),
+            "cpu_ms": _paper_cell(cpu, "sampling_ms"),
+            "v100_train": _paper_cell(v100, "train_seconds_per_epoch"),
+            "v100_ms": _paper_cell(v100, "sampling_ms")}))
     tags = {k: sorted({r.tags.get(k, "?") for r in ctx.runs}) for k in ("device", "cpu_model", "threads")}
     precisions = sorted({r.params.get("budget.precision", "?") for r in ctx.runs})
     batches = sorted({r.params.get("budget.batch_size", "?") for r in ctx.runs}, key=lambda b: (len(b), b))
     table.notes = [
         (f"This device: {', '.join(tags['device'])}; CPU {', '.join(tags['cpu_model'])}; torch threads "
         f"{', '.join(tags['threads'])}; training precision {', '.join(precisions)}; sampling in float32."),
-        (f"Training: steady-state seconds per epoch of {KITCHEN_PAIRS:,} pairs (the kitchen's default set) at batch "
-        f"{' / '.join(batches)} (the paper's kitchen batch; the transformer's is 1024), from the steps after the "
-        "first 10 (or a fifth). Sampling: median milliseconds per action at batch 1 over the timed calls, the "
-        f"environment excluded; Max Hz = 1000 / that. Untimed: building the model and data, the first training "
-        f"steps and {WARMUP_CALLS} warm-up sampling calls. Diffusion-X and Diffusion-KDE share diffusion_bc's "
-        "training."),
-        ("Paper: the appendix's training and sampling times (Pearce et al., ICLR 2023; envs/timing/paper/), on the "
-        "authors' CPU and V100, reference data, not results of this harness."),
+        (f"Training: steady-state seconds per epoch of {KITCHEN_PAIRS:,} pairs (the kitchen's default set) "
+        f"at batch {' / '.join(batches)} (the paper's kitchen batch; the transformer's is 1024), from the "
+        "steps after the first 10 (or a fifth). Sampling: median milliseconds per action at batch 1 over the "
+        "timed calls, the environment excluded; Max Hz = 1000 / that. Untimed: building the model and data, "
+        f"the first training steps and {WARMUP_CALLS} warm-up sampling calls. Diffusion-X and Diffusion-KDE "
+        "share diffusion_bc's training."),
+        ("Paper: the appendix's training and sampling times (Pearce et al., ICLR 2023; "
+        "envs/timing/paper/), on the authors' CPU and V100, reference data, not results of this harness."),
     ]
     return [write_table(ctx, table, ctx.runs)]

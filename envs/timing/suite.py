@@ -20,7 +20,8 @@ def _timing_entry(entry: GridEntry) -> GridEntry:
     settings (CI checks the pipeline, not the times)."""
     smoke = {k: v for k, v in dict(dict(entry.budget_overrides).get("smoke", ())).items()
              if not k.startswith("budget.")}
-    return dataclasses.replace(entry, budget_overrides=(("smoke", tuple(sorted(smoke.items()))),) if smoke else ())
+    return dataclasses.replace(entry,
+                               budget_overrides=(("smoke", tuple(sorted(smoke.items()))),) if smoke else ())
 
 
 GRID = tuple(_timing_entry(e) for e in KITCHEN.grid)
@@ -30,8 +31,8 @@ TRANSFORMER = {"transformer": {"lr": 5e-4, "batch_size": 1024}}
 TIMING = SUITES.add("timing", Suite(
     name="timing",
     env="timing-kitchen-v0",
-    description="training seconds per epoch and sampling ms per action (batch 1) of every kitchen cell, on the "
-                "current device, beside the paper's CPU and V100 times",
+    description="training seconds per epoch and sampling ms per action (batch 1) of every kitchen "
+                "cell, on the current device, beside the paper's CPU and V100 times",
     grid=GRID,
     budgets=(
         Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=6, n_eval=3, n_seeds=1),
@@ -42,8 +43,9 @@ TIMING = SUITES.add("timing", Suite(
     arch_budgets=per_arch({"quick": TRANSFORMER, "paper": TRANSFORMER}),
     feeds=("timing",),
     # the paper: "MSE samples at 666 Hz ... Diffusion BC at 16 Hz" (its CPU: 44.6 ms against 1.2 ms, 37x)
-    claims=(Claim("C9", "Diffusion BC (T=50) samples an action 10-50x slower than MSE", "Appendix, training and "
+    claims=(Claim("C9", "Diffusion BC (T=50) samples an action 10-50x slower than MSE",
+                  "Appendix, training and "
                   "sampling times; the kitchen section",
-                  all_of=(Compare(CellRef("diffusion_bc", "mlp_sieve"), CellRef("mse", "mlp_sieve"), "sampling_ms_mean",
-                                  ratio=(10.0, 50.0)),)),),
+                  all_of=(Compare(CellRef("diffusion_bc", "mlp_sieve"), CellRef("mse", "mlp_sieve"),
+                                  "sampling_ms_mean", ratio=(10.0, 50.0)),)),),
 ))
