@@ -53,7 +53,8 @@ class FrameWindows:
 
     def __array__(self, *args: Any, **kwargs: Any) -> np.ndarray:
         raise TypeError(f"frame windows are not stacked whole ({self.shape} would be "
-                        f"{np.prod(self.shape) * self.frames.itemsize / 1e9:.1f} GB): index them, or take() a subset")
+                        f"{np.prod(self.shape) * self.frames.itemsize / 1e9:.1f} GB): index them, or take() "
+                        "a subset")
 
     def __iter__(self) -> Any:
         raise TypeError("frame windows are not iterated row by row: index them with an array of rows")
@@ -75,7 +76,8 @@ class Dataset:
 
     def __post_init__(self) -> None:
         if len(self.obs) != len(self.actions):
-            raise ValueError(f"dataset {self.name}: {len(self.obs)} observations but {len(self.actions)} actions")
+            raise ValueError(f"dataset {self.name}: {len(self.obs)} observations but "
+                             f"{len(self.actions)} actions")
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -86,7 +88,8 @@ class Dataset:
             return self
         idx = np.sort(np.random.default_rng(seed).choice(len(self), n, replace=False))
         obs = self.obs.take(idx) if isinstance(self.obs, FrameWindows) else self.obs[idx]
-        return Dataset(f"{self.name}[{n}]", obs, self.actions[idx], f"{self.fingerprint}:{n}", self.obs_min_std)
+        return Dataset(f"{self.name}[{n}]", obs, self.actions[idx], f"{self.fingerprint}:{n}",
+                       self.obs_min_std)
 
 
 def fingerprint(*arrays: np.ndarray, salt: str = "") -> str:
@@ -108,7 +111,8 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-#: E(o, a): energies of shape (batch, n) for observations (batch, *obs_shape) and actions (batch, n, action_dim)
+#: E(o, a): energies of shape (batch, n) for observations (batch, *obs_shape) and actions
+#: (batch, n, action_dim)
 EnergyFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
@@ -144,8 +148,8 @@ class EnergyModel(Protocol):
 
 #: what the core reads of a registered method class (checked when it registers); ``methods.base.Method``
 #: provides them all
-METHOD_ATTRIBUTES = ("Config", "Sampler", "archs", "encoders", "pretrained_encoders", "trains_as", "relative_cost",
-                     "fit", "sample", "sampler_options", "save", "as_variant")
+METHOD_ATTRIBUTES = ("Config", "Sampler", "archs", "encoders", "pretrained_encoders", "trains_as",
+                     "relative_cost", "fit", "sample", "sampler_options", "save", "as_variant")
 
 
 class MethodClass(Protocol):
@@ -224,8 +228,8 @@ class Env(ABC):
         """Score ``policy``; write what reports need (samples, rollouts) under ``artifact_dir``."""
 
     def evaluate_curve(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
-        """Score ``policy`` at a learning-curve point (a model still training). Default: as ``evaluate``; an env
-        may leave out there what is costly and not drawn as a curve."""
+        """Score ``policy`` at a learning-curve point (a model still training). Default: as ``evaluate``; an
+        env may leave out there what is costly and not drawn as a curve."""
         return self.evaluate(policy, n_eval, seed, artifact_dir)
 
     def rescore(self, artifact_dir: Path, dataset_fingerprint: str) -> dict[str, float]:
@@ -244,8 +248,9 @@ class Env(ABC):
         process before any worker starts, with progress shown. Default: nothing to build."""
 
     def eval_protocol(self) -> str:
-        """What an evaluation's numbers depend on beyond the env, its data and the seed (a metric's protocol, a
-        timing rule), recorded with every run; runs that differ in it are not put side by side. Default: ""."""
+        """What an evaluation's numbers depend on beyond the env, its data and the seed (a metric's protocol,
+        a timing rule), recorded with every run; runs that differ in it are not put side by side. Default:
+        ""."""
         return ""
 
     def per_rollout(self, artifact: Callable[[str], Path | None]) -> dict[str, np.ndarray]:
@@ -261,4 +266,5 @@ class Env(ABC):
         """The env's fixed settings, as ``harness run --dry-run --json`` shows them."""
         return {"obs_shape": list(self.obs_shape), "action_dim": self.action_dim,
                 **({"action_kinds": list(self.action_kinds)} if self.action_kinds else {}),
-                "action_low": np.asarray(self.action_low).tolist(), "action_high": np.asarray(self.action_high).tolist()}
+                "action_low": np.asarray(self.action_low).tolist(),
+                "action_high": np.asarray(self.action_high).tolist()}

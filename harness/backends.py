@@ -49,7 +49,8 @@ class Backend(Protocol):
     def close(self) -> None: ...
 
 
-def job_bar(job: JobSpec, position: int, bar_type: Callable[..., Any] = tqdm) -> tuple[Any, Callable[[int, int, float], None]]:
+def job_bar(job: JobSpec, position: int,
+            bar_type: Callable[..., Any] = tqdm) -> tuple[Any, Callable[[int, int, float], None]]:
     """A task's training bar and the progress callback that moves it."""
     desc = f"{trainer_name(job)}/{job.arch}/s{job.seed}"
     if bar_type is tqdm:
@@ -104,7 +105,8 @@ def _die_with_parent() -> None:
         pass
 
 
-def _pool_worker(conn: Connection, lock: Any, slot: int, threads: int, staging_root: Path, device: str) -> None:
+def _pool_worker(conn: Connection, lock: Any, slot: int, threads: int, staging_root: Path,
+                 device: str) -> None:
     """A worker process: run each task it is sent and send its records back, until told to stop."""
     _die_with_parent()
     import torch
@@ -124,8 +126,8 @@ def _pool_worker(conn: Connection, lock: Any, slot: int, threads: int, staging_r
 
 def _run_with_bar(task: list[JobSpec], staging_root: Path, device: str, trained: TrainedModel | None,
                   position: int) -> Result:
-    """Run a task under its training bar; an exception out of ``run_task`` (which records a failing job itself:
-    this is a bug, or a staging directory that cannot be written) is a lost task, tried again once."""
+    """Run a task under its training bar; an exception out of ``run_task`` (which records a failing job
+    itself: this is a bug, or a staging directory that cannot be written) is a lost task, tried again once."""
     bar, progress = job_bar(task[0], position)
     try:
         return run_task(task, staging_root, progress, device, trained)

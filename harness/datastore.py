@@ -17,16 +17,16 @@ nothing half-written. A set is used only after ``demos.npz`` hashes to the manif
 or edited file is a :class:`DatasetError` that names it, never silently used.
 
 The fingerprint (12 hex digits) is the sha256 of the generator version followed by the shape, dtype and bytes
-of each array the store fingerprints (all, or those a model trains on), in its order (``harness.api.fingerprint``):
-a function of the content and of how it was made, not of the npz container's bytes, so a set exported and
-imported elsewhere keeps it.
+of each array the store fingerprints (all, or those a model trains on), in its order
+(``harness.api.fingerprint``): a function of the content and of how it was made, not of the npz container's
+bytes, so a set exported and imported elsewhere keeps it.
 
 A set travels as one HDF5 file (:meth:`Store.export`, ``harness data <env> --export FILE``) in Minari's
 layout: groups ``episode_<k>`` with ``observations``, ``actions``, ``rewards`` (zeros: not recorded),
 ``terminations`` and ``truncations``; the arrays the harness needs besides, with a row per episode, under
 ``harness/`` (with ``minari_metadata``, the ``metadata.json`` Minari wants beside the file); the manifest,
-generator, seed and fingerprint as root attributes. :meth:`Store.import_export` (``--import FILE``) rebuilds the
-same arrays, checks they hash to the fingerprint the file claims and stores them under the exported name.
+generator, seed and fingerprint as root attributes. :meth:`Store.import_export` (``--import FILE``) rebuilds
+the same arrays, checks they hash to the fingerprint the file claims and stores them under the exported name.
 """
 
 from __future__ import annotations
@@ -108,7 +108,8 @@ def progress_bar(desc: str, unit: str, quiet: bool) -> Iterator[Callable[..., No
         bar.total = total
         if postfix:
             bar.set_postfix(refresh=False, **postfix)
-        bar.update(min(done, total) - bar.n)  # drawn at most once a second (mininterval), even into a log file
+        # drawn at most once a second (mininterval), even into a log file
+        bar.update(min(done, total) - bar.n)
 
     try:
         yield update
@@ -155,7 +156,8 @@ class Store(Generic[T]):
     write_card: Callable[[T, Path], Path]
     #: the per-episode array of reset seeds (an exported episode's ``seed``); "" for none
     seeds: str = ""
-    #: the arrays the fingerprint covers, in its order (default: all); an export checks the others by their sha256
+    #: the arrays the fingerprint covers, in its order (default: all); an export checks the others by their
+    #: sha256
     fingerprinted: tuple[str, ...] = ()
 
     # --------------------------------------------------------------------- on disk
@@ -171,7 +173,8 @@ class Store(Generic[T]):
         self._check(arrays, f"{directory}: the arrays")
         lengths = arrays["lengths"]
         manifest = {**manifest, "name": directory.name, "store": STORE_VERSION, "episodes": len(lengths),
-                    "tuples": int(lengths.sum()), "fingerprint": self.fingerprint(arrays, manifest.get("generator", ""))}
+                    "tuples": int(lengths.sum()),
+                    "fingerprint": self.fingerprint(arrays, manifest.get("generator", ""))}
         directory.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", dir=directory.parent))
         try:
@@ -187,13 +190,13 @@ class Store(Generic[T]):
         return self.load(directory)
 
     def read(self, directory: Path, again: str = "") -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """The verified arrays and manifest of a set; a DatasetError names the file that is wrong (``again``: how
-        to make it again, as the message says it; default: ``harness data <env> --rebuild``)."""
+        """The verified arrays and manifest of a set; a DatasetError names the file that is wrong (``again``:
+        how to make it again, as the message says it; default: ``harness data <env> --rebuild``)."""
         again = again or f"build it again with `harness data {self.env} --rebuild`"
         manifest_path, npz = directory / MANIFEST, directory / NPZ
         if not manifest_path.is_file():
-            raise DatasetError(f"{manifest_path}: missing (no dataset here: `harness data {self.env}` builds or "
-                               "imports one)")
+            raise DatasetError(f"{manifest_path}: missing (no dataset here: `harness data {self.env}` "
+                               "builds or imports one)")
         try:
             manifest = json.loads(manifest_path.read_text())
         except (OSError, json.JSONDecodeError) as e:
@@ -206,7 +209,8 @@ class Store(Generic[T]):
         digest = file_sha256(npz)
         if digest != manifest.get("sha256"):
             raise DatasetError(f"{npz}: its sha256 differs from {manifest_path}'s ({digest[:12]}, expected "
-                               f"{str(manifest.get('sha256'))[:12]}): the file is truncated or edited; {again}")
+                               f"{str(manifest.get('sha256'))[:12]}): the file is truncated or "
+                               f"edited; {again}")
         try:
             with np.load(npz) as z:
                 missing = [k for k in self.arrays if k not in z.files]
@@ -218,10 +222,12 @@ class Store(Generic[T]):
                 raise
             raise DatasetError(f"{npz}: unreadable ({e})") from None
         self._check(arrays, str(npz))
+        # written before this store: used where its fingerprint is ours
         if manifest.get("store") is None and self.fingerprint(arrays, manifest.get("generator", "")) \
-                != manifest.get("fingerprint"):  # written before this store: used where its fingerprint is ours
+                != manifest.get("fingerprint"):
             raise DatasetError(f"{manifest_path}: written by an older harness, whose fingerprint "
-                               f"{manifest.get('fingerprint')} is of another scheme; {again}, or import it again")
+                               f"{manifest.get('fingerprint')} is of another scheme; {again}, or import "
+                               "it again")
         return arrays, manifest
 
     def load(self, directory: Path, again: str = "") -> T:
@@ -237,14 +243,15 @@ class Store(Generic[T]):
         arrays, manifest = self.read(directory, again)
         have = {k: manifest.get(k) for k in want}
         if have != dict(want):
-            raise DatasetError(f"{directory / MANIFEST}: built with {have}, this harness makes {dict(want)}; {again}")
+            raise DatasetError(f"{directory / MANIFEST}: built with {have}, this harness makes "
+                               f"{dict(want)}; {again}")
         return self.make(directory.name, arrays, manifest)
 
     def build(self, directory: Path, want: Mapping[str, Any], again: str,
               generate: Callable[[], tuple[dict[str, np.ndarray], dict[str, Any]]], rebuild: bool = False
               ) -> tuple[T, bool]:
-        """The set at ``directory``: the cached one (checked against ``want``), else ``generate()``'s arrays and
-        manifest written there; also whether it was built now."""
+        """The set at ``directory``: the cached one (checked against ``want``), else ``generate()``'s arrays
+        and manifest written there; also whether it was built now."""
         if not rebuild and (data := self.cached(directory, want, again)) is not None:
             return data, False
         arrays, manifest = generate()
@@ -269,13 +276,14 @@ class Store(Generic[T]):
         """A row per step: what was observed at it (default: the first per-step array)."""
         return arrays[self.per_step[0]]
 
-    def from_observations(self, observations: np.ndarray, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def from_observations(self, observations: np.ndarray,
+                          arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Every stored array from :meth:`observations` and the others an export carries."""
         return {self.per_step[0]: observations, **arrays}
 
     def terminated(self, arrays: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Per episode: whether it ended by reaching its goal (Minari's termination) rather than by a time limit or
-        the set's cut (truncation). Default: none did."""
+        """Per episode: whether it ended by reaching its goal (Minari's termination) rather than by a time
+        limit or the set's cut (truncation). Default: none did."""
         return np.zeros(len(arrays["lengths"]), dtype=bool)
 
     # --------------------------------------------------------------------- travel
@@ -325,10 +333,11 @@ class Store(Generic[T]):
                   "algorithm_name": str(manifest.get("generator", ""))}
         with h5py.File(path, "w") as f:
             f.attrs.update({
-                "format": EXPORT_FORMAT, "format_version": EXPORT_VERSION, "env": self.env, "name": manifest["name"],
-                "generator": str(manifest.get("generator", "")), "seed": seed if isinstance(seed, int) else -1,
-                "fingerprint": manifest["fingerprint"], "manifest": json.dumps(dict(manifest)),
-                "total_episodes": len(lengths), "total_steps": int(lengths.sum()),
+                "format": EXPORT_FORMAT, "format_version": EXPORT_VERSION, "env": self.env,
+                "name": manifest["name"], "generator": str(manifest.get("generator", "")),
+                "seed": seed if isinstance(seed, int) else -1, "fingerprint": manifest["fingerprint"],
+                "manifest": json.dumps(dict(manifest)), "total_episodes": len(lengths),
+                "total_steps": int(lengths.sum()),
                 "observations": f"{self.per_step[0]}: one row per action (no final observation)",
                 "rewards": "not recorded (zeros; Minari's layout has the field)",
                 "checksums": json.dumps({k: _sha256(arrays[k]) for k in self._unfingerprinted()})})
@@ -344,8 +353,9 @@ class Store(Generic[T]):
                 g.create_dataset("terminations", data=last & ends[k])
                 g.create_dataset("truncations", data=last & ~ends[k])
             h = f.create_group("harness")
-            h.attrs["note"] = ("the arrays with a row per episode that the harness rebuilds its dataset from; "
-                               "minari_metadata: the metadata.json Minari reads beside this file")
+            h.attrs["note"] = ("the arrays with a row per episode that the harness rebuilds its "
+                               "dataset from; minari_metadata: the metadata.json Minari reads beside "
+                               "this file")
             for k in self.per_episode:
                 h.create_dataset(k, data=arrays[k])
             h.create_dataset("minari_metadata", data=json.dumps(minari))
@@ -366,11 +376,11 @@ class Store(Generic[T]):
                 raise DatasetError(f"{path}: format: not a dataset export of this harness (no attribute "
                                    f"format={EXPORT_FORMAT!r})")
             if attrs.get("format_version") != EXPORT_VERSION:
-                raise DatasetError(f"{path}: format_version: {attrs.get('format_version')}, this harness reads "
-                                   f"{EXPORT_VERSION}")
+                raise DatasetError(f"{path}: format_version: {attrs.get('format_version')}, this "
+                                   f"harness reads {EXPORT_VERSION}")
             if attrs.get("env") != self.env:
-                raise DatasetError(f"{path}: env: a dataset of {attrs.get('env')!r}, not {self.env!r}; import it with "
-                                   f"`harness data {attrs.get('env')} --import {path}`")
+                raise DatasetError(f"{path}: env: a dataset of {attrs.get('env')!r}, not {self.env!r}; "
+                                   f"import it with `harness data {attrs.get('env')} --import {path}`")
             for key in ("manifest", "fingerprint"):
                 if key not in attrs:
                     raise DatasetError(f"{path}: {key}: missing (a root attribute)")
@@ -389,8 +399,8 @@ class Store(Generic[T]):
         checksums = json.loads(attrs.get("checksums", "{}"))
         for k in self._unfingerprinted():
             if checksums.get(k) != _sha256(arrays[k]):
-                raise DatasetError(f"{path}: harness/{k}: its sha256 is not the one the attribute checksums gives: "
-                                   "it was changed after its export")
+                raise DatasetError(f"{path}: harness/{k}: its sha256 is not the one the attribute "
+                                   "checksums gives: it was changed after its export")
         generator = manifest.get("generator", "")
         claimed, found = str(attrs["fingerprint"]), self.fingerprint(arrays, generator)
         if found != claimed:
@@ -399,11 +409,13 @@ class Store(Generic[T]):
         return arrays, {k: v for k, v in manifest.items() if k != "sha256"}
 
     def import_export(self, path: Path, root: Path | None = None, name: str = "") -> T:
-        """Store the set an export holds under its own name (or ``name``) in ``root`` (default: the data dir)."""
+        """Store the set an export holds under its own name (or ``name``) in ``root`` (default: the data
+        dir)."""
         arrays, manifest = self.read_export(path)
         name = name or manifest["name"]
         check_name(name)
-        return self.write((root or data_dir()) / name, arrays, {**manifest, "imported_from": str(Path(path).resolve())})
+        return self.write((root or data_dir()) / name, arrays,
+                          {**manifest, "imported_from": str(Path(path).resolve())})
 
 
 def _node(f: Any, path: Path, key: str) -> Any:
@@ -428,8 +440,8 @@ def _steps(f: Any, path: Path, key: str, lengths: np.ndarray) -> np.ndarray:
         name = f"episode_{k}/{key}"
         d = _node(f, path, name)
         if d.shape != (b - a, *out.shape[1:]) or d.dtype != out.dtype:
-            raise DatasetError(f"{path}: {name}: {d.dtype} {d.shape}, but harness/lengths and episode_0 make it "
-                               f"{out.dtype} {(int(b - a), *out.shape[1:])}")
+            raise DatasetError(f"{path}: {name}: {d.dtype} {d.shape}, but harness/lengths and episode_0 "
+                               f"make it {out.dtype} {(int(b - a), *out.shape[1:])}")
         try:
             if b > a:
                 d.read_direct(out, dest_sel=np.s_[a:b])
@@ -464,12 +476,13 @@ class StoreOptions:
     """The options every dataset builder has; an env's own options follow them."""
 
     rebuild: bool = option(False, "build again even when a matching set is cached")
-    import_: str = option("", "read demonstrations from this local path instead (a file `--export` wrote, or the "
-                              "env's own layouts)")
-    name: str = option("", "dataset name for --import (default: the name an export carries, else <env>-imported; "
-                           "kitchen-real-v0 trains on kitchen-imported)")
-    export: str = option("", "then write the dataset to this .hdf5 file (Minari's layout, one file; `harness data "
-                             "<env> --import FILE` stores it elsewhere with the same fingerprint)")
+    import_: str = option("", "read demonstrations from this local path instead (a file `--export` "
+                              "wrote, or the env's own layouts)")
+    name: str = option("", "dataset name for --import (default: the name an export carries, else "
+                           "<env>-imported; kitchen-real-v0 trains on kitchen-imported)")
+    export: str = option("", "then write the dataset to this .hdf5 file (Minari's layout, one file; "
+                             "`harness data <env> --import FILE` stores it elsewhere with the same "
+                             "fingerprint)")
 
     def __post_init__(self) -> None:
         if self.name:
@@ -479,8 +492,8 @@ class StoreOptions:
 
 
 class StoreBuilder(DataBuilder):
-    """``harness data <env>`` for an env whose sets live in a :class:`Store`: import, verify or build the set its
-    options name, write its card beside it, export it when asked, and print its summary."""
+    """``harness data <env>`` for an env whose sets live in a :class:`Store`: import, verify or build the set
+    its options name, write its card beside it, export it when asked, and print its summary."""
 
     store: ClassVar[Store[Any]]
 

@@ -1,9 +1,10 @@
-"""Command-line overrides of a grid's fields: ``harness run --set method.FIELD=VALUE --set budget.FIELD=VALUE``.
+"""Command-line overrides of a grid's fields:
+``harness run --set method.FIELD=VALUE --set budget.FIELD=VALUE``.
 
 A ``method.`` field applies to every job whose method's config has that field (``method.n_timesteps`` to the
 diffusion methods of a grid, not to mse), a ``budget.`` field to every job. A value is parsed by the field's
-declared type (int, float, str, bool, an optional, or a comma-separated tuple), so an override is validated like
-the field itself and lands in the job's resolved config, and with it in its id.
+declared type (int, float, str, bool, an optional, or a comma-separated tuple), so an override is validated
+like the field itself and lands in the job's resolved config, and with it in its id.
 """
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ def parse_overrides(texts: Iterable[str]) -> tuple[Override, ...]:
         scope, dot, field = key.strip().partition(".")
         if not eq or not dot or not field:
             raise OverrideError(f"--set {text!r}: expected SCOPE.FIELD=VALUE with SCOPE one of "
-                                f"{', '.join(SCOPES)} (e.g. --set method.n_timesteps=20 --set budget.lr=1e-4)")
+                                f"{', '.join(SCOPES)} (e.g. --set method.n_timesteps=20 --set "
+                                "budget.lr=1e-4)")
         if scope not in SCOPES:
             raise OverrideError(f"--set {text!r}: unknown scope {scope!r}; valid scopes: {', '.join(SCOPES)}")
         if (scope, field) in out:

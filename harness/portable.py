@@ -9,8 +9,8 @@ support. Elementwise ``+ - * /`` and ``sqrt`` are correctly rounded in IEEE arit
 same everywhere; so are MuJoCo's own ``mju_*`` routines, which are compiled code with no dispatch on
 the CPU. What a generator needs beyond those is here:
 
-- :func:`sin`, :func:`cos`, :func:`atan`, :func:`atan2`: scalars through mpmath, pure-Python integer arithmetic,
-  rounded to the nearest float64;
+- :func:`sin`, :func:`cos`, :func:`atan`, :func:`atan2`: scalars through mpmath, pure-Python integer
+  arithmetic, rounded to the nearest float64;
 - :func:`norm`, :func:`matmul`, :func:`matvec`: small dense products by MuJoCo's routines.
 
 ``tests/unit/test_portable_data.py`` builds datasets under other BLAS kernels, SIMD dispatch, libm

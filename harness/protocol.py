@@ -62,8 +62,8 @@ def check_suite(suite: Suite) -> None:
     if suite.trains_with:
         other = SUITES.get(suite.trains_with) if suite.trains_with in SUITES else None
         if other is None or other.trains_with or other.env != suite.env:
-            raise ProtocolError(f"suite {suite.name}: trains_with {suite.trains_with!r} must name a suite of the "
-                                f"same env ({suite.env}) that trains its own models; suites: "
+            raise ProtocolError(f"suite {suite.name}: trains_with {suite.trains_with!r} must name a "
+                                f"suite of the same env ({suite.env}) that trains its own models; suites: "
                                 f"{', '.join(n for n in SUITES.names() if not SUITES.get(n).trains_with)}")
     known = sorted({a for cls in classes.values() for a in cls.archs})
     for budget, per in suite.arch_budgets:
@@ -74,13 +74,15 @@ def check_suite(suite: Suite) -> None:
 
 
 def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] | None, seeds: int | None,
-                encoder_weights: str, precision: str | None = None, sets: Sequence[Override] = ()) -> list[JobSpec]:
+                encoder_weights: str, precision: str | None = None,
+                sets: Sequence[Override] = ()) -> list[JobSpec]:
     """The jobs of one grid entry under budget ``b`` (every field checked); ``precision``, when given, is
-    every job's training precision (``harness run --precision``: it wins over the budget's); ``sets`` (``harness
-    run --set``) win over the entry's own method and budget overrides."""
+    every job's training precision (``harness run --precision``: it wins over the budget's); ``sets``
+    (``harness run --set``) win over the entry's own method and budget overrides."""
     where = f"suite {suite.name}, method {entry.method}"
     overrides, changes = entry.overrides_for(b.name)
-    overrides = tuple({**dict(overrides), **changes_for(sets, "method", METHODS.get(entry.method).Config)}.items())
+    overrides = tuple({**dict(overrides),
+                       **changes_for(sets, "method", METHODS.get(entry.method).Config)}.items())
     changes = {**changes, **changes_for(sets, "budget", Budget)}
     cfg = resolve_method_config(entry.method, overrides, where)
     samplers = entry.samplers_for(b.name)
@@ -138,12 +140,14 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
 
 def _check_encoder_weights(suite: Suite, path: str) -> None:
     """Some entry's encoder loads weights (those that do not are given none)."""
-    loads = [e for e in suite.grid if (e.encoder or suite.encoder) in METHODS.get(e.method).pretrained_encoders]
+    loads = [e for e in suite.grid
+             if (e.encoder or suite.encoder) in METHODS.get(e.method).pretrained_encoders]
     if not loads:
         used = sorted({e.encoder or suite.encoder for e in suite.grid})
         pretrained = sorted({p for e in suite.grid for p in METHODS.get(e.method).pretrained_encoders})
-        raise ProtocolError(f"--encoder-weights: suite {suite.name} uses the {', '.join(used)} encoder, which "
-                            f"loads no weights; encoders that do: {', '.join(pretrained) or 'none'}")
+        raise ProtocolError(f"--encoder-weights: suite {suite.name} uses the {', '.join(used)} "
+                            "encoder, which loads no weights; encoders that do: "
+                            f"{', '.join(pretrained) or 'none'}")
     if not Path(path).is_file():
         raise ProtocolError(f"--encoder-weights: no such file {path}")
 

@@ -28,7 +28,8 @@ Files = dict[str, bytes]
 
 
 def _pack(directory: Path) -> Files:
-    return {str(p.relative_to(directory)): p.read_bytes() for p in sorted(directory.rglob("*")) if p.is_file()}
+    return {str(p.relative_to(directory)): p.read_bytes() for p in sorted(directory.rglob("*"))
+            if p.is_file()}
 
 
 def _unpack(files: Files, directory: Path) -> None:
@@ -108,11 +109,13 @@ class RayBackend:
             try:
                 if address:
                     ray.init(address=address, **kwargs)
-                else:  # Ray starts its workers at niceness 15: behind any other work, a grid crawled (measured)
+                else:
+                    # Ray starts its workers at niceness 15: behind any other work, a grid crawled (measured)
                     ray.init(_system_config={"worker_niceness": 0}, **kwargs)
             except (ConnectionError, RuntimeError, ValueError) as e:
                 first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-                raise ExecutorError(f"cannot start Ray{f' at {address}' if address else ''}: {first[:300]}") from None
+                raise ExecutorError(f"cannot start Ray{f' at {address}' if address else ''}: "
+                                    f"{first[:300]}") from None
         cluster = ray.cluster_resources()
         cpus = int(cluster.get("CPU", 1))
         self.gpus = 1 if device.startswith("cuda") else 0
@@ -124,11 +127,13 @@ class RayBackend:
         if self.gpus:
             self.slots = min(self.slots, int(cluster["GPU"]))
         self.cpus_per_task, self.staging_root, self.device = cpus_per_task, staging_root, device
-        self._remote = ray.remote(_ray_task).options(num_cpus=cpus_per_task, num_gpus=self.gpus, max_retries=0)
+        self._remote = ray.remote(_ray_task).options(num_cpus=cpus_per_task, num_gpus=self.gpus,
+                                                     max_retries=0)
         self._refs: dict[Any, int] = {}
 
     def submit(self, key: int, task: list[JobSpec], trained: TrainedModel | None) -> None:
-        # the checkpoint as a top-level argument: Ray hands the worker its bytes (a ref inside a tuple stays a ref)
+        # the checkpoint as a top-level argument: Ray hands the worker its bytes (a ref inside a tuple stays a
+        # ref)
         model = None if trained is None else self.ray.put(trained.path.read_bytes())
         about = None if trained is None else (trained.method, trained.job_id, trained.run_id)
         ref = self._remote.remote(task, str(self.staging_root.resolve()), self.device, self.cpus_per_task,
@@ -161,7 +166,8 @@ class RayBackend:
                     if files:
                         rec.artifact_dir = self.staging_root / rec.job_id
                         _unpack(files, rec.artifact_dir)
-            except OSError as e:  # a full disk, an unwritable staging directory: the task is tried again, then FAILED
+            except OSError as e:
+                # a full disk, an unwritable staging directory: the task is tried again, then FAILED
                 out.append((key, WorkerLost(f"cannot write the task's files at {e.filename}: {e.strerror}")))
                 continue
             out.append((key, [rec for rec, _ in packed]))

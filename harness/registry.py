@@ -38,7 +38,8 @@ def did_you_mean(kind: str, name: str, valid: Sequence[str], where: str = "") ->
     """One line for an unknown name: the closest valid one, then all of them."""
     close = difflib.get_close_matches(name, list(valid), n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return f"unknown {kind} {name!r}{f' for {where}' if where else ''}{hint}; valid {kind}s: {', '.join(valid)}"
+    return (f"unknown {kind} {name!r}{f' for {where}' if where else ''}{hint}; valid {kind}s: "
+            f"{', '.join(valid)}")
 
 
 class Registry(Generic[T]):
@@ -185,7 +186,8 @@ def _check_env(name: str, obj: Any) -> None:
         raise RegistryError(f"env {name!r} ({_where(obj)}) is not a subclass of harness.api.Env")
     bad = [k for k in obj.action_kinds if k not in ACTION_KINDS]
     if bad:
-        raise RegistryError(f"env {name!r}: action_kinds {bad} unknown; valid kinds: {', '.join(ACTION_KINDS)}")
+        raise RegistryError(f"env {name!r}: action_kinds {bad} unknown; valid kinds: "
+                            f"{', '.join(ACTION_KINDS)}")
     builder = obj.data_builder
     if builder is None:
         return
@@ -222,4 +224,5 @@ def _check_report(name: str, obj: Any) -> None:
 METHODS: Registry[Any] = Registry("method", "harness.methods", BUILTIN_METHODS, check=_check_method)
 ENVS: Registry[Any] = Registry("env", "harness.envs", BUILTIN_ENVS, module="env", check=_check_env)
 SUITES: Registry[Any] = Registry("suite", "harness.suites", BUILTIN_ENVS, module="suite", check=_check_suite)
-REPORTS: Registry[Any] = Registry("report", "harness.reports", BUILTIN_ENVS, module="report", check=_check_report)
+REPORTS: Registry[Any] = Registry("report", "harness.reports", BUILTIN_ENVS, module="report",
+                                  check=_check_report)

@@ -34,16 +34,20 @@ class Budget:
     n_seeds: int = option(3, "training seeds of the protocol")
     precision: str = option("float32", "float32, or bfloat16: autocast around the forward pass and loss only "
                                        "(the optimiser step stays float32)")
-    eval_fractions: tuple[float, ...] = option((), "learning curves: also evaluate the model after these fractions "
-                                                   "of its training steps (e.g. 0.0625, 0.125, 0.25, 0.5)")
+    eval_fractions: tuple[float, ...] = option((), "learning curves: also evaluate the model after these "
+                                                   "fractions of its training steps (e.g. 0.0625, 0.125, "
+                                                   "0.25, 0.5)")
 
     def __post_init__(self) -> None:
         if self.name not in BUDGET_NAMES:
             raise ValueError(f"unknown budget {self.name!r}; valid budgets: {', '.join(BUDGET_NAMES)}")
         if self.lr_schedule not in ("cosine", "constant"):
-            raise ValueError(f"budget {self.name}: lr_schedule must be cosine or constant, not {self.lr_schedule!r}")
-        if not all(0 < f < 1 for f in self.eval_fractions) or list(self.eval_fractions) != sorted(self.eval_fractions):
-            raise ValueError(f"budget {self.name}: eval_fractions must increase within (0, 1), not {self.eval_fractions}")
+            raise ValueError(f"budget {self.name}: lr_schedule must be cosine or constant, not "
+                             f"{self.lr_schedule!r}")
+        if (not all(0 < f < 1 for f in self.eval_fractions)
+                or list(self.eval_fractions) != sorted(self.eval_fractions)):
+            raise ValueError(f"budget {self.name}: eval_fractions must increase within (0, 1), not "
+                             f"{self.eval_fractions}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"budget {self.name}: precision must be one of {', '.join(PRECISIONS)}, "
                              f"not {self.precision!r}")
@@ -133,7 +137,8 @@ class Compare:
         if self.better not in ("higher", "lower"):
             raise ValueError(f"Compare {self.metric}: better must be higher or lower, not {self.better!r}")
         if self.ratio is not None and not 0 <= self.ratio[0] < self.ratio[1]:
-            raise ValueError(f"Compare {self.metric}: ratio must be (lo, hi) with 0 <= lo < hi, not {self.ratio}")
+            raise ValueError(f"Compare {self.metric}: ratio must be (lo, hi) with 0 <= lo < hi, not "
+                             f"{self.ratio}")
 
 
 @dataclass(frozen=True)
@@ -226,7 +231,8 @@ class JobKey:
     budget: str
 
 
-ID_FORMAT = SEP.join([*("s<seed>" if f.name == "seed" else f.name for f in dataclasses.fields(JobKey)), "hash"])
+ID_FORMAT = SEP.join([*("s<seed>" if f.name == "seed" else f.name for f in dataclasses.fields(JobKey)),
+                      "hash"])
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,8 @@ def time_sampling(policy: Policy, obs: np.ndarray, calls: int, seed: int,
     """Median, mean and 90th percentile ms per call at batch 1 over ``calls`` calls (observations taken in
     order from ``obs``, wrapping round), and the max rate in Hz; the raw times go to ``timing.json``."""
     if calls < 1 or len(obs) == 0:
-        raise ValueError(f"time_sampling needs at least one call and one observation, not {calls} and {len(obs)}")
+        raise ValueError(f"time_sampling needs at least one call and one observation, not {calls} and "
+                         f"{len(obs)}")
     for i in range(WARMUP_CALLS):
         j = i % len(obs)
         policy.sample(obs[j : j + 1], n=1, seed=seed + i)

@@ -71,8 +71,8 @@ class RunRecord:
 
     @property
     def origin(self) -> str:
-        """The run's id where it was made: the export's id of a run imported from one (``imported_from``), else
-        this store's. Reports name runs by it, so a page built from an export names the runs that export
+        """The run's id where it was made: the export's id of a run imported from one (``imported_from``),
+        else this store's. Reports name runs by it, so a page built from an export names the runs that export
         lists, and the same runs give the same report (its intervals are seeded by these ids)."""
         return self.tags.get(IMPORTED_FROM) or self.run_id
 
@@ -111,7 +111,8 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, str]:
 def environment_tags() -> dict[str, str]:
     """git sha and the versions a number depends on."""
     tags = {}
-    for pkg in ("torch", "numpy", "scipy", "mujoco", "gymnasium", "gymnasium-robotics", "mlflow", "pot", "scikit-learn"):
+    for pkg in ("torch", "numpy", "scipy", "mujoco", "gymnasium", "gymnasium-robotics", "mlflow", "pot",
+                "scikit-learn"):
         try:
             tags[f"version.{pkg}"] = version(pkg)
         except PackageNotFoundError:
@@ -188,13 +189,14 @@ class Tracker:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
             except OSError as e:
-                raise TrackingError(f"cannot create the tracking directory {path.parent}: {e.strerror}") from None
+                raise TrackingError(f"cannot create the tracking directory {path.parent}: "
+                                    f"{e.strerror}") from None
             target = path if path.exists() else path.parent
             if not os.access(target, os.W_OK):
                 raise TrackingError(f"the tracking store {target} is not writable")
             return
-        # a server that is not there fails at once, not after MLflow's minutes of retries; for this check only (a
-        # long grid keeps MLflow's retries against a passing network error)
+        # a server that is not there fails at once, not after MLflow's minutes of retries; for this check only
+        # (a long grid keeps MLflow's retries against a passing network error)
         quick = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0", "MLFLOW_HTTP_REQUEST_TIMEOUT": "10"}
         saved = {k: os.environ.get(k) for k in quick}
         if self.uri.startswith(("http://", "https://")):
@@ -277,15 +279,16 @@ class Tracker:
         return superseding(list(self._runs(exp, f"attributes.status = 'FINISHED'{since}")))
 
     def job_runs(self, suite: str, job_ids: list[str]) -> dict[str, list[tuple[str, str, int]]]:
-        """Job id -> [(run id, status, start time in ms)] of the suite's runs of these jobs, oldest first (one small
-        query per job: a grid asks this before each task it starts)."""
+        """Job id -> [(run id, status, start time in ms)] of the suite's runs of these jobs, oldest first (one
+        small query per job: a grid asks this before each task it starts)."""
         exp = self.experiment_id(suite, create=False)
         if exp is None:
             return {}
         out: dict[str, list[tuple[str, str, int]]] = {}
         for job_id in job_ids:
             quoted = job_id.replace("'", "\\'")
-            for r in sorted(self._runs(exp, f"tags.job_id = '{quoted}'"), key=lambda r: r.info.start_time or 0):
+            for r in sorted(self._runs(exp, f"tags.job_id = '{quoted}'"),
+                            key=lambda r: r.info.start_time or 0):
                 out.setdefault(job_id, []).append((r.info.run_id, r.info.status, r.info.start_time or 0))
         return out
 
@@ -306,7 +309,8 @@ class Tracker:
         self.client.set_tag(run_id, key, value)
 
     def has_artifact(self, run_id: str, path: str) -> bool:
-        """Whether a run holds an artifact at ``path`` (runs imported from an export lack their checkpoints)."""
+        """Whether a run holds an artifact at ``path`` (runs imported from an export lack their
+        checkpoints)."""
         return any(f.path == path for f in self.client.list_artifacts(run_id))
 
     def log_job(self, rec: JobRecord) -> str:
@@ -316,7 +320,8 @@ class Tracker:
 
         exp = self.experiment_id(rec.suite)
         env_tags = environment_tags()
-        tags = {"job_id": rec.job_id, "suite": rec.suite, **env_tags, **source_tags(env_tags["git_sha"]), **rec.tags}
+        tags = {"job_id": rec.job_id, "suite": rec.suite, **env_tags, **source_tags(env_tags["git_sha"]),
+                **rec.tags}
         now = get_current_time_millis()
         end = rec.end_ms or now
         run = self.client.create_run(exp, run_name=rec.job_id, tags=tags, start_time=rec.start_ms or end)
@@ -341,7 +346,8 @@ class Tracker:
                     self.client.log_artifacts(rid, str(rec.artifact_dir))
                 except Exception as e:  # noqa: BLE001  (any failure to store them fails the run, not the grid)
                     where = getattr(e, "filename", None) or run.info.artifact_uri
-                    why = getattr(e, "strerror", None) or str(e).strip().splitlines()[0][:300] or type(e).__name__
+                    why = (getattr(e, "strerror", None) or str(e).strip().splitlines()[0][:300]
+                           or type(e).__name__)
                     reason = f"cannot store the artifacts at {where}: {why}"
                     self.client.set_tag(rid, "failure_reason", reason)
                     self.client.set_terminated(rid, status="FAILED", end_time=end)
@@ -366,11 +372,13 @@ class Tracker:
         rid = run.info.run_id
         try:
             ps = [Param(k, v) for k, v in params.items()]
-            ms = [Metric(k, float(v), int(ts), int(step)) for k, pts in metrics.items() for step, v, ts in pts]
+            ms = [Metric(k, float(v), int(ts), int(step)) for k, pts in metrics.items()
+                  for step, v, ts in pts]
             for i in range(0, max(len(ps), len(ms), 1), 100):
                 self.client.log_batch(rid, metrics=ms[i : i + 100], params=ps[i : i + 100])
             if tags.get("dataset_fingerprint"):
-                self.client.log_inputs(rid, datasets=[dataset_input(tags.get("dataset", "?"), tags["dataset_fingerprint"])])
+                self.client.log_inputs(rid, datasets=[dataset_input(tags.get("dataset", "?"),
+                                                                    tags["dataset_fingerprint"])])
             if artifact_dir is not None:
                 self.client.log_artifacts(rid, str(artifact_dir))
         except BaseException:
@@ -381,8 +389,9 @@ class Tracker:
 
     def runs(self, suite: str | None = None, status: str | None = "FINISHED",
              superseded: bool = False) -> list[RunRecord]:
-        """Every run (of one suite, or all), flattened. Of a job with several FINISHED runs (``--rerun``) only the
-        latest (by start time) is listed unless ``superseded``: the earlier ones stay in the store, superseded."""
+        """Every run (of one suite, or all), flattened. Of a job with several FINISHED runs (``--rerun``) only
+        the latest (by start time) is listed unless ``superseded``: the earlier ones stay in the store,
+        superseded."""
         exps = self.client.search_experiments()
         out = []
         for exp in exps:
@@ -392,7 +401,8 @@ class Tracker:
             found = [r for r in self._runs(exp.experiment_id, filt) if "job_id" in r.data.tags]
             if not superseded:
                 latest = superseding(found)
-                found = [r for r in found if r.info.status != "FINISHED" or latest[r.data.tags["job_id"]] == r.info.run_id]
+                found = [r for r in found
+                         if r.info.status != "FINISHED" or latest[r.data.tags["job_id"]] == r.info.run_id]
             for r in found:
                 # a curve's latest point is no result of the run: curves are read with curve()
                 metrics = {k: v for k, v in r.data.metrics.items() if not k.startswith(CURVE)}

@@ -65,8 +65,9 @@ def check_destination(dest: Path) -> None:
         if not dest.is_dir() or dest.is_symlink():
             raise TransferError(f"cannot export to {dest}: it is a file or a link, not a folder")
         if any(dest.iterdir()) and not ((dest / MANIFEST).is_file() and (dest / RUNS_FILE).is_file()):
-            raise TransferError(f"cannot export to {dest}: it is a folder that holds no export (no {MANIFEST} and "
-                                f"{RUNS_FILE}), and an export replaces its folder whole; give a new or empty one")
+            raise TransferError(f"cannot export to {dest}: it is a folder that holds no export (no "
+                                f"{MANIFEST} and {RUNS_FILE}), and an export replaces its folder whole; give "
+                                "a new or empty one")
     for parent in dest.parents:  # as given: the message names what the user typed
         if parent.exists():
             if not parent.is_dir():
@@ -106,8 +107,8 @@ def _remove_dirs(made: list[Path]) -> None:
 
 def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: str | None = None,
                 max_artifact_bytes: int = MAX_ARTIFACT_BYTES) -> ExportSummary:
-    """Write the FINISHED runs of ``tracker`` (of one suite, one budget, or all) to ``dest``: each job's latest
-    (``Tracker.runs``), as the reports read them.
+    """Write the FINISHED runs of ``tracker`` (of one suite, one budget, or all) to ``dest``: each job's
+    latest (``Tracker.runs``), as the reports read them.
 
     The folder is written beside ``dest`` and moved into place at the end, so an interrupted export
     leaves the previous one untouched; a folder that cannot be written (``check_destination``, or what the
@@ -164,7 +165,8 @@ def _write_export(tracker: Tracker, runs: list, tmp: Path, suite: str | None, bu
                    for key in sorted(info.data.metrics)}
         kept, left = _copy_artifacts(tracker, r.run_id, tmp / "artifacts" / r.run_id, max_artifact_bytes)
         n_files, n_left = n_files + len(kept), n_left + len(left)
-        tags = {k: v for k, v in info.data.tags.items() if not k.startswith("mlflow.") or k == "mlflow.runName"}
+        tags = {k: v for k, v in info.data.tags.items()
+                if not k.startswith("mlflow.") or k == "mlflow.runName"}
         lines.append(json.dumps({
             "run_id": r.run_id, "experiment": r.experiment, "status": info.info.status,
             "start_time": info.info.start_time, "end_time": info.info.end_time,
@@ -174,7 +176,8 @@ def _write_export(tracker: Tracker, runs: list, tmp: Path, suite: str | None, bu
     with tempfile.TemporaryDirectory(prefix="harness-facts-") as scratch:
         facts = carried.collect(runs, Path(scratch))
         # a dataset not on this machine keeps the facts the export being replaced carried for it
-        facts += [f for k, f in previous.items() if k in {carried.key_of(r) for r in runs} - {f.key for f in facts}]
+        facts += [f for k, f in previous.items()
+                  if k in {carried.key_of(r) for r in runs} - {f.key for f in facts}]
         sources = carried.write(facts, tmp)
     (tmp / MANIFEST).write_text(json.dumps({
         "format": FORMAT, "exported_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -197,7 +200,8 @@ def manifest_facts(runs: list, facts: dict, sources: dict[str, str]) -> dict[str
     return out
 
 
-def _copy_artifacts(tracker: Tracker, run_id: str, dest: Path, limit: int) -> tuple[list[str], list[list[Any]]]:
+def _copy_artifacts(tracker: Tracker, run_id: str, dest: Path,
+                    limit: int) -> tuple[list[str], list[list[Any]]]:
     """Download a run's artifacts no larger than ``limit`` bytes; (kept paths, [path, size] left out)."""
     kept: list[str] = []
     left: list[list[Any]] = []

@@ -27,8 +27,8 @@ from harness.metrics.transport import (
 )
 
 __all__ = [
-    "Estimate", "action_window_wasserstein", "bootstrap_means", "density_coverage", "emd_exact", "first_task_shares",
-    "knn_radii", "levenshtein", "mean_se", "mean_tasks", "percentile_interval", "state_wasserstein", "tasks_at_least",
-    "tasks_wasserstein",
+    "Estimate", "action_window_wasserstein", "bootstrap_means", "density_coverage", "emd_exact",
+    "first_task_shares", "knn_radii", "levenshtein", "mean_se", "mean_tasks", "percentile_interval",
+    "state_wasserstein", "tasks_at_least", "tasks_wasserstein",
     "tasks_wasserstein_counts", "time_wasserstein", "wasserstein_points",
 ]

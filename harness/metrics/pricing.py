@@ -1,5 +1,6 @@
-"""The column-generation pricing pass (``harness.metrics.transport``): every pair of two point sets visited once,
-its Euclidean distance computed in float64 and compared with the dual potentials, without an n x m matrix.
+"""The column-generation pricing pass (``harness.metrics.transport``): every pair of two point sets visited
+once, its Euclidean distance computed in float64 and compared with the dual potentials, without an n x m
+matrix.
 
 A numba kernel walks 64-row blocks against 1024-column tiles: BLAS gives the tile's dot products (64 x 1024
 float64, in L2), then one fused loop turns them into distances and keeps per row the ``k_row`` smallest
@@ -19,7 +20,8 @@ from numba import njit
 ROWS, COLS = 64, 1024
 
 
-def _price_rows(x, yt, xn, yn, u, v, start, stop, row_val, row_idx, col_val, col_idx):  # pragma: no cover - jit
+def _price_rows(x, yt, xn, yn, u, v, start, stop, row_val, row_idx, col_val,  # pragma: no cover - jit
+                col_idx):
     m = yt.shape[1]
     kr, kc = row_val.shape[1], col_val.shape[0]
     for s in range(start, stop, ROWS):

@@ -1,5 +1,5 @@
-"""Summary statistics over training seeds, the stratified bootstrap over seeds and rollouts, and the percentile
-interval of bootstrap statistics."""
+"""Summary statistics over training seeds, the stratified bootstrap over seeds and rollouts, and the
+percentile interval of bootstrap statistics."""
 
 from __future__ import annotations
 

@@ -16,10 +16,10 @@ step at which each completed (counted from the episode's first action, 0-based).
 - ``tasks_wasserstein_counts``: a reconstruction of the paper's "Tasks Wasserstein" ("how many
   times each different task sequence was completed during rollouts ... the Wasserstein distance is
   then computed between the resulting histogram, compared to the human distribution"; it gives no
-  ground metric and no code). Bins: every sequence of ``n_tasks`` or more tasks seen on either side (a longer one is a bin of its own);
-  the rollouts' histogram counts rollouts per bin, the demonstrations' is scaled to the rollouts'
-  number; the value is scipy's 1-D ``wasserstein_distance`` between the two vectors of **counts**
-  taken as samples (so it compares the shapes of the histograms, not which sequence is which).
+  ground metric and no code). Bins: every sequence of ``n_tasks`` or more tasks seen on either side (a longer
+  one is a bin of its own); the rollouts' histogram counts rollouts per bin, the demonstrations' is scaled to
+  the rollouts' number; the value is scipy's 1-D ``wasserstein_distance`` between the two vectors of
+  **counts** taken as samples (so it compares the shapes of the histograms, not which sequence is which).
   Rollouts with fewer tasks count in no bin; with none, the value is the demonstrations' mean count
   per bin (4.0 for 25 equally common sequences and 100 rollouts). It matches 14 of the paper's 16
   published values from their Tasks>=4 within about 0.25 (not K-Means's constant 5.25); ours above
@@ -71,7 +71,8 @@ def levenshtein(s: TaskSequence, t: TaskSequence) -> int:
     return prev[-1]
 
 
-def tasks_wasserstein(rollout_sequences: Sequence[TaskSequence], demo_sequences: Sequence[TaskSequence]) -> float:
+def tasks_wasserstein(rollout_sequences: Sequence[TaskSequence],
+                      demo_sequences: Sequence[TaskSequence]) -> float:
     """Exact EMD between the two empirical distributions over task sequences (Levenshtein cost)."""
     if not rollout_sequences or not demo_sequences:
         raise ValueError("tasks_wasserstein needs at least one episode on each side")
@@ -83,8 +84,8 @@ def tasks_wasserstein(rollout_sequences: Sequence[TaskSequence], demo_sequences:
     return emd_exact(a, b, cost)
 
 
-def tasks_wasserstein_counts(rollout_sequences: Sequence[TaskSequence], demo_sequences: Sequence[TaskSequence],
-                             n_tasks: int = 4) -> float:
+def tasks_wasserstein_counts(rollout_sequences: Sequence[TaskSequence],
+                             demo_sequences: Sequence[TaskSequence], n_tasks: int = 4) -> float:
     """The paper-style tasks Wasserstein over sequence counts (module docstring)."""
     from scipy.stats import wasserstein_distance
 

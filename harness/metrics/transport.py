@@ -119,7 +119,8 @@ def _column_generation(x: np.ndarray, y: np.ndarray, rtol: float, max_rounds: in
     potentials, upper, lower = None, math.inf, -math.inf
     for rnd in range(1, max_rounds + 1):
         rows, cols = pairs // m, pairs % m
-        upper, u, v = _solve_restricted(n, m, rows, cols, np.linalg.norm(x[rows] - y[cols], axis=1), potentials)
+        upper, u, v = _solve_restricted(n, m, rows, cols, np.linalg.norm(x[rows] - y[cols], axis=1),
+                                        potentials)
         potentials = (u, v)
         row_min, new = pricer.run(u, v)
         # exact costs of each row's best pair: the c-transform's minimum up to the pricer's rounding bound
@@ -136,10 +137,10 @@ def _column_generation(x: np.ndarray, y: np.ndarray, rtol: float, max_rounds: in
 
 def _first_duals(x: np.ndarray, y: np.ndarray, rtol: float, max_rounds: int, depth: int
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Where the first candidate pairs are looked for. Above ``MULTISCALE_PAIRS``: the optimal duals of the same
-    problem on a fixed-seed 1/``SUBSAMPLE`` of each side (solved the same way, to a 10x looser gap), lifted to
-    every point by c-transforms (v_j = min over the subsample's x of c_ij - u_i; u_i likewise over its y).
-    Below: the duals of the k-means coarse problem."""
+    """Where the first candidate pairs are looked for. Above ``MULTISCALE_PAIRS``: the optimal duals of the
+    same problem on a fixed-seed 1/``SUBSAMPLE`` of each side (solved the same way, to a 10x looser gap),
+    lifted to every point by c-transforms (v_j = min over the subsample's x of c_ij - u_i; u_i likewise over
+    its y). Below: the duals of the k-means coarse problem."""
     n, m = len(x), len(y)
     if n * m <= MULTISCALE_PAIRS or min(n, m) < 2 * SUBSAMPLE:
         return _coarse_duals(x, y)
@@ -156,13 +157,15 @@ def _first_duals(x: np.ndarray, y: np.ndarray, rtol: float, max_rounds: int, dep
 
 
 def _solve_restricted(n: int, m: int, rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
-                      potentials: tuple[np.ndarray, np.ndarray] | None) -> tuple[float, np.ndarray, np.ndarray]:
-    """The transport problem restricted to the pairs (rows, cols): its optimal cost and dual potentials (u, v).
+                      potentials: tuple[np.ndarray, np.ndarray] | None
+                      ) -> tuple[float, np.ndarray, np.ndarray]:
+    """The transport problem restricted to the pairs (rows, cols): its optimal cost and dual potentials
+    (u, v).
 
-    OR-tools' min-cost flow (cost scaling) where installed: integer supplies m/g per point of x and demands n/g
-    per point of y (g = gcd(n, m)), costs rounded to integers at 1e9 / max cost; the value is the plan's exact
-    float cost, and the potentials come from the plan's support tree (u_i + v_j = c_ij on it). Else POT's
-    sparse network simplex, warm-started from ``potentials``."""
+    OR-tools' min-cost flow (cost scaling) where installed: integer supplies m/g per point of x and demands
+    n/g per point of y (g = gcd(n, m)), costs rounded to integers at 1e9 / max cost; the value is the plan's
+    exact float cost, and the potentials come from the plan's support tree (u_i + v_j = c_ij on it). Else
+    POT's sparse network simplex, warm-started from ``potentials``."""
     try:
         from ortools.graph.python import min_cost_flow
     except ImportError:
@@ -207,7 +210,8 @@ def _tree_potentials(n: int, m: int, rows: np.ndarray, cols: np.ndarray, cost: n
 
     nodes = n + m
     sr, sc, scost = rows[support], cols[support], cost[support]
-    graph = sp.coo_matrix((np.ones(2 * len(sr)), (np.r_[sr, sc + n], np.r_[sc + n, sr])), shape=(nodes, nodes)).tocsr()
+    graph = sp.coo_matrix((np.ones(2 * len(sr)), (np.r_[sr, sc + n], np.r_[sc + n, sr])),
+                          shape=(nodes, nodes)).tocsr()
     keys = sr.astype(np.int64) * m + sc
     order_keys = np.argsort(keys)
     keys, by_key = keys[order_keys], scost[order_keys]
@@ -242,11 +246,13 @@ def _tree_potentials(n: int, m: int, rows: np.ndarray, cols: np.ndarray, cost: n
 
 class _Pricer:
     """One pass over every pair (``harness.metrics.pricing``), float64: per row the minimum of c_ij - v_j (the
-    c-transform) and its ``k_row`` best pairs, per column the ``k_col`` best of c_ij - u_i - v_j; the pairs whose
-    reduced cost c_ij - u_i - v_j is negative become candidates (all of the best ones with ``keep_all``)."""
+    c-transform) and its ``k_row`` best pairs, per column the ``k_col`` best of c_ij - u_i - v_j; the pairs
+    whose reduced cost c_ij - u_i - v_j is negative become candidates (all of the best ones with
+    ``keep_all``)."""
 
     def __init__(self, x: np.ndarray, y: np.ndarray) -> None:
-        self.x, self.yt = np.ascontiguousarray(x, np.float64), np.ascontiguousarray(np.asarray(y, np.float64).T)
+        self.x, self.yt = (np.ascontiguousarray(x, np.float64),
+                           np.ascontiguousarray(np.asarray(y, np.float64).T))
         self.xn, self.yn = (self.x * self.x).sum(1), (self.yt * self.yt).sum(0)
         # |fl(d^2) - d^2| <= gamma (|x| + |y|)^2 for d^2 = |x|^2 + |y|^2 - 2 x.y (d + 3 roundings), so
         # |fl(d) - d| <= sqrt of it: the bound on every distance the pass compares
@@ -301,8 +307,8 @@ def _north_west(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Estimate:
-    """A Wasserstein value: exact (``sd`` 0, one repeat; ``gap`` the certified bound on its error, 0 for a dense
-    solve) or the subsample protocol's mean and spread."""
+    """A Wasserstein value: exact (``sd`` 0, one repeat; ``gap`` the certified bound on its error, 0 for a
+    dense solve) or the subsample protocol's mean and spread."""
 
     value: float
     sd: float
@@ -338,8 +344,8 @@ def state_wasserstein(x: np.ndarray, y: np.ndarray, sample_size: int = SAMPLE_SI
         ys = y[rng.choice(len(y), min(sample_size, len(y)), replace=False)]
         values.append(wasserstein_points(xs, ys))
     v = np.asarray(values)
-    return Estimate(float(v.mean()), float(v.std(ddof=1)) if repeats > 1 else 0.0, False, sample_size, repeats,
-                    protocol="subsample")
+    return Estimate(float(v.mean()), float(v.std(ddof=1)) if repeats > 1 else 0.0, False, sample_size,
+                    repeats, protocol="subsample")
 
 
 def windows(episodes: list[np.ndarray] | np.ndarray, window: int) -> np.ndarray:
@@ -355,9 +361,10 @@ def windows(episodes: list[np.ndarray] | np.ndarray, window: int) -> np.ndarray:
     return np.concatenate(out)
 
 
-def action_window_wasserstein(actions: list[np.ndarray] | np.ndarray, reference: list[np.ndarray] | np.ndarray,
-                              window: int, sample_size: int = SAMPLE_SIZE, repeats: int = REPEATS,
-                              seed: int = 0, protocol: str = "exact") -> Estimate:
+def action_window_wasserstein(actions: list[np.ndarray] | np.ndarray,
+                              reference: list[np.ndarray] | np.ndarray, window: int,
+                              sample_size: int = SAMPLE_SIZE, repeats: int = REPEATS, seed: int = 0,
+                              protocol: str = "exact") -> Estimate:
     """EMD between the ``window``-step action windows of two sets of episodes (the aim suite's
     1x / 16x / 32x metric): each window is its actions concatenated in order; ``protocol`` as for
     ``state_wasserstein``."""

@@ -1,5 +1,5 @@
-"""What a report's tables need from the demonstrations, carried in a run export, so that a report built from the
-export alone (``harness report --from``) needs no demonstrations on its machine.
+"""What a report's tables need from the demonstrations, carried in a run export, so that a report built from
+the export alone (``harness report --from``) needs no demonstrations on its machine.
 
 Some tables read the dataset the runs trained on, not only the runs: the kitchen's reference rows and dataset
 card, the aim table's human row. Each reads it as :class:`Facts`: JSON values that one function of its report
@@ -77,8 +77,8 @@ FactsFn = Callable[[Sequence[RunRecord], Path], list[Facts]]
 
 
 def carries(facts: FactsFn) -> Callable[[R], R]:
-    """Decorator of a report (under ``@REPORTS.register``): ``facts(runs, scratch)`` computes what it reads from
-    the runs' datasets, for ``harness export`` to carry."""
+    """Decorator of a report (under ``@REPORTS.register``): ``facts(runs, scratch)`` computes what it reads
+    from the runs' datasets, for ``harness export`` to carry."""
     def deco(report: R) -> R:
         report.dataset_facts = facts  # type: ignore[attr-defined]
         return report
@@ -97,7 +97,8 @@ def collect(runs: Sequence[RunRecord], scratch: Path) -> list[Facts]:
             suite = SUITES.get(suite_name)
         except RegistryError:
             continue  # no tables, nothing they read
-        fns = dict.fromkeys(fn for feed in suite.feeds if (fn := getattr(REPORTS.get(feed), "dataset_facts", None)))
+        fns = dict.fromkeys(fn for feed in suite.feeds
+                            if (fn := getattr(REPORTS.get(feed), "dataset_facts", None)))
         for fn in fns:
             for f in fn(one_protocol(group), scratch):
                 if f.key in out:
@@ -116,7 +117,8 @@ def groups(runs: Sequence[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
 
 
 def write(facts: Iterable[Facts], export: Path) -> dict[str, str]:
-    """Write ``facts`` into the export folder ``export`` (``datasets/<key>/``); {key: source} for its manifest."""
+    """Write ``facts`` into the export folder ``export`` (``datasets/<key>/``); {key: source} for its
+    manifest."""
     sources = {}
     for f in facts:
         d = export / DIR / f.key
@@ -124,7 +126,8 @@ def write(facts: Iterable[Facts], export: Path) -> dict[str, str]:
         for name, src in sorted(f.files.items()):
             shutil.copyfile(src, d / name)
         (d / FILE).write_text(json.dumps({"name": f.name, "fingerprint": f.fingerprint, "source": f.source,
-                                          "files": sorted(f.files), "values": f.values}, indent=1, sort_keys=True)
+                                          "files": sorted(f.files), "values": f.values}, indent=1,
+                                         sort_keys=True)
                               + "\n")
         sources[f.key] = f.source
     return sources
@@ -142,8 +145,8 @@ def read(export: Path) -> dict[str, Facts]:
             raise ValueError(f"{path}: not the facts of a dataset ({e})") from None
         missing = [n for n, p in f.files.items() if not p.is_file()]
         if missing:
-            raise ValueError(f"{path}: names {', '.join(missing)}, which {'is' if len(missing) == 1 else 'are'} "
-                             "not beside it")
+            raise ValueError(f"{path}: names {', '.join(missing)}, which "
+                             f"{'is' if len(missing) == 1 else 'are'} not beside it")
         out[f.key] = f
     return out
 
@@ -165,8 +168,9 @@ def labels(runs: Sequence[RunRecord], facts: Mapping[str, Facts]) -> list[str]:
         where = f"built on {f.values['built_on']}, " if f.values.get("built_on") else ""
         low = precision not in ("", "float32")
         out.append(f"Trained on old CPU-dependent data{f' and in {precision}' if low else ''}: {len(rs)} of "
-                   f"{len(runs)} runs (dataset {f.name} {f.fingerprint} from generator {gen}, whose demonstrations "
-                   f"depend on the CPU that builds them: {where}another CPU builds other bytes, so the set cannot "
-                   f"be rebuilt elsewhere{f'; budget.precision {precision}' if precision else ''}). Kept, labelled, until "
-                   "the grid is trained again.")
+                   f"{len(runs)} runs (dataset {f.name} {f.fingerprint} from generator {gen}, whose "
+                   f"demonstrations depend on the CPU that builds them: {where}another CPU builds other "
+                   "bytes, so the set cannot be rebuilt "
+                   f"elsewhere{f'; budget.precision {precision}' if precision else ''}). Kept, labelled, "
+                   "until the grid is trained again.")
     return out

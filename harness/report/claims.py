@@ -117,7 +117,8 @@ def decide(c: Compare, a: Samples | None, b: Samples | None, seed: int) -> Decis
 
 @dataclass
 class GroupDecision:
-    """An ``AnyOf`` group: holds when one option holds, fails when all that ran fail, not run when none ran."""
+    """An ``AnyOf`` group: holds when one option holds, fails when all that ran fail, not run when none
+    ran."""
 
     options: list[Decision]
     verdict: str = ""
@@ -144,7 +145,8 @@ def combine(all_of: list[Decision | GroupDecision], any_of: list[Decision]) -> s
         return "not run"
     if any(d.verdict == "fails" for d in ran_all) or (ran_any and all(d.verdict == "fails" for d in ran_any)):
         verdict = "not reproduced"
-    elif all(d.verdict == "holds" for d in ran_all) and (not ran_any or any(d.verdict == "holds" for d in ran_any)):
+    elif (all(d.verdict == "holds" for d in ran_all)
+          and (not ran_any or any(d.verdict == "holds" for d in ran_any))):
         verdict = "reproduced"
     else:
         verdict = "inconclusive"
@@ -153,11 +155,13 @@ def combine(all_of: list[Decision | GroupDecision], any_of: list[Decision]) -> s
 
 def cell_name(ref: CellRef) -> str:
     opts = ", ".join(f"{k}={v}" for k, v in (ref.sampler or ()))
-    return f"{ref.method}{f' ({opts})' if opts else ''} on {ref.arch}{f' with {ref.encoder}' if ref.encoder else ''}"
+    return (f"{ref.method}{f' ({opts})' if opts else ''} on "
+            f"{ref.arch}{f' with {ref.encoder}' if ref.encoder else ''}")
 
 
 class _Cells:
-    """The context's runs by cell, and each cell's samples of a metric (per-rollout where the env has them)."""
+    """The context's runs by cell, and each cell's samples of a metric (per-rollout where the env has
+    them)."""
 
     def __init__(self, ctx: Context) -> None:
         self.ctx = ctx
@@ -187,7 +191,8 @@ def evaluate_claim(claim: Claim, cells: _Cells) -> tuple[str, list[Decision | Gr
         return decide(c, cells.samples(c.a, c.metric), cells.samples(c.b, c.metric),
                       int(stable_hash([claim.id, c.metric, cell_name(c.a), cell_name(c.b)]), 16) % 2**32)
 
-    all_of = [GroupDecision([one(o) for o in c.options]) if isinstance(c, AnyOf) else one(c) for c in claim.all_of]
+    all_of = [GroupDecision([one(o) for o in c.options]) if isinstance(c, AnyOf) else one(c)
+              for c in claim.all_of]
     any_of = [one(c) for c in claim.any_of]
     return combine(all_of, any_of), all_of, any_of
 
@@ -204,7 +209,8 @@ def _fmt(d: Decision | GroupDecision) -> str:
     head = _head(d.compare)
     if d.verdict == "not run":
         return f"{head}: not run ({d.why})"
-    cells = f"{head}: {d.a_mean:.3g} [{d.a_ci[0]:.3g}, {d.a_ci[1]:.3g}] vs {d.b_mean:.3g} [{d.b_ci[0]:.3g}, {d.b_ci[1]:.3g}]"
+    cells = (f"{head}: {d.a_mean:.3g} [{d.a_ci[0]:.3g}, {d.a_ci[1]:.3g}] vs {d.b_mean:.3g} [{d.b_ci[0]:.3g}, "
+             f"{d.b_ci[1]:.3g}]")
     if d.compare.ratio is not None:
         text = f"{cells}, ratio CI [{d.diff_ci[0]:.3g}, {d.diff_ci[1]:.3g}]: {d.verdict}"
     else:
@@ -219,7 +225,8 @@ def claims_report(ctx: Context) -> list[Item]:
         return []
     cells = _Cells(ctx)
     table = Table(name="claims", title=f"The paper's claims on the {ctx.suite.name} runs",
-                  label_columns=("Claim", "Verdict"), columns=(Column("what", "Claim and the numbers behind it"),))
+                  label_columns=("Claim", "Verdict"),
+                  columns=(Column("what", "Claim and the numbers behind it"),))
     details = []
     for claim in ctx.suite.claims:
         verdict, all_of, any_of = evaluate_claim(claim, cells)
@@ -231,12 +238,13 @@ def claims_report(ctx: Context) -> list[Item]:
         not_run = [d for d in flat if d.verdict == "not run"]
         if not_run:
             details.append(f"{claim.id}, not run: " + "; ".join(
-                f"{cell_name(d.compare.a)} vs {cell_name(d.compare.b)} ({d.compare.metric})" for d in not_run))
+                f"{cell_name(d.compare.a)} vs {cell_name(d.compare.b)} ({d.compare.metric})"
+                for d in not_run))
     table.notes = [
-        (f"Verdicts from {LEVEL:.0%} confidence intervals of each compared difference, by a stratified bootstrap "
-         f"({BOOTSTRAP} resamples, seeded) over training seeds and, where the env stores them, rollouts "
-         "(harness/report/claims.py); a comparison holds when its interval lies wholly on the claimed side of 0. "
-         "Cells: mean [95% interval]."),
+        (f"Verdicts from {LEVEL:.0%} confidence intervals of each compared difference, by a stratified "
+         f"bootstrap ({BOOTSTRAP} resamples, seeded) over training seeds and, where the env stores them, "
+         "rollouts (harness/report/claims.py); a comparison holds when its interval lies wholly on the "
+         "claimed side of 0. Cells: mean [95% interval]."),
         *details,
     ]
     return [write_table(ctx, table, ctx.runs)]

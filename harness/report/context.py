@@ -33,10 +33,11 @@ class Context:
     #: work done once per ``harness report`` and shared by every table of it (a loaded dataset,
     #: reference scores): keyed by what the value depends on
     memo: dict[Any, Any] = field(default_factory=dict)
-    #: manifest fields on which this context's runs differ, allowed by ``--allow-mixed`` (said under each table)
+    #: manifest fields on which this context's runs differ, allowed by ``--allow-mixed`` (said under each
+    #: table)
     mixed: list[str] = field(default_factory=list)
-    #: the dataset facts of the export the runs were read from, by key (``harness.report.carried``; empty for a
-    #: store): what a table reads from a dataset that is not on this machine
+    #: the dataset facts of the export the runs were read from, by key (``harness.report.carried``; empty for
+    #: a store): what a table reads from a dataset that is not on this machine
     carried: Mapping[str, Facts] = field(default_factory=dict)
     #: lines for the top of the index page (every report of this ``harness report`` adds to the same list)
     notices: list[str] = field(default_factory=list)
@@ -108,8 +109,8 @@ def write_table(ctx: Context, table: Table, runs: list[RunRecord]) -> Item:
     md, tex = ctx.out_dir / f"{table.name}.md", ctx.out_dir / f"{table.name}.tex"
     md.write_text(markdown(table))
     tex.write_text(latex(table))
-    return Item(table.title, [md, tex], ctx.suite.name, ctx.budget, datasets_of(runs), [r.origin for r in runs],
-                table)
+    return Item(table.title, [md, tex], ctx.suite.name, ctx.budget, datasets_of(runs),
+                [r.origin for r in runs], table)
 
 
 def figure_item(ctx: Context, title: str, files: list[Path], runs: list[RunRecord]) -> Item:

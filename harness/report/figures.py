@@ -34,7 +34,8 @@ def savefig(fig: Any, path: Path, **kwargs: Any) -> Path:
 
 
 def save_figure(fig: Any, stem: Path, dpi: int = 130) -> list[Path]:
-    """Save ``fig`` as ``stem.png`` and ``stem.pdf`` (suffixes appended: a stem may hold dots) and close it."""
+    """Save ``fig`` as ``stem.png`` and ``stem.pdf`` (suffixes appended: a stem may hold dots) and close
+    it."""
     stem.parent.mkdir(parents=True, exist_ok=True)
     files = [stem.with_name(stem.name + ".png"), stem.with_name(stem.name + ".pdf")]
     savefig(fig, files[0], dpi=dpi)

@@ -103,7 +103,8 @@ def overrides_note(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:
         # the suite's budget for the cell's architecture (Suite.arch_budgets) is no override
         arch_budget = dataclasses.replace(budget, **ctx.suite.arch_changes(ctx.budget, key[1]))
         base = {f"budget.{k}": str(v) for k, v in to_dict(arch_budget).items()}
-        defaults = {f"method_config.{f.name}": str(f.default) for f in dataclasses.fields(METHODS.get(key[0]).Config)}
+        defaults = {f"method_config.{f.name}": str(f.default)
+                    for f in dataclasses.fields(METHODS.get(key[0]).Config)}
         diff = {k: v for k, v in rs[0].params.items() if (k in base and base[k] != v)
                 or (k in defaults and defaults[k] != v)}
         text = ", ".join(f"{k.split('.', 1)[1]}={v}" for k, v in sorted(diff.items()))

@@ -18,8 +18,8 @@ FIELDS = {
     "env": "tag:env", "eval_protocol": "tag:eval_protocol", "eval_seed": "tag:eval_seed",
     "dataset": "tag:dataset", "dataset_fingerprint": "tag:dataset_fingerprint", "budget": "tag:budget",
     "precision": "param:budget.precision", "device": "tag:device",
-    **{f"version.{p}": f"tag:version.{p}" for p in ("torch", "numpy", "scipy", "scikit-learn", "pot", "mujoco",
-                                                   "gymnasium", "gymnasium-robotics")},
+    **{f"version.{p}": f"tag:version.{p}" for p in ("torch", "numpy", "scipy", "scikit-learn", "pot",
+                                                    "mujoco", "gymnasium", "gymnasium-robotics")},
 }
 
 

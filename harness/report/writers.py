@@ -26,10 +26,10 @@ def markdown(t: Table) -> str:
 
 
 #: LaTeX for the characters and signs that table text may hold; everything else passes through
-_TEX = {"\\": r"\textbackslash{}", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
-        "$": r"\$", "&": r"\&", "%": r"\%", "#": r"\#", "_": r"\_", "±": r"$\pm$", "≥": r"$\geq$",
-        ">=": r"$\geq$", "≤": r"$\leq$", "<=": r"$\leq$", "<": r"\textless{}", ">": r"\textgreater{}",
-        "|": r"\textbar{}"}
+_TEX = {"\\": r"\textbackslash{}", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}",
+        "^": r"\textasciicircum{}", "$": r"\$", "&": r"\&", "%": r"\%", "#": r"\#", "_": r"\_", "±": r"$\pm$",
+        "≥": r"$\geq$", ">=": r"$\geq$", "≤": r"$\leq$", "<=": r"$\leq$", "<": r"\textless{}",
+        ">": r"\textgreater{}", "|": r"\textbar{}"}
 _TEX_RE = re.compile("|".join(re.escape(k) for k in sorted(_TEX, key=len, reverse=True)))
 
 
