@@ -8,9 +8,10 @@ less noise in the last steps. It is a sampler option (``variance``): one trained
 sampled both ways, and so is the deterministic DDIM sampler (Song et al. 2021; ``scheme="ddim"``), with fewer
 steps on a respaced schedule.
 
-Beyond the paper, for the diffusion study (docs/suites/kitchen.md, "Why diffusion lags on the kitchen"): the schedule's shape
-(``schedule``: the paper's linear betas, or the squared cosine of Nichol & Dhariwal 2021, whose alpha_bar_T is
-near 0) and what the network predicts (``prediction``: the noise, as the paper, or the action itself).
+Beyond the paper, for the diffusion study (docs/suites/kitchen.md, "Why diffusion lags on the kitchen"): the
+schedule's shape (``schedule``: the paper's linear betas, or the squared cosine of Nichol & Dhariwal 2021,
+whose alpha_bar_T is near 0) and what the network predicts (``prediction``: the noise, as the paper, or the
+action itself).
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ class DiffusionConfig(NetConfig):
 
     n_timesteps: int = option(50, "denoising steps T (the paper: 50; 20 for the aim game)")
     schedule: str = option("linear", "beta schedule: linear (from beta_min to beta_max: the paper) or cosine "
-                                     "(alpha_bar = cos^2 of (tau/T + 0.008) / 1.008 * pi/2: Nichol & Dhariwal 2021)")
+                                     "(alpha_bar = cos^2 of (tau/T + 0.008) / 1.008 * pi/2: Nichol & "
+                                     "Dhariwal 2021)")
     beta_min: float = option(1e-4, "first value of the linear beta schedule")
     beta_max: float = option(0.02, "last value of the linear beta schedule (its alpha_bar_T: 0.60 at T = 50)")
     prediction: str = option("epsilon", "what the network predicts: epsilon (the noise: the paper) or action "
@@ -85,8 +87,10 @@ class Schedule:
         var[2:] = (1 - self.alpha_bar[1:-1]) / (1 - self.alpha_bar[2:]) * self.beta[2:]
         #: sigma_tau per ``DiffusionSampler.variance``
         self.sigmas = {"beta": self.beta.sqrt(), "posterior": var.sqrt()}
-        # the sampler's constants as plain numbers: a_{tau-1} = (a_tau - eps_coef eps) inv_sqrt_alpha + sigma z
-        self.eps_coef = [0.0] + [float((1 - alpha[t]) / (1 - self.alpha_bar[t]).sqrt()) for t in range(1, T + 1)]
+        # the sampler's constants as plain numbers:
+        # a_{tau-1} = (a_tau - eps_coef eps) inv_sqrt_alpha + sigma z
+        self.eps_coef = ([0.0]
+                         + [float((1 - alpha[t]) / (1 - self.alpha_bar[t]).sqrt()) for t in range(1, T + 1)])
         self.inv_sqrt_alpha = [float(1 / alpha[t].sqrt()) for t in range(T + 1)]
         self.sigma = {k: [float(x) for x in v] for k, v in self.sigmas.items()}
         #: sqrt(alpha_bar_tau) and sqrt(1 - alpha_bar_tau): an action prediction turned into the noise's
@@ -130,7 +134,8 @@ class Schedule:
                     beta[i] * (1 - ab[i - 1]) / (1 - ab[i]) if i > 1 else beta[i] for i in range(len(taus))]
                 sigma = [v ** 0.5 for v in var]
             order = [max(i, 1) for i in range(len(taus) - 1, -M, -1)]
-            self._plans[key] = tuple((taus[i], eps_coef[i], isa[i], sigma[i] if i > 1 else 0.0) for i in order)
+            self._plans[key] = tuple((taus[i], eps_coef[i], isa[i], sigma[i] if i > 1 else 0.0)
+                                     for i in order)
         return self._plans[key]
 
 
@@ -142,8 +147,8 @@ class DiffusionSampler:
     kde_samples: int = option(0, "draw this many samples, return the one most likely under a Gaussian KDE "
                                  "of them (Diffusion-KDE, Algorithm 3; 0: off)")
     kde_bandwidth: float = option(0.4, "KDE bandwidth in the normalised action space")
-    variance: str = option("beta", "sampling noise sigma_tau^2: beta (beta_tau: the official code) or posterior "
-                                   "(beta~_tau, less noise in the last steps)")
+    variance: str = option("beta", "sampling noise sigma_tau^2: beta (beta_tau: the official code) or "
+                                   "posterior (beta~_tau, less noise in the last steps)")
     steps: int = option(0, "denoising steps when sampling: 0 = the model's T; fewer respace the schedule "
                            "(Nichol & Dhariwal 2021) and reuse the same trained model")
     scheme: str = option("ddpm", "ddpm (ancestral sampling: the paper's Algorithm 1) or ddim (deterministic, "
@@ -197,7 +202,8 @@ class DiffusionBC(Method):
         return cached[1]
 
     def contexts(self, den: Denoiser, ctx: torch.Tensor, sampler: Any) -> list[torch.Tensor]:
-        """The per-observation contexts the sampler's noise prediction uses (CFG adds an unconditional one)."""
+        """The per-observation contexts the sampler's noise prediction uses (CFG adds an unconditional
+        one)."""
         return [den.context(ctx)]
 
     def guided_eps(self, den: Denoiser, contexts: list[torch.Tensor], a: torch.Tensor, tau: int,
@@ -225,7 +231,8 @@ class DiffusionBC(Method):
         predicts_action = getattr(self.config, "prediction", "epsilon") == "action"
         for tau, eps_coef, inv_sqrt_alpha, sigma in plan:
             eps = self.guided_eps(den, contexts, a, tau, sampler)
-            if predicts_action:  # the noise the predicted action implies: (a_tau - sqrt(ab) a_0) / sqrt(1 - ab)
+            if predicts_action:
+                # the noise the predicted action implies: (a_tau - sqrt(ab) a_0) / sqrt(1 - ab)
                 eps = (a - self.schedule.sqrt_ab[tau] * eps) / self.schedule.sqrt_1mab[tau]
             a = torch.add(a, eps, alpha=-eps_coef).mul_(inv_sqrt_alpha)
             if sigma > 0:
@@ -250,13 +257,15 @@ class DiffusionBC(Method):
         return graphs[plan]
 
     @torch.inference_mode()
-    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
+    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator,
+                          sampler: Any) -> torch.Tensor:
         b = len(obs)
         den = self.denoiser()
         # the observation is encoded (and its share of the head computed) once; only the rest runs T times
         kde = getattr(sampler, "kde_samples", 0)
         k = max(kde, 1)
-        contexts = [c.repeat_interleave(n * k, dim=0) for c in self.contexts(den, self.net.encode(obs), sampler)]
+        contexts = [c.repeat_interleave(n * k, dim=0)
+                    for c in self.contexts(den, self.net.encode(obs), sampler)]
         a = self.denoise(contexts, gen, sampler, den)
         if kde:
             return kde_select(a.reshape(b * n, k, self.action_dim), sampler.kde_bandwidth).reshape(b, n, -1)

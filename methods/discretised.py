@@ -36,7 +36,8 @@ class DiscretisedConfig(NetConfig):
 class DiscretisedSampler:
     """Classifier-free guidance of the per-dimension categorical policies."""
 
-    w: float = option(0.0, "guidance weight: logits (1 + w) log p(bin|o) - w log p(bin); needs obs_dropout > 0")
+    w: float = option(0.0,
+                      "guidance weight: logits (1 + w) log p(bin|o) - w log p(bin); needs obs_dropout > 0")
 
 
 @METHODS.register("discretised")
@@ -73,12 +74,14 @@ class Discretised(Method):
         logits = self._logits(obs, gen)
         return F.cross_entropy(logits.reshape(-1, self.config.n_bins), self._bin(actions).reshape(-1))
 
-    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
+    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator,
+                          sampler: Any) -> torch.Tensor:
         log_p = torch.log_softmax(self._logits(obs), dim=-1)  # (B, D, bins)
         if sampler.w:
             if self.config.obs_dropout <= 0:
                 raise ValueError("guidance (w != 0) needs a model trained with obs_dropout > 0")
-            log_p = (1 + sampler.w) * log_p - sampler.w * torch.log_softmax(self._logits(obs, drop_all=True), -1)
+            log_p = ((1 + sampler.w) * log_p
+                     - sampler.w * torch.log_softmax(self._logits(obs, drop_all=True), -1))
         probs = torch.softmax(log_p, dim=-1)
         b, d, k = probs.shape
         idx = torch.multinomial(probs.reshape(b * d, k), n, replacement=True, generator=gen)  # (B*D, n)

@@ -51,7 +51,8 @@ class EnergyModel(Method):
     relative_cost = 4.0  # the energy of every counter-example is a forward pass
 
     def build(self) -> nn.Module:
-        return Network(self.arch, self.obs_shape, out_dim=1, action_dim=self.action_dim, **self.encoder_options)
+        return Network(self.arch, self.obs_shape, out_dim=1, action_dim=self.action_dim,
+                       **self.encoder_options)
 
     def prepare(self, actions: np.ndarray) -> None:
         lo, hi = actions.min(0), actions.max(0)
@@ -96,7 +97,8 @@ class EnergyModel(Method):
 
 @METHODS.register("ebm_dfo")
 class EBMDFO(EnergyModel):
-    """Implicit BC: an energy model trained with uniform counter-examples, sampled by derivative-free optimisation."""
+    """Implicit BC: an energy model trained with uniform counter-examples, sampled by derivative-free
+    optimisation."""
 
     Config = EBMDFOConfig
 
@@ -104,7 +106,8 @@ class EBMDFO(EnergyModel):
         negatives = self.uniform((len(actions), self.config.counter_examples), gen)
         return self.info_nce(self.net.encode(obs), actions, negatives)
 
-    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
+    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator,
+                          sampler: Any) -> torch.Tensor:
         cfg = self.config
         ctx = self.net.encode(obs)
         pop = self.uniform((len(obs), cfg.inference_samples), gen)

@@ -42,7 +42,8 @@ class EBMLangevin(EnergyModel):
 
     def _step_sizes(self, n: int) -> list[float]:
         cfg = self.config
-        return [cfg.step_end + (cfg.step_start - cfg.step_end) * (1 - i / max(n - 1, 1)) ** 2 for i in range(n)]
+        return [cfg.step_end + (cfg.step_start - cfg.step_end) * (1 - i / max(n - 1, 1)) ** 2
+                for i in range(n)]
 
     def langevin(self, ctx: torch.Tensor, a: torch.Tensor, steps: int, gen: torch.Generator) -> torch.Tensor:
         """Run the chain from a (B, K, D); gradients flow to the actions only."""
@@ -64,17 +65,20 @@ class EBMLangevin(EnergyModel):
     def _loss(self, obs: torch.Tensor, actions: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
         cfg = self.config
         ctx = self.net.encode(obs)
-        negatives = self.langevin(ctx, self.uniform((len(actions), cfg.counter_examples), gen), cfg.mcmc_steps, gen)
+        negatives = self.langevin(ctx, self.uniform((len(actions), cfg.counter_examples), gen),
+                                  cfg.mcmc_steps, gen)
         negatives.requires_grad_(True)
         energy = self.energies(ctx, negatives)
         grad = torch.autograd.grad(energy.sum(), negatives, create_graph=True)[0]
         penalty = (grad.abs().amax(dim=-1) - cfg.grad_margin).clamp_min(0).pow(2).mean()
         return self.info_nce(ctx, actions, negatives.detach()) + cfg.grad_penalty * penalty
 
-    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
+    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator,
+                          sampler: Any) -> torch.Tensor:
         cfg = self.config
         ctx = self.net.encode(obs)
-        a = self.langevin(ctx, self.uniform((len(obs), n), gen), cfg.mcmc_steps + cfg.extra_sampling_steps, gen)
+        a = self.langevin(ctx, self.uniform((len(obs), n), gen), cfg.mcmc_steps + cfg.extra_sampling_steps,
+                          gen)
         if sampler.select == "argmax":
             return self.read_out(a, self.energies(ctx, a), n, gen, sampler)
         return a

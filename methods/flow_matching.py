@@ -2,10 +2,10 @@
 2023, Liu et al. 2023), beyond the paper.
 
 A path runs from the action (t = 0) to Gaussian noise (t = 1) in a straight line, x_t = (1 - t) a + t z; the
-network, the same timestep-conditioned heads as Diffusion BC's, learns the velocity dx/dt = z - a by regression.
-Sampling integrates it back from pure noise with Euler steps, deterministic. Time lives on a grid of
-``n_timesteps`` points (tau = t * T, the integer timestep the heads embed); 2520 is a multiple of every step
-count from 1 to 10, so each of those lands on the grid exactly.
+network, the same timestep-conditioned heads as Diffusion BC's, learns the velocity dx/dt = z - a by
+regression. Sampling integrates it back from pure noise with Euler steps, deterministic. Time lives on a grid
+of ``n_timesteps`` points (tau = t * T, the integer timestep the heads embed); 2520 is a multiple of every
+step count from 1 to 10, so each of those lands on the grid exactly.
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ MAX_STEPS = 10
 class FlowConfig(NetConfig):
     """The time grid of the velocity network."""
 
-    n_timesteps: int = option(2520, "time grid: t = tau / n_timesteps (2520: every Euler step count 1..10 lands "
-                                    "on it)")
+    n_timesteps: int = option(2520, "time grid: t = tau / n_timesteps (2520: every Euler step count "
+                                    "1..10 lands on it)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -51,8 +51,8 @@ class FlowSampler:
 
 
 class EulerTimes:
-    """The plans of Euler steps on a time grid of T points, as the (tau, coefficient, scale, sigma) steps Diffusion
-    BC's denoiser runs: a <- (a - dt * v(a, tau)) * 1, no noise."""
+    """The plans of Euler steps on a time grid of T points, as the (tau, coefficient, scale, sigma) steps
+    Diffusion BC's denoiser runs: a <- (a - dt * v(a, tau)) * 1, no noise."""
 
     def __init__(self, T: int) -> None:
         self.T = T

@@ -51,7 +51,8 @@ class KMeansBC(Method):
         centres = self.extra_state["centres"]
         return F.cross_entropy(self.net(obs)[:, : len(centres)], nearest(actions, centres))
 
-    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
+    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator,
+                          sampler: Any) -> torch.Tensor:
         centres = self.extra_state["centres"]
         probs = torch.softmax(self.net(obs)[:, : len(centres)], dim=-1)
         idx = torch.multinomial(probs, n, replacement=True, generator=gen)

@@ -22,8 +22,8 @@ class KMeansResidualConfig(NetConfig):
     """Clusters and the weight of the residual loss."""
 
     n_clusters: int = option(64, "K-Means clusters over all training actions")
-    residual_weight: float = option(100.0, "weight of the residual MSE beside the cluster cross-entropy (the paper "
-                                           "is silent; the official code and BeT: 100)")
+    residual_weight: float = option(100.0, "weight of the residual MSE beside the cluster cross-entropy "
+                                           "(the paper is silent; the official code and BeT: 100)")
 
 
 @METHODS.register("kmeans_residual")
@@ -53,7 +53,8 @@ class KMeansResidual(Method):
         target = actions - centres[label]
         return F.cross_entropy(logits, label) + self.config.residual_weight * ((offset - target) ** 2).mean()
 
-    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
+    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator,
+                          sampler: Any) -> torch.Tensor:
         centres = self.extra_state["centres"]
         logits, residuals = self._heads(obs)
         idx = torch.multinomial(torch.softmax(logits, dim=-1), n, replacement=True, generator=gen)  # (B, n)

@@ -39,7 +39,8 @@ class MeanVar(Method):
         mean, log_var = self._split(self.net(obs))
         return 0.5 * (log_var + (actions - mean) ** 2 * torch.exp(-log_var)).mean()
 
-    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
+    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator,
+                          sampler: Any) -> torch.Tensor:
         mean, log_var = self._split(self.net(obs))
         z = torch.randn((len(obs), n, self.action_dim), generator=gen)
         return mean.unsqueeze(1) + torch.exp(0.5 * log_var).unsqueeze(1) * z

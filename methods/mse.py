@@ -48,7 +48,8 @@ class MSE(Method):
         bce = F.binary_cross_entropy_with_logits(out, target, reduction="none")
         return torch.where(binary, bce, (out - actions) ** 2).mean()
 
-    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator, sampler: Any) -> torch.Tensor:
+    def sample_normalised(self, obs: torch.Tensor, n: int, gen: torch.Generator,
+                          sampler: Any) -> torch.Tensor:
         out = self.net(obs)
         binary = self._binary()
         if binary is not None:  # a click where p > 0.5, in normalised units

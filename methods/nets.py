@@ -50,24 +50,27 @@ class NetConfig:
     Defaults follow the paper, then the official code (microsoft/Imitating-Human-Behaviour-w-Diffusion)
     where the paper is silent; README, "Where the paper is silent", lists each with its source."""
 
-    sieve_block: str = option("batchnorm", "MLP Sieve hidden layers: batchnorm (Linear, BatchNorm1d, GELU; each "
-                                           "residual sum scaled by 1/sqrt(2): the official code) or plain "
-                                           "(Linear, GELU, unscaled residuals)")
-    t_encoder: str = option("sin_mlp", "timestep encoder: sin_mlp (Linear(1, 128) of tau/T, sin, Linear: the paper's "
-                                       "'sinusoidal activations', as the official code) or embedding (a fixed-"
-                                       "frequency sinusoidal embedding of tau, then Linear, LeakyReLU, Linear)")
+    sieve_block: str = option("batchnorm", "MLP Sieve hidden layers: batchnorm (Linear, BatchNorm1d, "
+                                           "GELU; each residual sum scaled by 1/sqrt(2): the official code) "
+                                           "or plain (Linear, GELU, unscaled residuals)")
+    t_encoder: str = option("sin_mlp", "timestep encoder: sin_mlp (Linear(1, 128) of tau/T, sin, Linear: the "
+                                       "paper's 'sinusoidal activations', as the official code) or embedding "
+                                       "(a fixed-frequency sinusoidal embedding of tau, then Linear, "
+                                       "LeakyReLU, Linear)")
     tf_head_dim: int = option(0, "transformer attention head size: 0 = width / heads (4: a standard encoder "
-                                 "block, the paper) or e.g. 64 (the official code projects q, k, v to 16 x 64)")
-    tf_norm: str = option("layer_pre", "transformer normalisation: layer_pre (LayerNorm before attention and MLP) "
-                                       "or batch_post (BatchNorm1d after each residual sum: the official code)")
+                                 "block, the paper) or e.g. 64 (the official code projects q, k, v to "
+                                 "16 x 64)")
+    tf_norm: str = option("layer_pre", "transformer normalisation: layer_pre (LayerNorm before attention "
+                                       "and MLP) or batch_post (BatchNorm1d after each residual sum: the "
+                                       "official code)")
     tf_readout: str = option("all", "transformer output read from: all (every token's final state, "
                                     "concatenated: the official code) or last (the last token's)")
-    action_scaling: str = option("zscore", "how actions are scaled for the model: zscore (each dimension to mean 0, "
-                                           "sd 1), none (as the env gives them), box01 (the env's action box onto "
-                                           "[0, 1]: the official code's kind) or minmax (the data's range onto "
-                                           "[-1, 1])")
-    ema_decay: float = option(0.0, "exponential moving average of the weights, used for sampling, validation and "
-                                   "checkpoints (e.g. 0.999; 0: off, the paper)")
+    action_scaling: str = option("zscore", "how actions are scaled for the model: zscore (each dimension to "
+                                           "mean 0, sd 1), none (as the env gives them), box01 (the env's "
+                                           "action box onto [0, 1]: the official code's kind) or minmax (the "
+                                           "data's range onto [-1, 1])")
+    ema_decay: float = option(0.0, "exponential moving average of the weights, used for sampling, "
+                                   "validation and checkpoints (e.g. 0.999; 0: off, the paper)")
 
     def __post_init__(self) -> None:
         for name, valid in (("sieve_block", SIEVE_BLOCKS), ("t_encoder", T_ENCODERS), ("tf_norm", TF_NORMS),
@@ -77,7 +80,8 @@ class NetConfig:
         if self.tf_head_dim < 0:
             raise ValueError(f"tf_head_dim must be 0 (width / heads) or positive, not {self.tf_head_dim}")
         if self.action_scaling not in ACTION_SCALINGS:
-            raise ValueError(f"action_scaling must be one of {', '.join(ACTION_SCALINGS)}, not {self.action_scaling!r}")
+            raise ValueError(f"action_scaling must be one of {', '.join(ACTION_SCALINGS)}, not "
+                             f"{self.action_scaling!r}")
         if not 0 <= self.ema_decay < 1:
             raise ValueError(f"ema_decay must be in [0, 1) (0: off), not {self.ema_decay}")
 
@@ -165,7 +169,8 @@ class BasicBlock(nn.Module):
         self.bn1 = nn.BatchNorm2d(planes)
         self.conv2 = nn.Conv2d(planes, planes, 3, 1, 1, bias=False)
         self.bn2 = nn.BatchNorm2d(planes)
-        self.downsample = (nn.Sequential(nn.Conv2d(inplanes, planes, 1, stride, bias=False), nn.BatchNorm2d(planes))
+        self.downsample = (nn.Sequential(nn.Conv2d(inplanes, planes, 1, stride, bias=False),
+                                         nn.BatchNorm2d(planes))
                            if stride != 1 or inplanes != planes else None)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -188,7 +193,8 @@ class ResNet18Trunk(nn.Module):
         widths, inplanes = (64, 128, 256, 512), 64
         for i, planes in enumerate(widths, 1):
             stride = 1 if i == 1 else 2
-            setattr(self, f"layer{i}", nn.Sequential(BasicBlock(inplanes, planes, stride), BasicBlock(planes, planes)))
+            setattr(self, f"layer{i}",
+                    nn.Sequential(BasicBlock(inplanes, planes, stride), BasicBlock(planes, planes)))
             inplanes = planes
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -225,7 +231,8 @@ class ResNet18(nn.Module):
         if weights:
             self.trunk.load_weights(Path(weights))
         self.head = nn.Sequential(nn.Conv2d(512 * history, 256, 3, padding=1), nn.ReLU(),
-                                  nn.Conv2d(256, out_dim, 3, padding=1), nn.AdaptiveAvgPool2d(1), nn.Flatten())
+                                  nn.Conv2d(256, out_dim, 3, padding=1), nn.AdaptiveAvgPool2d(1),
+                                  nn.Flatten())
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).reshape(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).reshape(1, 3, 1, 1), persistent=False)
 
@@ -269,7 +276,8 @@ def make_encoder(kind: str, step_shape: tuple[int, ...], out_dim: int, weights: 
         return VectorEmbed(math.prod(step_shape), out_dim)
     if not is_image(step_shape):
         raise ValueError(f"encoder {kind} needs image observations (c, h, w), not {step_shape}")
-    return StackedCNN(history, step_shape, out_dim) if kind == "cnn" else ResNet18(history, step_shape, out_dim, weights)
+    return (StackedCNN(history, step_shape, out_dim) if kind == "cnn"
+            else ResNet18(history, step_shape, out_dim, weights))
 
 
 def resolve_encoder(kind: str, step_shape: tuple[int, ...]) -> str:
@@ -370,7 +378,8 @@ class Network(nn.Module):
                             if net.t_encoder == "sin_mlp" else
                             nn.Sequential(nn.Linear(EMBED, EMBED), nn.LeakyReLU(), nn.Linear(EMBED, EMBED)))
         if action_dim:
-            self.a_embed = nn.Sequential(nn.Linear(action_dim, EMBED), nn.LeakyReLU(), nn.Linear(EMBED, EMBED))
+            self.a_embed = nn.Sequential(nn.Linear(action_dim, EMBED), nn.LeakyReLU(),
+                                         nn.Linear(EMBED, EMBED))
         if arch == "mlp_sieve":
             n_embed = k + (1 if self.timestep else 0) + (1 if action_dim else 0)
             self.l1 = nn.Linear(EMBED * n_embed, HIDDEN)
@@ -379,10 +388,12 @@ class Network(nn.Module):
             self.out = nn.Linear(HIDDEN + raw, out_dim)
             self.act = nn.GELU()
             batchnorm = net.sieve_block == "batchnorm"
-            self.norms = nn.ModuleList([nn.BatchNorm1d(HIDDEN) if batchnorm else nn.Identity() for _ in range(3)])
+            self.norms = nn.ModuleList([nn.BatchNorm1d(HIDDEN) if batchnorm else nn.Identity()
+                                        for _ in range(3)])
             self.res_scale = 1 / math.sqrt(2) if batchnorm else 1.0
         else:
-            n_tokens = k + (1 if self.timestep else 0) + 1  # the last token is the action (or an output query)
+            # the last token is the action (or an output query)
+            n_tokens = k + (1 if self.timestep else 0) + 1
             self.to_token = nn.Linear(EMBED, TF_DIM)
             self.pos = nn.Parameter(torch.zeros(1, n_tokens, TF_DIM))
             nn.init.normal_(self.pos, std=0.02)
@@ -463,7 +474,8 @@ class Network(nn.Module):
 
     def t_embedding(self, t: torch.Tensor) -> torch.Tensor:
         """The embedding of integer timesteps t (B,): of tau / T, or of its sinusoidal features."""
-        t_in = (t.float() / self.n_timesteps).reshape(-1, 1) if self.cfg.t_encoder == "sin_mlp" else sinusoidal(t, EMBED)
+        t_in = ((t.float() / self.n_timesteps).reshape(-1, 1) if self.cfg.t_encoder == "sin_mlp"
+                else sinusoidal(t, EMBED))
         return self.t_embed(t_in)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor | None = None,
@@ -471,15 +483,16 @@ class Network(nn.Module):
         return self.head(self.encode(obs), action, t)
 
     def denoiser(self) -> Denoiser:
-        """This (eval-mode) network's head as a denoiser for sampling: folded where the architecture allows."""
+        """This (eval-mode) network's head as a denoiser for sampling: folded where the architecture
+        allows."""
         if self.arch == "mlp_sieve" and self.timestep and self.action_dim:
             return SieveDenoiser(self)
         return Denoiser(self)
 
 
 class Denoiser:
-    """A timestep-conditioned head for inference: ``context`` once per observation, then ``eps(c, a, tau)`` per
-    denoising step with a Python-int tau (its tensor made once per batch size). Any architecture."""
+    """A timestep-conditioned head for inference: ``context`` once per observation, then ``eps(c, a, tau)``
+    per denoising step with a Python-int tau (its tensor made once per batch size). Any architecture."""
 
     def __init__(self, net: Network) -> None:
         self.net = net
@@ -530,7 +543,8 @@ class SieveDenoiser(Denoiser):
 
     def eps(self, c: torch.Tensor, a: torch.Tensor, tau: int) -> torch.Tensor:
         raw = torch.addmm(self.raw_t[tau], a, self.raw_w)
-        r2, r3, r_out = raw[:, : self.split[0]], raw[:, self.split[0] : self.split[1]], raw[:, self.split[1] :]
+        r2, r3, r_out = (raw[:, : self.split[0]], raw[:, self.split[0] : self.split[1]],
+                         raw[:, self.split[1] :])
         x = F.leaky_relu(torch.addmm(self.a1_b, a, self.a1_w))
         h = F.gelu(torch.addmm(c + self.l1_t[tau], x, self.l1_w))
         h = (h + F.gelu(torch.addmm(r2, h, self.h_w[0]))).mul_(self.res)

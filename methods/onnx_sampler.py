@@ -42,7 +42,8 @@ Step = tuple[int, float, float, float]
 
 
 def enabled() -> bool:
-    """Whether the ONNX Runtime path may be used (it is unless ``HARNESS_ONNX=0``, or onnxruntime is absent)."""
+    """Whether the ONNX Runtime path may be used (it is unless ``HARNESS_ONNX=0``, or onnxruntime is
+    absent)."""
     return os.environ.get("HARNESS_ONNX", "1") != "0" and _installed()
 
 
@@ -93,8 +94,8 @@ class SieveGraph:
                 const(f"b_a{tau}", torch.cat([den.raw_t[tau], den.a1_b]))
                 const(f"l1_t{tau}", den.l1_t[tau])
             node("Gemm", [a, "w_a", f"b_a{tau}"], p + "raw")
-            nodes.append(helper.make_node("Split", [p + "raw", "split"], [p + "r2", p + "r3", p + "ro", p + "x0"],
-                                          axis=1))
+            nodes.append(helper.make_node("Split", [p + "raw", "split"],
+                                          [p + "r2", p + "r3", p + "ro", p + "x0"], axis=1))
             x = node("LeakyRelu", [p + "x0"], p + "x", alpha=slope)
             z = node("Add", [node("Gemm", [x, "w_l1", "c"], p + "z1"), f"l1_t{tau}"], p + "z1t")
             hid = node("Gelu", [z], p + "h1")
@@ -133,7 +134,8 @@ class SieveGraph:
             options.intra_op_num_threads = threads
             options.inter_op_num_threads = 1
             options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-            self._sessions[threads] = ort.InferenceSession(self._model, options, providers=["CPUExecutionProvider"])
+            self._sessions[threads] = ort.InferenceSession(self._model, options,
+                                                           providers=["CPUExecutionProvider"])
         return self._sessions[threads]
 
     def run(self, c: torch.Tensor, a: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
