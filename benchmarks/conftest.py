@@ -34,7 +34,8 @@ def pytest_terminal_summary(terminalreporter, config):
     walls = {b.extra_info["case"]: b.extra_info["wall_s"] for b in session.benchmarks
              if b.name.startswith("test_grid_wall_time") and "wall_s" in b.extra_info}
     if walls:
-        terminalreporter.write_sep("-", "one grid's wall time per executor (speed-up over local-1 in this run)")
+        terminalreporter.write_sep("-",
+                                   "one grid's wall time per executor (speed-up over local-1 in this run)")
         for case, wall in walls.items():
             ratio = f"  x{walls['local-1'] / wall:.2f}" if "local-1" in walls else ""
             terminalreporter.write_line(f"{case:8s} {wall:8.1f} s{ratio}")
@@ -70,12 +71,14 @@ def pytest_terminal_summary(terminalreporter, config):
 
 def _training_summary(terminalreporter, benches):
     """Per method and architecture: ms per step and samples/s in float32 and bfloat16 side by side, the
-    bfloat16 step's time over float32's, and (in the heading) the CPU and whether it computes bfloat16 natively."""
+    bfloat16 step's time over float32's, and (in the heading) the CPU and whether it computes bfloat16
+    natively."""
     by = {b.name: b.extra_info for b in benches}
     some = next(iter(by.values()))
     native = "yes" if some.get("cpu_native_bfloat16") else "no (emulated)"
-    terminalreporter.write_sep("-", f"training step at the paper's batch, one thread, on {some.get('cpu_model', '?')}; "
-                                    f"native bfloat16 (AMX-BF16 or AVX512-BF16): {native}")
+    terminalreporter.write_sep("-", "training step at the paper's batch, one thread, on "
+                                    f"{some.get('cpu_model', '?')}; native bfloat16 (AMX-BF16 or "
+                                    f"AVX512-BF16): {native}")
     for name, info in sorted(by.items()):
         if info.get("precision") != "float32":
             continue
@@ -83,10 +86,12 @@ def _training_summary(terminalreporter, benches):
         bf = next((i for n, i in by.items() if i.get("precision") == "bfloat16"
                    and n.replace("bfloat16", "float32") == name), None)
         case = name.split("[", 1)[1].rstrip("]").replace("-float32", "")
-        line = f"{case:36s} batch {info['batch']:5d}  float32 {info['ms_per_step']:7.1f} ms ({info['samples_per_second']:6.0f}/s)"
+        line = (f"{case:36s} batch {info['batch']:5d}  float32 {info['ms_per_step']:7.1f} ms "
+                f"({info['samples_per_second']:6.0f}/s)")
         if bf:
             line += (f"  bfloat16 {bf['ms_per_step']:7.1f} ms ({bf['samples_per_second']:6.0f}/s, "
-                     f"{int(bf.get('steps', 0))} steps)  bfloat16/float32 x{bf['ms_per_step'] / info['ms_per_step']:.2f}")
+                     f"{int(bf.get('steps', 0))} steps)  bfloat16/float32 "
+                     f"x{bf['ms_per_step'] / info['ms_per_step']:.2f}")
         terminalreporter.write_line(line)
 
 
@@ -98,27 +103,31 @@ def _rollout_summary(terminalreporter, benches):
         zero = next((v for k, v in walls.items() if f"[zero-{mode}]" in k), None)
         diff = next((v for k, v in walls.items() if f"[diffusion_bc-{mode}]" in k), None)
         if zero and diff:
-            terminalreporter.write_line(f"{mode:12s} zero policy {zero:7.1f} s   diffusion_bc {diff:7.1f} s   "
-                                        f"policy share {(diff - zero) / diff:6.1%}")
+            terminalreporter.write_line(f"{mode:12s} zero policy {zero:7.1f} s   diffusion_bc "
+                                        f"{diff:7.1f} s   policy share {(diff - zero) / diff:6.1%}")
 
 
 def _metrics_summary(terminalreporter, benches):
     """The kitchen metrics of one evaluation, density/coverage against prdc, the protocol's error."""
     by = {b.name: b for b in benches if b.stats is not None}
-    terminalreporter.write_sep("-", "kitchen metrics (one 100-rollout evaluation against every demonstration)")
+    terminalreporter.write_sep("-",
+                               "kitchen metrics (one 100-rollout evaluation against every demonstration)")
     one = by.get("test_kitchen_metrics_of_one_evaluation")
     if one:
         parts = ", ".join(f"{k.split('/')[1]} {v:.1f} s" for k, v in one.extra_info.items()
                           if k.startswith("metrics/") and k != "metrics/seconds")
-        terminalreporter.write_line(f"all metrics: {one.stats.mean:.1f} s ({one.extra_info['n_fake']} rollout x "
-                                    f"{one.extra_info['n_real']} demonstration states; {parts})")
-    p, h = by.get("test_density_coverage_against_prdc[prdc]"), by.get("test_density_coverage_against_prdc[harness]")
+        terminalreporter.write_line(f"all metrics: {one.stats.mean:.1f} s ({one.extra_info['n_fake']} "
+                                    f"rollout x {one.extra_info['n_real']} demonstration states; {parts})")
+    p, h = (by.get("test_density_coverage_against_prdc[prdc]"),
+            by.get("test_density_coverage_against_prdc[harness]"))
     if p and h:
-        same = (p.extra_info["density"], p.extra_info["coverage"]) == (h.extra_info["density"], h.extra_info["coverage"])
+        same = ((p.extra_info["density"], p.extra_info["coverage"])
+                == (h.extra_info["density"], h.extra_info["coverage"]))
         terminalreporter.write_line(
             f"density/coverage at {p.extra_info['n_real']} real x {p.extra_info['n_fake']} fake: prdc "
-            f"{p.stats.mean:.1f} s, harness {h.stats.mean:.2f} s ({p.stats.mean / h.stats.mean:.0f}x faster); "
-            f"values {'equal' if same else 'DIFFER'}: {h.extra_info['density']:.4f} / {h.extra_info['coverage']:.4f}")
+            f"{p.stats.mean:.1f} s, harness {h.stats.mean:.2f} s ({p.stats.mean / h.stats.mean:.0f}x "
+            f"faster); values {'equal' if same else 'DIFFER'}: {h.extra_info['density']:.4f} / "
+            f"{h.extra_info['coverage']:.4f}")
     e = by.get("test_state_wasserstein_protocol_error")
     if e:
         x = e.extra_info

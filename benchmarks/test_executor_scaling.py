@@ -1,12 +1,12 @@
-"""Executor scaling: one fixed grid's wall time with the local executor at 1 worker on 1 core (``taskset``: one
-torch thread), 1 worker on every core (its torch threads), 2 workers, and with Ray on 2 CPUs (a local instance the
-grid starts, its start-up included), one after the other, each in a fresh store.
+"""Executor scaling: one fixed grid's wall time with the local executor at 1 worker on 1 core (``taskset``:
+one torch thread), 1 worker on every core (its torch threads), 2 workers, and with Ray on 2 CPUs (a local
+instance the grid starts, its start-up included), one after the other, each in a fresh store.
 
 The grid: the whole claw grid at the smoke budget with 6 seeds (108 jobs, 66 trainings of every method): short
-jobs, so the executor's own costs (starting workers and Ray, shipping tasks and artifacts, logging) weigh in as
-they would on a cluster's many small jobs. Measure on a quiet machine: a grid beside other work measures the
-other work. The summary prints each wall time and its speed-up over one worker on one core; the figure goes to
-``results/benchmarks/executor_scaling.png``.
+jobs, so the executor's own costs (starting workers and Ray, shipping tasks and artifacts, logging) weigh in
+as they would on a cluster's many small jobs. Measure on a quiet machine: a grid beside other work measures
+the other work. The summary prints each wall time and its speed-up over one worker on one core; the figure
+goes to ``results/benchmarks/executor_scaling.png``.
 
     .venv/bin/python -m pytest benchmarks/test_executor_scaling.py --benchmark-only -m ''
 """
@@ -25,8 +25,9 @@ ROOT = Path(__file__).resolve().parent.parent
 GRID = ("run", "--suite", "claw", "--budget", "smoke", "--seeds", "6")
 JOBS = 108
 #: (command prefix, harness run options) of each case
-CASES = {"local-1": (("taskset", "-c", "0"), ("--workers", "1")), "local-1-all-cores": ((), ("--workers", "1")),
-         "local-2": ((), ("--workers", "2")), "ray-2": ((), ("--executor", "ray"))}
+CASES = {"local-1": (("taskset", "-c", "0"), ("--workers", "1")),
+         "local-1-all-cores": ((), ("--workers", "1")), "local-2": ((), ("--workers", "2")),
+         "ray-2": ((), ("--executor", "ray"))}
 WALL: dict[str, float] = {}
 
 
@@ -39,8 +40,8 @@ def test_grid_wall_time(benchmark, case, tmp_path):
     def run() -> None:
         t0 = time.perf_counter()
         prefix, options = CASES[case]
-        r = subprocess.run([*prefix, sys.executable, "-m", "harness.cli", *GRID, *options], cwd=tmp_path, env=env,
-                           capture_output=True, text=True, timeout=3600, check=False)
+        r = subprocess.run([*prefix, sys.executable, "-m", "harness.cli", *GRID, *options], cwd=tmp_path,
+                           env=env, capture_output=True, text=True, timeout=3600, check=False)
         WALL[case] = time.perf_counter() - t0
         assert r.returncode == 0 and f"{JOBS} finished, 0 failed" in r.stdout, r.stderr[-3000:]
 

@@ -52,15 +52,15 @@ def official_sampler(batch: int):
     code = os.environ.get(OFFICIAL_ENV, "")
     path = Path(code) / "models.py"
     if not code or not path.is_file():
-        pytest.skip(f"set {OFFICIAL_ENV} to the official repository's code/ directory (with models.py) to time "
-                    "its sampler beside this project's")
+        pytest.skip(f"set {OFFICIAL_ENV} to the official repository's code/ directory (with models.py) "
+                    "to time its sampler beside this project's")
     spec = importlib.util.spec_from_file_location("official_models", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     x_dim = OBS_SHAPE[0] * OBS_SHAPE[1]
     net = mod.Model_mlp_diff_embed(x_dim, 512, ACTION_DIM, embed_dim=128, net_type="fc", use_prev=True)
-    model = mod.Model_Cond_Diffusion(net, betas=(1e-4, 0.02), n_T=50, device="cpu", x_dim=x_dim, y_dim=ACTION_DIM,
-                                     drop_prob=0.0, guide_w=0.0).eval()
+    model = mod.Model_Cond_Diffusion(net, betas=(1e-4, 0.02), n_T=50, device="cpu", x_dim=x_dim,
+                                     y_dim=ACTION_DIM, drop_prob=0.0, guide_w=0.0).eval()
 
     def sample(obs: np.ndarray, n: int = 1, seed: int = 0) -> np.ndarray:
         torch.manual_seed(seed)

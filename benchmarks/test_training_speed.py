@@ -58,7 +58,8 @@ CASES = [(a, o, "math") for a in PAPER_BATCH for o in ("fused", "loop")] + [("tr
 @pytest.mark.parametrize(("arch", "optimizer", "attention"), CASES)
 @pytest.mark.parametrize("precision", ["float32", "bfloat16"])
 @pytest.mark.parametrize("method", ["mse", "diffusion_bc"])
-def test_training_samples_per_second(benchmark, monkeypatch, data, method, arch, precision, optimizer, attention):
+def test_training_samples_per_second(benchmark, monkeypatch, data, method, arch, precision, optimizer,
+                                     attention):
     if attention == "sdpa":
         from methods.nets import EncoderBlock
 

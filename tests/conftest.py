@@ -20,7 +20,8 @@ def workdir(tmp_path, monkeypatch):
 @pytest.fixture(scope="session", autouse=True)
 def kitchen_data(tmp_path_factory):
     """A session data directory: 3 scripted kitchen demonstrations (built on first use), a small imported set
-    for ``kitchen-real-v0`` and a small aim set, so no test builds the 566-demonstration or 45,000-tuple default."""
+    for ``kitchen-real-v0`` and a small aim set, so no test builds the 566-demonstration or 45,000-tuple
+    default."""
     root = tmp_path_factory.mktemp("data")
     os.environ["HARNESS_DATA_DIR"] = str(root)
     os.environ["HARNESS_KITCHEN_DEMOS"] = "3"

@@ -8,8 +8,10 @@ import numpy as np
 import torch
 
 
-def reference_sample(method, obs: np.ndarray, n: int = 1, seed: int = 0, sampler: dict | None = None) -> np.ndarray:
-    """``n`` actions per observation from a diffusion method (diffusion_bc, _x, _cfg), as ``Method.sample``."""
+def reference_sample(method, obs: np.ndarray, n: int = 1, seed: int = 0,
+                     sampler: dict | None = None) -> np.ndarray:
+    """``n`` actions per observation from a diffusion method (diffusion_bc, _x, _cfg), as
+    ``Method.sample``."""
     s, opts = method.schedule, method.sampler_options(sampler)
     w = getattr(opts, "w", 0.0)
     with torch.no_grad():
@@ -19,7 +21,8 @@ def reference_sample(method, obs: np.ndarray, n: int = 1, seed: int = 0, sampler
         a = torch.randn((len(ctx), method.action_dim), generator=gen)
         steps = opts.steps or s.T
         if steps == s.T:
-            taus, alpha, alpha_bar, sigmas = torch.arange(s.T + 1), s.alpha, s.alpha_bar, s.sigmas[opts.variance]
+            taus, alpha, alpha_bar, sigmas = (torch.arange(s.T + 1), s.alpha, s.alpha_bar,
+                                              s.sigmas[opts.variance])
         else:
             taus = torch.cat([torch.zeros(1, dtype=torch.long), torch.linspace(1, s.T, steps).round().long()])
             alpha_bar = s.alpha_bar[taus].double()

@@ -81,7 +81,7 @@ SUITE = Suite("faults", "claw-v0", "fault injection: methods that kill their wor
                GridEntry.of("kill_once", ["basic_mlp"]), GridEntry.of("kill_always", ["basic_mlp"]),
                GridEntry.of("nan_loss", ["basic_mlp"])),
               (BUDGET,))
-'''
+'''  # noqa: E501 - the plug-in's source, written out as it is
 
 ENTRY_POINTS = """[harness.methods]
 slow = harness_faults:Slow

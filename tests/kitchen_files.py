@@ -1,4 +1,5 @@
-"""Small kitchen demonstration files in the layouts the importers read (made by the tests, never downloaded)."""
+"""Small kitchen demonstration files in the layouts the importers read (made by the tests, never
+downloaded)."""
 
 from __future__ import annotations
 

@@ -47,7 +47,8 @@ def fingerprints(workers: int = 1) -> dict[str, str]:
 
 
 def machine() -> dict[str, str]:
-    """What the fingerprints may depend on: the CPU, its NumPy dispatch and BLAS kernel, the library versions."""
+    """What the fingerprints may depend on: the CPU, its NumPy dispatch and BLAS kernel, the library
+    versions."""
     import mujoco
     from threadpoolctl import threadpool_info
 
@@ -60,7 +61,8 @@ def machine() -> dict[str, str]:
     core = np._core._multiarray_umath  # NumPy's own record of what it dispatches to
     blas = [f"{i.get('internal_api')} {i.get('architecture')} threads={i.get('num_threads')}"
             for i in threadpool_info() if i.get("user_api") == "blas"]
-    return {"cpu": cpu, "numpy_dispatch": " ".join(f for f in core.__cpu_dispatch__ if core.__cpu_features__.get(f)),
+    return {"cpu": cpu,
+            "numpy_dispatch": " ".join(f for f in core.__cpu_dispatch__ if core.__cpu_features__.get(f)),
             "blas": "; ".join(blas), "numpy": np.__version__, "mujoco": mujoco.__version__,
             "env": " ".join(f"{k}={os.environ[k]}" for k in ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES",
                                                               "GLIBC_TUNABLES", "OMP_NUM_THREADS")

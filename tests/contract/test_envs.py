@@ -21,7 +21,8 @@ def test_demonstrations_are_deterministic_and_shaped(name):
 def test_validation_demonstrations_are_held_out_and_shaped_like_the_training_ones(name):
     env = ENVS.get(name)()
     val = env.validation()
-    if val is None:  # an imported set has no held-out part; the timing env's data is random (nothing to learn)
+    if val is None:
+        # an imported set has no held-out part; the timing env's data is random (nothing to learn)
         assert name in ("kitchen-real-v0", "timing-kitchen-v0")
         return
     train = env.demonstrations()

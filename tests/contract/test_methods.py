@@ -104,9 +104,11 @@ def test_resnet18_encoder_is_built_without_downloads_and_loads_torchvision_weigh
     for key in ("conv1.weight", "bn1.running_mean", "layer1.0.conv1.weight", "layer2.0.downsample.0.weight",
                 "layer2.0.downsample.1.weight", "layer4.1.bn2.bias"):
         assert key in names
+    # torchvision resnet18's 11,689,512 less its fc (513,000)
     assert sum(v.numel() for k, v in ResNet18Trunk().state_dict().items() if "num_batches" not in k
-               and "running" not in k) == 11_176_512  # torchvision resnet18's 11,689,512 less its fc (513,000)
-    state = {k: torch.full_like(v, 0.5) if v.is_floating_point() else v for k, v in ResNet18Trunk().state_dict().items()}
+               and "running" not in k) == 11_176_512
+    state = {k: torch.full_like(v, 0.5) if v.is_floating_point() else v
+             for k, v in ResNet18Trunk().state_dict().items()}
     state |= {"fc.weight": torch.zeros(1000, 512), "fc.bias": torch.zeros(1000)}
     torch.save(state, tmp_path / "r18.pt")
     loaded = make_encoder("resnet18", (3, 32, 48), 128, weights=str(tmp_path / "r18.pt"), history=4)

@@ -22,13 +22,15 @@ def test_aim_grid_is_the_papers_on_both_encoders():
     assert by[("cnn", "diffusion_bc")].method_config["n_timesteps"] == 20
     assert dict(by[("cnn", "diffusion_x")].sampler) == {"M": 16}
     cnn, resnet = by[("cnn", "mse")].budget_config, by[("resnet18", "mse")].budget_config
-    assert (cnn["epochs"], cnn["lr"], cnn["lr_schedule"], cnn["eval_fractions"]) == (500, 1e-4, "cosine", [0.5])
-    assert (resnet["epochs"], resnet["lr_schedule"], resnet["eval_fractions"]) == (100, "constant", [0.2, 0.4, 0.6, 0.8])
+    assert ((cnn["epochs"], cnn["lr"], cnn["lr_schedule"], cnn["eval_fractions"])
+            == (500, 1e-4, "cosine", [0.5]))
+    assert ((resnet["epochs"], resnet["lr_schedule"], resnet["eval_fractions"])
+            == (100, "constant", [0.2, 0.4, 0.6, 0.8]))
     assert by[("cnn", "mse")].id != by[("resnet18", "mse")].id
 
 
-#: CI's part of the grid (both encoders, the mixed-action mse, diffusion and its variant; 50 s, after the default
-#: suite); the whole smoke grid is the slow test
+#: CI's part of the grid (both encoders, the mixed-action mse, diffusion and its variant; 50 s, after the
+#: default suite); the whole smoke grid is the slow test
 PART = "mse,diffusion_bc,diffusion_x"
 
 
@@ -40,7 +42,8 @@ def test_aim_smoke_grid_runs_and_renders(workdir, methods):
     assert "1,200 tuples, 3 episodes" in data.stdout
     subset = ("--methods", methods) if methods else ()
     n = len(expand(SUITES.get("aim"), "smoke", methods=methods.split(",") if methods else None))
-    run = harness("run", "--suite", "aim", "--budget", "smoke", "--workers", "2", *subset, cwd=workdir, **SMALL)
+    run = harness("run", "--suite", "aim", "--budget", "smoke", "--workers", "2", *subset, cwd=workdir,
+                  **SMALL)
     assert run.returncode == 0, run.stderr[-3000:]
     assert f"{n} finished, 0 failed" in run.stdout
     runs = Tracker("sqlite:///" + str(workdir / "results" / "mlflow.db")).runs("aim")

@@ -14,7 +14,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def harness(*args, cwd):
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(cwd), "MPLBACKEND": "Agg"}
-    return subprocess.run([*HARNESS, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600, check=False)
+    return subprocess.run([*HARNESS, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600,
+                          check=False)
 
 
 def test_run_resume_and_report(workdir):
@@ -73,7 +74,8 @@ def test_bad_input_fails_with_one_line_before_training(workdir):
         (("run", "--suite", "nope"), "valid suites: aim, claw"),
         (("run", "--suite", "claw", "--methods", "diffusion_bcc"), "did you mean 'diffusion_bc'"),
         (("run", "--suite", "claw", "--budget", "huge"), "valid budgets: smoke, quick, paper"),
-        (("run", "--suite", "claw", "--tracking-uri", "http://127.0.0.1:9"), "cannot reach the tracking store"),
+        (("run", "--suite", "claw", "--tracking-uri", "http://127.0.0.1:9"),
+         "cannot reach the tracking store"),
         (("list", "things"), "valid choices: methods, envs, suites"),
     ]:
         r = harness(*args, cwd=workdir)

@@ -43,7 +43,8 @@ def test_seed_ids_run_some_seeds_of_the_grid(workdir, capsys):
     assert out[:-1] == [j.id for j in every if j.seed in (0, 2)] and len(out) - 1 == 2 * len(every) // 3
     for bad in ("3", "x", "-1"):
         assert main([*argv, "--seed-ids", bad]) == 2
-        assert f"--seed-ids: {bad!r} is not a seed of this grid; its seeds: 0, 1, 2" in capsys.readouterr().err
+        assert (f"--seed-ids: {bad!r} is not a seed of this grid; its seeds: 0, 1, 2"
+                in capsys.readouterr().err)
     assert main([*argv, "--seeds", "4", "--seed-ids", "3"]) == 0
     assert all("__s3__" in line for line in capsys.readouterr().out.splitlines()[:-1])
     assert not (workdir / "results").exists()
@@ -94,9 +95,9 @@ def test_report_skips_runs_of_an_unregistered_suite_with_a_warning(workdir):
     from harness.tracking import JobRecord, Tracker
 
     tracker = Tracker("sqlite:///" + str(workdir / "mlflow.db"))
-    tracker.log_job(JobRecord("gone__claw-v0__mse__mlp_sieve__default__s0__smoke__00000000", "gone", "FINISHED",
-                              {"suite": "gone"}, {"valid_share": 1.0}, {"budget": "smoke", "method": "mse",
-                                                                        "arch": "mlp_sieve", "seed": "0"}))
+    tracker.log_job(JobRecord("gone__claw-v0__mse__mlp_sieve__default__s0__smoke__00000000", "gone",
+                              "FINISHED", {"suite": "gone"}, {"valid_share": 1.0},
+                              {"budget": "smoke", "method": "mse", "arch": "mlp_sieve", "seed": "0"}))
     warnings = []
     index = build_reports(tracker, workdir / "reports", results=workdir / "results", warn=warnings.append)
     assert index.is_file()
@@ -170,7 +171,8 @@ def test_bfloat16_on_a_cpu_without_it_is_refused_before_training(workdir, capsys
     assert not list(workdir.iterdir())
     # a budget that asks for bfloat16 is refused the same way
     claw = SUITES.get("claw")
-    budgets = tuple(dataclasses.replace(b, precision="bfloat16") if b.name == "smoke" else b for b in claw.budgets)
+    budgets = tuple(dataclasses.replace(b, precision="bfloat16") if b.name == "smoke" else b
+                    for b in claw.budgets)
     monkeypatch.setitem(SUITES._entries, "claw", dataclasses.replace(claw, budgets=budgets))
     assert main(argv) == 2
     assert "it has no native bfloat16" in capsys.readouterr().err

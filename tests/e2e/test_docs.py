@@ -13,8 +13,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def build(root: Path, out: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
-    return subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-f", str(root / "mkdocs.yml"),
-                           "-d", str(out)], capture_output=True, text=True, env=env, timeout=300, check=False)
+    return subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-f",
+                           str(root / "mkdocs.yml"), "-d", str(out)], capture_output=True, text=True, env=env,
+                          timeout=300, check=False)
 
 
 def test_the_site_builds_strict_with_every_page_and_the_leaderboard(tmp_path):
@@ -33,7 +34,8 @@ def test_a_broken_link_fails_the_build(tmp_path):
     copy = tmp_path / "repo"
     copy.mkdir()
     shutil.copy(ROOT / "mkdocs.yml", copy / "mkdocs.yml")
-    shutil.copytree(ROOT / "docs", copy / "docs", ignore=shutil.ignore_patterns("*.pdf", "*.parquet", "*.png"))
+    shutil.copytree(ROOT / "docs", copy / "docs",
+                    ignore=shutil.ignore_patterns("*.pdf", "*.parquet", "*.png"))
     page = copy / "docs" / "faults.md"
     page.write_text(page.read_text() + "\nSee [the methods](methods.md#no-such-anchor).\n")
     r = build(copy, tmp_path / "site")

@@ -1,6 +1,6 @@
-"""Faults injected for real into grids of the local executor: a worker SIGKILLed in a job, the grid's own process
-SIGKILLed, two grids on one store at once, an artifact directory that cannot be written, NaN losses. Whatever
-happens, no job id ends with two FINISHED runs, and no FINISHED run lacks its artifacts."""
+"""Faults injected for real into grids of the local executor: a worker SIGKILLed in a job, the grid's own
+process SIGKILLed, two grids on one store at once, an artifact directory that cannot be written, NaN losses.
+Whatever happens, no job id ends with two FINISHED runs, and no FINISHED run lacks its artifacts."""
 
 from __future__ import annotations
 
@@ -51,7 +51,8 @@ def test_a_killed_worker_is_retried_once_then_failed_with_the_reason_and_the_oth
     assert all(len(runs) == 1 for runs in finished.values())
     assert sorted(j.split("__")[2] for j in failed) == ["kill_always"] * 2 + ["nan_loss"] * 2
     faults = Path(env["HARNESS_FAULTS_DIR"])
-    for seed in (0, 1):  # each seed of kill_once was killed once and ran again; kill_always twice, then FAILED
+    # each seed of kill_once was killed once and ran again; kill_always twice, then FAILED
+    for seed in (0, 1):
         assert len(list(faults.glob(f"KillOnce-s{seed}-*"))) == 1
         assert len(list(faults.glob(f"KillAlways-s{seed}-*"))) == 2
     for job_id, runs in failed.items():
@@ -146,11 +147,13 @@ def test_an_unwritable_artifact_directory_fails_the_job_with_one_line_naming_the
                 cwd=cwd, env=env)
     assert r.returncode == 2, r.stderr[-3000:]
     lines = [line for line in r.stderr.splitlines() if line.startswith("FAILED ")]
-    assert len(lines) == 2 and all(f"cannot store the artifacts at {blocker}" in line for line in lines), lines
+    assert (len(lines) == 2
+            and all(f"cannot store the artifacts at {blocker}" in line for line in lines)), lines
     assert "Traceback" not in r.stderr
     assert not by_status(uri, "FINISHED")
     failed = by_status(uri, "FAILED")
-    assert len(failed) == 2 and all(str(blocker) in runs[0].tags["failure_reason"] for runs in failed.values())
+    assert (len(failed) == 2
+            and all(str(blocker) in runs[0].tags["failure_reason"] for runs in failed.values()))
 
 
 def test_the_same_job_run_twice_gives_bit_identical_metrics(grid):
@@ -168,10 +171,12 @@ def test_the_same_job_run_twice_gives_bit_identical_metrics(grid):
 
 def test_a_run_left_running_by_a_killed_grid_is_ended_failed_by_the_next_grid(grid):
     cwd, env, uri = grid
-    dry = harness("run", "--suite", "faults", "--budget", "smoke", "--methods", "mse", "--dry-run", cwd=cwd, env=env)
+    dry = harness("run", "--suite", "faults", "--budget", "smoke", "--methods", "mse", "--dry-run", cwd=cwd,
+                  env=env)
     job_id = dry.stdout.splitlines()[0]
     tracker = Tracker(uri)
-    orphan = tracker.client.create_run(tracker.experiment_id("faults"), tags={"job_id": job_id, "suite": "faults"})
+    orphan = tracker.client.create_run(tracker.experiment_id("faults"),
+                                       tags={"job_id": job_id, "suite": "faults"})
     r = harness("run", "--suite", "faults", "--budget", "smoke", "--workers", "1", "--methods", "mse",
                 cwd=cwd, env=env)
     assert r.returncode == 0, r.stderr[-3000:]

@@ -57,7 +57,8 @@ def test_demonstrations_replay_to_the_same_task_sequence():
     from envs.kitchen.sim import KitchenSim
 
     sim = KitchenSim()
-    done = [r for r in (attempt(7, i) for i in range(2, 5)) if r["ok"]]  # attempts 0, 1 of seed 7 fail (kettle)
+    # attempts 0, 1 of seed 7 fail (kettle)
+    done = [r for r in (attempt(7, i) for i in range(2, 5)) if r["ok"]]
     assert len(done) >= 2
     for r in done:
         assert len(r["completions"]) == 4 and tuple(t for t, _ in r["completions"]) == r["sequence"]
@@ -163,7 +164,8 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     # exact solve)
     again = harness("rescore", "--suite", "kitchen-dart", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
     assert "0 runs rescored, 3 already exact" in again.stdout
-    rescore = harness("rescore", "--suite", "kitchen-dart", "--force", "--workers", "2", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
+    rescore = harness("rescore", "--suite", "kitchen-dart", "--force", "--workers", "2", cwd=tmp_path,
+                      HARNESS_KITCHEN_DEMOS="3")
     assert rescore.returncode == 0, rescore.stderr[-3000:]
     assert "3 runs rescored" in rescore.stdout
     # the cost-against-quality samplers evaluate the models the kitchen suite stored, timed at batch 1
@@ -171,7 +173,8 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
                    "--workers", "2", cwd=tmp_path, HARNESS_KITCHEN_DEMOS="3")
     assert cost.returncode == 0, cost.stderr[-3000:]
     # mse, and diffusion_bc sampled 6 ways (T = 10, 20, 50; DDIM 5, 10, 20)
-    assert "2 of 2 trainings loaded from finished runs" in cost.stdout and "7 finished, 0 failed" in cost.stdout
+    assert ("2 of 2 trainings loaded from finished runs" in cost.stdout
+            and "7 finished, 0 failed" in cost.stdout)
     from harness.tracking import Tracker
 
     runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("kitchen")
@@ -195,8 +198,9 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     assert rep.returncode == 0, rep.stderr[-3000:]
     out = tmp_path / "reports" / "kitchen" / "smoke"
     main = (out / "kitchen_main.md").read_text()
-    for text in ("basic_mlp", "diffusion_kde (kde_samples=2)", "State W", "Coverage", "demonstrations sub-sampled",
-                 "Levenshtein", "ebm_dfo ran with counter_examples=4, inference_samples=32"):
+    for text in ("basic_mlp", "diffusion_kde (kde_samples=2)", "State W", "Coverage",
+                 "demonstrations sub-sampled", "Levenshtein",
+                 "ebm_dfo ran with counter_examples=4, inference_samples=32"):
         assert text in main, text
     assert main.index("| basic_mlp |") < main.index("| mlp_sieve |") < main.index("| transformer |")
     assert "Tasks>=5" in (out / "kitchen_tasks.md").read_text()
@@ -207,7 +211,8 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
         assert (out / f"{fig}.png").stat().st_size > 10_000 and (out / f"{fig}.pdf").is_file()
     cfg_table = (tmp_path / "reports" / "kitchen-cfg" / "smoke" / "kitchen_cfg.md").read_text()
     assert all(f"| {w} |" in cfg_table for w in ("0", "1", "4", "8")) and "| demonstrations |" in cfg_table
-    assert "| 8 | Tasks>=4 | 0.080 |" in (tmp_path / "reports" / "kitchen-cfg" / "smoke" / "kitchen_cfg_paper.md").read_text()
+    assert ("| 8 | Tasks>=4 | 0.080 |"
+            in (tmp_path / "reports" / "kitchen-cfg" / "smoke" / "kitchen_cfg_paper.md").read_text())
     assert "| transformer | diffusion_x | Tasks W (counts) |" in paper and "Tasks W (counts)" in main
     # at smoke mse evaluates half-way: its learning curves (kitchen-cfg's runs have none: no figure there)
     curves = out / "kitchen_learning_curves"
@@ -239,7 +244,8 @@ def test_kitchen_smoke_suites_run_score_and_report(tmp_path, monkeypatch):
     for text in ("| mlp_sieve | diffusion_bc (steps=10) |", "| mlp_sieve | mse |", "ms per action",
                  "| mlp_sieve | diffusion_bc (scheme=ddim, steps=5) |"):
         assert text in cost_table, text
-    assert (tmp_path / "reports" / "kitchen-cost" / "smoke" / "kitchen_cost_quality.png").stat().st_size > 10_000
+    assert ((tmp_path / "reports" / "kitchen-cost" / "smoke" / "kitchen_cost_quality.png").stat().st_size
+            > 10_000)
 
 
 @pytest.mark.slow
@@ -253,10 +259,11 @@ def test_the_diffusion_study_runs_and_reports_one_row_per_setting(tmp_path):
     assert rep.returncode == 0, rep.stderr[-3000:]
     out = tmp_path / "reports" / "kitchen-ablate" / "smoke"
     table = (out / "kitchen_ablation.md").read_text()
-    for text in ("| diffusion_bc | paper |", "| diffusion_bc | action_scaling=none |", "| diffusion_bc | beta_max=0.2 |",
-                 "| diffusion_bc | n_timesteps=100, schedule=cosine |", "| diffusion_bc | ema_decay=0.999 |",
-                 "| diffusion_bc | epochs=2, max_steps=16 |", "| mse | paper |",
-                 "| kmeans_residual | lr=0.001, lr_schedule=cosine |", "open-loop mean abs(a)", "0.603"):
+    for text in ("| diffusion_bc | paper |", "| diffusion_bc | action_scaling=none |",
+                 "| diffusion_bc | beta_max=0.2 |", "| diffusion_bc | n_timesteps=100, schedule=cosine |",
+                 "| diffusion_bc | ema_decay=0.999 |", "| diffusion_bc | epochs=2, max_steps=16 |",
+                 "| mse | paper |", "| kmeans_residual | lr=0.001, lr_schedule=cosine |",
+                 "open-loop mean abs(a)", "0.603"):
         assert text in table, text
     assert table.count("| diffusion_bc |") == 11 and table.count("| kmeans_residual |") == 4
     assert (out / "kitchen_ablation_curves.png").stat().st_size > 10_000
@@ -268,7 +275,8 @@ def test_task_orders_follow_the_human_first_task_shares():
     from envs.kitchen.demonstrator import FIRST_TASK, ORDER_WEIGHTS, TASK_ORDERS, sample_sequence
 
     assert len(set(TASK_ORDERS)) == len(TASK_ORDERS) == 25
-    assert abs(ORDER_WEIGHTS.sum() - 1) < 1e-12 and ORDER_WEIGHTS.max() / ORDER_WEIGHTS.min() < 1.3  # roughly equal
+    # roughly equal
+    assert abs(ORDER_WEIGHTS.sum() - 1) < 1e-12 and ORDER_WEIGHTS.max() / ORDER_WEIGHTS.min() < 1.3
     rng = np.random.default_rng(0)
     seqs = [sample_sequence(rng) for _ in range(4000)]
     first = Counter(s[0] for s in seqs)
@@ -286,7 +294,8 @@ def test_task_orders_follow_the_human_first_task_shares():
 
 @pytest.mark.slow
 def test_the_default_set_has_25_orders_of_roughly_equal_share(tmp_path):
-    """The 566-demonstration default (about 3 minutes on 2 cores): 25 orders, first tasks 58/32/10 within 3 points."""
+    """The 566-demonstration default (about 3 minutes on 2 cores): 25 orders, first tasks 58/32/10 within 3
+    points."""
     from collections import Counter
 
     from envs.kitchen import dataset as kd

@@ -1,7 +1,7 @@
-"""The leaderboard page in a real browser: headless Chromium (Debian's package) loads reports/index.html from the
-file system; its tables are there, a column sorts when its header is clicked, its figures load; a screenshot
-is saved beside it (reports/index.png). Each cell shows its bootstrap interval over seeds; each row links to its MLflow
-runs in the page's list of runs, with their configs."""
+"""The leaderboard page in a real browser: headless Chromium (Debian's package) loads reports/index.html from
+the file system; its tables are there, a column sorts when its header is clicked, its figures load; a
+screenshot is saved beside it (reports/index.png). Each cell shows its bootstrap interval over seeds; each row
+links to its MLflow runs in the page's list of runs, with their configs."""
 
 import shutil
 from pathlib import Path
@@ -23,7 +23,8 @@ def browser():
 
     options = webdriver.ChromeOptions()
     options.binary_location = shutil.which("chromium") or CHROMIUM
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1300,1600"):
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--window-size=1300,1600"):
         options.add_argument(arg)
     return webdriver.Chrome(service=Service(shutil.which("chromedriver") or DRIVER), options=options)
 
@@ -32,10 +33,12 @@ def log(tracker, seed, w, learnt):
     tags = {"suite": "gridworld-cfg", "budget": "smoke", "method": "discretised", "arch": "mlp_sieve",
             "sampler": f'{{"w": {w}}}', "seed": str(seed), "env": "gridworld-v0", "dataset": "gridworld",
             "dataset_fingerprint": "aaaaaaaaaaaa"}
-    metrics = {"w": w, "p_o1_given_right": 1.0, "p_o1_given_straight": 0.31, "guided_p_right_o1": 0.1 + 0.1 * w,
-               "learnt_p_right_o1": learnt, "abs_error": abs(learnt - 0.1 - 0.1 * w)}
+    metrics = {"w": w, "p_o1_given_right": 1.0, "p_o1_given_straight": 0.31,
+               "guided_p_right_o1": 0.1 + 0.1 * w, "learnt_p_right_o1": learnt,
+               "abs_error": abs(learnt - 0.1 - 0.1 * w)}
     tracker.log_job(JobRecord(f"gridworld-cfg__gridworld-v0__discretised__mlp_sieve__w={w}__s{seed}__smoke__00000000",
-                              "gridworld-cfg", "FINISHED", {"budget": {"precision": "float32"}}, metrics, tags))
+                              "gridworld-cfg", "FINISHED", {"budget": {"precision": "float32"}}, metrics,
+                              tags))
 
 
 def test_the_page_loads_sorts_and_shows_its_figures(tmp_path):
@@ -58,9 +61,11 @@ def test_the_page_loads_sorts_and_shows_its_figures(tmp_path):
                     for r in table.find_elements(By.CSS_SELECTOR, "tbody tr")]
 
         learnt = [h.text.split(" ")[0] for h in heads].index("Learnt")
-        assert column(learnt) == ["0.120 ± 0.010", "0.250 ± 0.010", "0.550 ± 0.010"]  # the suite's order: w = 0, 1, 4
+        # the suite's order: w = 0, 1, 4
+        assert column(learnt) == ["0.120 ± 0.010", "0.250 ± 0.010", "0.550 ± 0.010"]
         first = table.find_elements(By.CSS_SELECTOR, "tbody tr")[0].find_elements(By.TAG_NAME, "td")
-        assert first[learnt].find_element(By.CSS_SELECTOR, "small.ci").text == "[0.110, 0.130]"  # 2 seeds, bootstrap
+        # 2 seeds, bootstrap
+        assert first[learnt].find_element(By.CSS_SELECTOR, "small.ci").text == "[0.110, 0.130]"
         heads[learnt].click()
         assert column(learnt)[0] == "0.120 ± 0.010" and "sorted-asc" in heads[learnt].get_attribute("class")
         heads[learnt].click()
@@ -68,7 +73,8 @@ def test_the_page_loads_sorts_and_shows_its_figures(tmp_path):
         heads[0].click()
         assert column(0) == ["0", "1", "4"]  # a label column sorts by its numbers
         # a row's runs link to their entries in the page's list of runs, each with its job id and config
-        links = table.find_elements(By.CSS_SELECTOR, "tbody tr")[0].find_elements(By.CSS_SELECTOR, "td.runs a")
+        links = (table.find_elements(By.CSS_SELECTOR, "tbody tr")[0]
+                 .find_elements(By.CSS_SELECTOR, "td.runs a"))
         assert len(links) == 2
         run_id = links[1].get_attribute("href").split("#run-")[1]
         links[1].click()
@@ -77,7 +83,8 @@ def test_the_page_loads_sorts_and_shows_its_figures(tmp_path):
         assert "gridworld-cfg__gridworld-v0__discretised__mlp_sieve__w=0.0__s" in entry.text
         assert "budget.precision=float32" in entry.get_attribute("innerHTML")
         images = driver.find_elements(By.TAG_NAME, "img")
-        assert images and all(driver.execute_script("return arguments[0].complete && arguments[0].naturalWidth > 0", i)
+        assert images and all(driver.execute_script("return arguments[0].complete && "
+                                                    "arguments[0].naturalWidth > 0", i)
                               for i in images)
         assert "harness leaderboard" in driver.title
         # the page's runs table lies beside it (a page built from an export or copied elsewhere keeps it)

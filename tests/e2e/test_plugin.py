@@ -23,13 +23,15 @@ def tutorial_blocks() -> tuple[dict[str, str], list[str]]:
         if title:
             files[title] = body
         elif lang == "bash":
-            commands += [line.split("#")[0].strip() for line in body.splitlines() if line.split("#")[0].strip()]
+            commands += [line.split("#")[0].strip() for line in body.splitlines()
+                         if line.split("#")[0].strip()]
     return files, commands
 
 
 def test_the_tutorial_has_the_package_and_its_commands():
     files, commands = tutorial_blocks()
-    assert {"my_plugin/pyproject.toml", "my_plugin/my_plugin/method.py", "my_plugin/my_plugin/suite.py"} <= set(files)
+    assert ({"my_plugin/pyproject.toml", "my_plugin/my_plugin/method.py", "my_plugin/my_plugin/suite.py"}
+            <= set(files))
     assert commands[0] == "pip install ./my_plugin" and all(c.startswith("harness ") for c in commands[1:])
 
 

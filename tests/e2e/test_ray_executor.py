@@ -1,6 +1,6 @@
-"""``--executor ray`` on a Ray cluster the test starts (2 CPUs, stopped after): the claw smoke grid gives the same
-metrics, run for run, as the local pool, and again when run a second time; a worker killed in a job is retried
-once, then FAILED; a NaN loss is FAILED and the grid goes on."""
+"""``--executor ray`` on a Ray cluster the test starts (2 CPUs, stopped after): the claw smoke grid gives the
+same metrics, run for run, as the local pool, and again when run a second time; a worker killed in a job is
+retried once, then FAILED; a NaN loss is FAILED and the grid goes on."""
 
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ from tests.faults import environment, free_port, harness, make_site, results
 pytest.importorskip("ray")
 pytestmark = [pytest.mark.slow, pytest.mark.ci]  # 2.5 minutes: CI runs it after the default suite
 
-# 14 jobs, 8 trainings: diffusion_bc's DDIM and diffusion_x's two sampler variants are evaluated on diffusion_bc's
-# models
+# 14 jobs, 8 trainings: diffusion_bc's DDIM and diffusion_x's two sampler variants are evaluated on
+# diffusion_bc's models
 CLAW = ("run", "--suite", "claw", "--budget", "smoke", "--archs", "mlp_sieve",
         "--methods", "mse,discretised,kmeans_residual,diffusion_bc,diffusion_x")
 
@@ -32,7 +32,8 @@ def cluster(tmp_path_factory):
     faults = root / "faults"
     faults.mkdir()
     env = environment(site, root, faults)
-    env["RAY_AUTH_TOKEN"] = secrets.token_hex(32)  # Ray 2.61 authenticates every cluster; its nodes and drivers share it
+    # Ray 2.61 authenticates every cluster; its nodes and drivers share it
+    env["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
     address = f"127.0.0.1:{free_port()}"
     ray = str(Path(sys.executable).parent / "ray")
     start = subprocess.run([ray, "start", "--head", "--num-cpus", "2", "--num-gpus", "0", "--port",
@@ -74,14 +75,15 @@ def test_ray_gives_the_local_pools_metrics_run_for_run_and_again_when_run_twice(
         assert len(metrics) > 10
     # the artifacts came back from the workers and were stored by the driver
     run = Tracker("sqlite:///" + str(remote / "results" / "mlflow.db")).runs("claw")[0]
-    assert {f.path for f in Tracker("sqlite:///" + str(remote / "results" / "mlflow.db")).client.list_artifacts(
-        run.run_id)} >= {"model.pt", "summary.json"}
+    assert {f.path for f in Tracker("sqlite:///" + str(remote / "results" / "mlflow.db"))
+            .client.list_artifacts(run.run_id)} >= {"model.pt", "summary.json"}
 
 
 def test_ray_retries_a_killed_worker_once_then_fails_it_and_fails_nan_losses(cluster, tmp_path):
     address, env = cluster
-    r = harness("run", "--suite", "faults", "--budget", "smoke", "--methods", "mse,kill_once,kill_always,nan_loss",
-                "--executor", "ray", "--address", address, cwd=tmp_path, env=env)
+    r = harness("run", "--suite", "faults", "--budget", "smoke", "--methods",
+                "mse,kill_once,kill_always,nan_loss", "--executor", "ray", "--address", address, cwd=tmp_path,
+                env=env)
     assert r.returncode == 4, r.stderr[-3000:]
     uri = "sqlite:///" + str(tmp_path / "results" / "mlflow.db")
     finished = {run.tags["job_id"].split("__")[2] for run in Tracker(uri).runs("faults")}
@@ -103,7 +105,8 @@ def test_ray_evaluates_a_sampling_variant_on_the_model_a_finished_run_stored(clu
     assert first.returncode == 0, first.stderr[-3000:]
     then = harness(*base, "--methods", "diffusion_bc,diffusion_x", cwd=tmp_path, env=env)
     assert then.returncode == 0, then.stderr[-3000:]
-    assert "1 of 1 trainings loaded from finished runs" in then.stdout and "2 finished, 0 failed" in then.stdout
+    assert ("1 of 1 trainings loaded from finished runs" in then.stdout
+            and "2 finished, 0 failed" in then.stdout)
     runs = Tracker("sqlite:///" + str(tmp_path / "results" / "mlflow.db")).runs("claw")
     bc = next(r for r in runs if r.tags["method"] == "diffusion_bc" and r.tags.get("sampler", "{}") == "{}")
     variants = [r for r in runs if r.tags["method"] == "diffusion_x"]

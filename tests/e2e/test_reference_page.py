@@ -1,7 +1,7 @@
-"""The committed leaderboard page (docs/leaderboard) rebuilds from the committed export (results/reference) alone,
-byte for byte, as a new user's fresh clone would rebuild it: no demonstrations, no tracking store, an empty output
-directory. What the tables read from the datasets comes from the export; no file carries a date or a path of the
-machine that built it."""
+"""The committed leaderboard page (docs/leaderboard) rebuilds from the committed export (results/reference)
+alone, byte for byte, as a new user's fresh clone would rebuild it: no demonstrations, no tracking store, an
+empty output directory. What the tables read from the datasets comes from the export; no file carries a date
+or a path of the machine that built it."""
 
 import os
 import re
@@ -27,14 +27,16 @@ def test_the_reference_page_rebuilds_from_the_export_byte_for_byte(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith(("HARNESS_", "MLFLOW_"))}
     env["HARNESS_DATA_DIR"] = str(tmp_path / "no-data")
     out = tmp_path / "page"
-    run = subprocess.run([sys.executable, "-m", "harness", "report", "--from", "results/reference", "--out", str(out)],
+    run = subprocess.run([sys.executable, "-m", "harness", "report", "--from", "results/reference", "--out",
+                          str(out)],
                          cwd=REPO, env=env, capture_output=True, text=True, timeout=1200, check=False)
     assert run.returncode == 0, run.stderr[-3000:]
     assert not (tmp_path / "no-data").exists()  # nothing was built
     want, got = _files(PAGE), _files(out)
     assert sorted(got) == sorted(want)
-    assert [name for name in want if want[name] != got[name]] == [], "rebuild with `harness report --from " \
-        "results/reference --out docs/leaderboard` (docs/results.md) after a change to the reports or the export"
+    assert [name for name in want if want[name] != got[name]] == [], ("rebuild with `harness report --from "
+        "results/reference --out docs/leaderboard` (docs/results.md) after a change to the reports or the "
+        "export")
 
     carried = {p.read_bytes() for p in (EXPORT / "datasets").rglob("*") if p.is_file()}
     for name, data in got.items():

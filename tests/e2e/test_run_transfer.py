@@ -10,7 +10,8 @@ from harness.registry import SUITES
 from harness.tracking import Tracker
 from tests.e2e.test_claw_pipeline import harness
 
-GRID = ("--suite", "claw", "--budget", "smoke", "--methods", "mse,diffusion_bc,diffusion_x", "--archs", "mlp_sieve")
+GRID = ("--suite", "claw", "--budget", "smoke", "--methods", "mse,diffusion_bc,diffusion_x", "--archs",
+        "mlp_sieve")
 
 
 def cli(capsys, *args):
@@ -23,7 +24,8 @@ def cli(capsys, *args):
 def test_export_import_resume_and_report_from_the_export(workdir, capsys):
     first = harness("run", *GRID, "--workers", "1", cwd=workdir)
     assert first.returncode == 0, first.stderr[-3000:]
-    n = len(expand(SUITES.get("claw"), "smoke", methods=["mse", "diffusion_bc", "diffusion_x"], archs=["mlp_sieve"]))
+    n = len(expand(SUITES.get("claw"), "smoke", methods=["mse", "diffusion_bc", "diffusion_x"],
+                   archs=["mlp_sieve"]))
     assert f"{n} finished, 0 failed" in first.stdout
     code, _, err = cli(capsys, "report")
     assert code == 0, err

@@ -1,5 +1,6 @@
 """A task whose model a finished run stored loads it instead of training: a suite of sampling variants
-(``Suite.trains_with``) evaluates the model another suite trained, timed at batch 1 (``Suite.time_actions``)."""
+(``Suite.trains_with``) evaluates the model another suite trained, timed at batch 1
+(``Suite.time_actions``)."""
 
 import dataclasses
 import json
@@ -23,7 +24,8 @@ def variants_suite():
     """``claw-variants``: claw's diffusion model sampled with all 50 steps and a respaced 5."""
     claw = SUITES.get("claw")
     suite = dataclasses.replace(claw, name="claw-variants", trains_with="claw", time_actions=4, feeds=(),
-                                grid=(GridEntry.of("diffusion_bc", ("mlp_sieve",), samplers=[{}, {"steps": 5}]),))
+                                grid=(GridEntry.of("diffusion_bc", ("mlp_sieve",),
+                                                   samplers=[{}, {"steps": 5}]),))
     SUITES.add(suite.name, suite)
     yield suite
     SUITES._entries.pop(suite.name)
@@ -35,7 +37,8 @@ def test_a_suite_of_sampling_variants_evaluates_the_stored_model(workdir, capsys
     capsys.readouterr()
     assert main(["run", "--suite", "claw-variants", *grid]) == 0
     out = capsys.readouterr().out
-    assert "1 of 1 trainings loaded from finished runs: claw__claw-v0__diffusion_bc__mlp_sieve__default__s0" in out
+    assert ("1 of 1 trainings loaded from finished runs: claw__claw-v0__diffusion_bc__mlp_sieve__default__s0"
+            in out)
 
     tracker = Tracker()
     trained = _default(tracker.runs("claw"))
@@ -46,7 +49,8 @@ def test_a_suite_of_sampling_variants_evaluates_the_stored_model(workdir, capsys
         assert run.tags["trained_with"] == trained.tags["job_id"]
         assert run.metrics["train/reused_model"] == 1.0
         assert run.metrics["sampling_ms"] > 0 and run.metrics["timing/calls"] == 4
-    # the same model, the same evaluation seed: the default sampler scores exactly what the training run scored
+    # the same model, the same evaluation seed: the default sampler scores exactly what the training run
+    # scored
     scored = [k for k in trained.metrics if not k.startswith(("train/", "eval/", "job/"))]
     assert scored and all(variants[0].metrics[k] == trained.metrics[k] for k in scored)
     # and the respaced sampler is another sampler of it
@@ -62,10 +66,11 @@ def test_a_suite_must_train_with_a_suite_of_its_env():
 
 
 def test_rerun_with_reuse_models_evaluates_the_stored_model_again(workdir, capsys):
-    """``--rerun --reuse-models`` evaluates a finished job again with the model its run stored (the same scores:
-    the same model, the same evaluation seed); a plain ``--rerun`` trains again; alone it is an error."""
-    grid = ("run", "--suite", "claw", "--methods", "diffusion_bc", "--budget", "smoke", "--archs", "mlp_sieve",
-            "--workers", "1", "--seeds", "1")
+    """``--rerun --reuse-models`` evaluates a finished job again with the model its run stored (the same
+    scores: the same model, the same evaluation seed); a plain ``--rerun`` trains again; alone it is an
+    error."""
+    grid = ("run", "--suite", "claw", "--methods", "diffusion_bc", "--budget", "smoke", "--archs",
+            "mlp_sieve", "--workers", "1", "--seeds", "1")
     assert main([*grid]) == 0
     first = _default(Tracker().runs("claw"))
     capsys.readouterr()

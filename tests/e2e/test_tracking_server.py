@@ -1,7 +1,7 @@
-"""A grid against an `mlflow server` the test starts on localhost, its artifacts proxied by the server: nothing is
-written to a store or artifact folder of the grid's own (a cluster's driver needs no shared file system), the runs,
-checkpoints and learning curves come back through the server (the REST API too), and `harness report` builds
-from it."""
+"""A grid against an `mlflow server` the test starts on localhost, its artifacts proxied by the server:
+nothing is written to a store or artifact folder of the grid's own (a cluster's driver needs no shared file
+system), the runs, checkpoints and learning curves come back through the server (the REST API too), and
+`harness report` builds from it."""
 
 from __future__ import annotations
 
@@ -56,8 +56,8 @@ def test_a_grid_logs_through_a_tracking_server_and_reports_from_it(server, tmp_p
     env = environment(make_site(tmp_path / "site"), tmp_path, tmp_path)
     cwd = tmp_path / "work"
     cwd.mkdir()
-    r = harness("run", "--suite", "faults", "--budget", "smoke", "--methods", "mse,nan_loss", "--workers", "2",
-                "--tracking-uri", url, cwd=cwd, env=env)
+    r = harness("run", "--suite", "faults", "--budget", "smoke", "--methods", "mse,nan_loss", "--workers",
+                "2", "--tracking-uri", url, cwd=cwd, env=env)
     assert r.returncode == 2, r.stderr[-3000:]  # the two NaN jobs fail; the two mse jobs finish
     assert f"tracking {url}" in r.stdout
     assert not (cwd / "results" / "mlflow.db").exists() and not (cwd / "results" / "artifacts").exists()
@@ -78,8 +78,8 @@ def test_a_grid_logs_through_a_tracking_server_and_reports_from_it(server, tmp_p
     rest = sorted((int(m["step"]), m["value"]) for m in history)
     assert rest == tracker.curve(runs[0].run_id, "train/loss") and len(rest) >= 4
     # the same grid again: everything done, nothing trained
-    again = harness("run", "--suite", "faults", "--budget", "smoke", "--methods", "mse", "--tracking-uri", url,
-                    cwd=cwd, env=env)
+    again = harness("run", "--suite", "faults", "--budget", "smoke", "--methods", "mse", "--tracking-uri",
+                    url, cwd=cwd, env=env)
     assert again.returncode == 0 and "2 done, 0 to run" in again.stdout
     rep = harness("report", "--suite", "faults", "--tracking-uri", url, cwd=cwd, env=env)
     assert rep.returncode == 0, rep.stderr[-3000:]

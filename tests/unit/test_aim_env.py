@@ -38,7 +38,8 @@ def test_dataset_rows_are_the_observations_the_player_acted_on(tmp_path, monkeyp
 
 
 def test_frames_missed_follows_the_frame_budget():
-    assert [frames_missed(ms) for ms in (0, 5, FRAME_MS, FRAME_MS + 1, 2 * FRAME_MS, 10 * FRAME_MS)] == [0, 0, 0, 1, 1, 9]
+    assert ([frames_missed(ms) for ms in (0, 5, FRAME_MS, FRAME_MS + 1, 2 * FRAME_MS, 10 * FRAME_MS)]
+            == [0, 0, 0, 1, 1, 9])
 
 
 class PixelAimbot(Policy):
@@ -129,7 +130,8 @@ def test_the_csgo_aim_layout_imports_into_the_same_arrays(tmp_path, monkeypatch)
             y[11], y[13 + ix], y[36 + iy] = click, 1, 1
             ys.append(y)
             acts.append((MOUSE_X[ix], MOUSE_Y[iy], click))
-        write_csgo_file(src / f"hdf5_aim_july2021_expert_{n}.hdf5", frames, ys, np.tile([[1, 0]], (length, 1)))
+        write_csgo_file(src / f"hdf5_aim_july2021_expert_{n}.hdf5", frames, ys,
+                        np.tile([[1, 0]], (length, 1)))
         expected.append((frames, np.asarray(acts, np.float32)))
     data = ad.import_csgo(src)
     assert list(data.lengths) == [7, 5] and list(data.episodes["kills"]) == [7, 5]

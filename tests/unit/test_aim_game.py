@@ -22,7 +22,8 @@ def test_gymnasium_checker_and_registration():
 
 
 def test_importing_envs_registers_the_game_with_gymnasium():
-    """As gymnasium_robotics does: ``import envs`` (here in a fresh interpreter) is enough for ``gym.make``."""
+    """As gymnasium_robotics does: ``import envs`` (here in a fresh interpreter) is enough for
+    ``gym.make``."""
     code = ("import gymnasium, envs; env = gymnasium.make('aim-v0', width=32, height=18); "
             "obs, _ = env.reset(seed=0); print(obs.shape)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False,

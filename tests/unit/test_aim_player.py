@@ -1,4 +1,5 @@
-"""The scripted aim player: human-like (delayed, overshooting, multimodal, bursty) and far better than chance."""
+"""The scripted aim player: human-like (delayed, overshooting, multimodal, bursty) and far better than
+chance."""
 
 import numpy as np
 

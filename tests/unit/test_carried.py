@@ -14,9 +14,9 @@ from harness.transfer import export_runs as export
 from harness.transfer import import_runs, read_export
 
 METRICS = {"tasks_ge_1": 1.0, "tasks_ge_2": 0.5, "tasks_ge_3": 0.25, "tasks_ge_4": 0.0, "tasks_ge_5": 0.0,
-           "tasks_mean": 1.75, "tasks_wasserstein": 1.5, "tasks_wasserstein_counts": 2.0, "time_wasserstein": 30.0,
-           "time_wasserstein/1": 20.0, "time_wasserstein/2": 40.0, "state_wasserstein": 0.5, "density": 0.8,
-           "coverage": 0.6}
+           "tasks_mean": 1.75, "tasks_wasserstein": 1.5, "tasks_wasserstein_counts": 2.0,
+           "time_wasserstein": 30.0, "time_wasserstein/1": 20.0, "time_wasserstein/2": 40.0,
+           "state_wasserstein": 0.5, "density": 0.8, "coverage": 0.6}
 
 
 def _store(path):
@@ -27,8 +27,8 @@ def _store(path):
 
 def _kitchen_runs(tracker, data, precision="bfloat16"):
     for seed in (0, 1):
-        tags = {"budget": "smoke", "seed": str(seed), "method": "mse", "arch": "mlp_sieve", "env": "kitchen-v0",
-                "dataset": data.name, "dataset_fingerprint": data.fingerprint}
+        tags = {"budget": "smoke", "seed": str(seed), "method": "mse", "arch": "mlp_sieve",
+                "env": "kitchen-v0", "dataset": data.name, "dataset_fingerprint": data.fingerprint}
         tracker.log_job(JobRecord(f"kitchen__mse__s{seed}", "kitchen", "FINISHED",
                                   {"method": "mse", "budget": {"name": "smoke", "precision": precision}},
                                   {k: v + 0.1 * seed for k, v in METRICS.items()}, tags))
@@ -38,7 +38,8 @@ def _files(root):
     return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-def test_a_report_from_an_export_reads_the_facts_it_carries_as_the_local_data_gives_them(tmp_path, monkeypatch):
+def test_a_report_from_an_export_reads_the_facts_it_carries_as_the_local_data_gives_them(tmp_path,
+                                                                                         monkeypatch):
     data = kd.load(kd.data_dir() / "kitchen-imported")  # the session's small imported set (tests/conftest.py)
     monkeypatch.setattr("envs.kitchen.report.CPU_DEPENDENT_GENERATORS", (data.manifest["generator"],))
     src = _store(tmp_path / "a")
@@ -95,8 +96,9 @@ def test_labels_come_from_what_the_runs_recorded():
     runs = [run("aaa", "bfloat16"), run("aaa", "bfloat16"), run("aaa", "float32"), run("bbb", "bfloat16")]
     lines = carried.labels(runs, {f.key: f for f in (old, new)})
     assert len(lines) == 2
-    assert lines[0].startswith("Trained on old CPU-dependent data and in bfloat16: 2 of 4 runs (dataset k aaa from "
-                               "generator kitchen-demo-2") and "built on Intel Xeon machines" in lines[0]
+    assert (lines[0].startswith("Trained on old CPU-dependent data and in bfloat16: 2 of 4 runs (dataset k "
+                                "aaa from generator kitchen-demo-2")
+            and "built on Intel Xeon machines" in lines[0])
     assert lines[1].startswith("Trained on old CPU-dependent data: 1 of 4 runs") and "float32" in lines[1]
     assert all(line.endswith("Kept, labelled, until the grid is trained again.") for line in lines)
     assert carried.labels(runs, {new.key: new}) == []

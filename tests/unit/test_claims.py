@@ -26,14 +26,16 @@ def test_one_seed_of_rollouts_gives_the_plain_percentile_bootstrap_of_the_mean()
     ref = stats.bootstrap((x,), np.mean, confidence_level=0.95, method="percentile", n_resamples=4000,
                           random_state=np.random.default_rng(1)).confidence_interval
     assert ours == pytest.approx((ref.low, ref.high), abs=0.015)
-    assert interval(bootstrap_means(Samples([np.full(50, 0.4)], True), np.random.default_rng(0))) == pytest.approx((0.4, 0.4))
+    assert (interval(bootstrap_means(Samples([np.full(50, 0.4)], True), np.random.default_rng(0)))
+            == pytest.approx((0.4, 0.4)))
 
 
 def test_hand_computed_statistics():
     a, b = Samples([np.array([1.0, 0.0])], True), Samples([np.array([0.0, 0.0])], True)
     assert probability_of_improvement(a, b) == 0.75  # (2 wins + 2 ties / 2) of 4 pairs
     assert probability_of_improvement(a, b, higher=False) == 0.25
-    assert iqm(Samples([np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 100.0])], True)) == 3.5  # the middle half
+    # the middle half
+    assert iqm(Samples([np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 100.0])], True)) == 3.5
     # two seeds of per-run values: the bootstrap means are the means of seed pairs drawn with replacement
     means = bootstrap_means(Samples([np.array([1.0]), np.array([3.0])], False), np.random.default_rng(0), 400)
     assert set(np.round(means, 9)) == {1.0, 2.0, 3.0}
@@ -79,7 +81,8 @@ def test_the_kitchen_gives_tasks_per_rollout_from_its_stored_rollouts(tmp_path):
     from envs.kitchen.env import KitchenEnv
 
     (tmp_path / "rollouts.json").write_text(json.dumps({"rollouts": [
-        {"seed": 0, "completed": [["microwave", 40], ["kettle", 90], ["light switch", 150], ["slide cabinet", 200]]},
+        {"seed": 0,
+         "completed": [["microwave", 40], ["kettle", 90], ["light switch", 150], ["slide cabinet", 200]]},
         {"seed": 1, "completed": [["kettle", 60]]}, {"seed": 2, "completed": []}]}))
     out = KitchenEnv().per_rollout(lambda name: tmp_path / name if (tmp_path / name).exists() else None)
     assert list(out["tasks_mean"]) == [4, 1, 0] and list(out["tasks_ge_4"]) == [1, 0, 0]
@@ -94,7 +97,8 @@ def test_a_ratio_comparison_holds_inside_its_range_and_fails_outside_it():
     c = Compare(A, B, "sampling_ms_mean", ratio=(10.0, 50.0))
     d = decide(c, diffusion, mse, seed=0)
     assert d.verdict == "holds" and 19.5 < d.diff_ci[0] < 20 < d.diff_ci[1] < 20.5
-    assert decide(Compare(A, B, "sampling_ms_mean", ratio=(30.0, 50.0)), diffusion, mse, seed=0).verdict == "fails"
+    assert (decide(Compare(A, B, "sampling_ms_mean", ratio=(30.0, 50.0)), diffusion, mse, seed=0).verdict
+            == "fails")
     # an interval across the range's edge is inconclusive
     edge = Samples([np.array([5.0, 15.0, 10.0, 10.0])], True)
     assert decide(c, edge, Samples([np.array([1.0, 1.0])], True), seed=0).verdict == "inconclusive"

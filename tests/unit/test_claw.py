@@ -10,7 +10,8 @@ def test_toys_are_non_convex():
     assert ring.contains(np.array([0.35, 0.65]), np.array([0.5, 0.5])).all()
     assert not ring.contains(np.array(0.5), np.array(0.5))
     cres = Crescent(0.5, 0.5, 0.2, 0.1, 0.0, 0.12)
-    assert cres.contains(np.array([0.5]), np.array([0.68]))[0] and cres.contains(np.array([0.5]), np.array([0.32]))[0]
+    assert (cres.contains(np.array([0.5]), np.array([0.68]))[0]
+            and cres.contains(np.array([0.5]), np.array([0.32]))[0])
     assert not cres.contains(np.array(0.5), np.array(0.5))
     cross = Cross(0.5, 0.5, 0.2, 0.05)
     assert cross.contains(np.array([0.68, 0.5]), np.array([0.5, 0.68])).all()

@@ -1,5 +1,5 @@
-"""The one dataset store: its fingerprint scheme, and datasets that travel (`harness data <env> --export FILE`,
-`--import FILE`): the same arrays and fingerprint on the other side, bad files refused in one line."""
+"""The one dataset store: its fingerprint scheme, and datasets that travel (`harness data <env> --export
+FILE`, `--import FILE`): the same arrays and fingerprint on the other side, bad files refused in one line."""
 
 import json
 
@@ -18,7 +18,8 @@ from tests.kitchen_files import store_arrays, write_d4rl
 
 def _kitchen(tmp_path, lengths=(5, 3)):
     return kd.write(tmp_path / "a" / "kitchen-scripted-n2-s0", store_arrays(lengths),
-                    {"source": "scripted", "generator": "kitchen-test-1", "seed": 0, "count": len(lengths), "dart": 0.0})
+                    {"source": "scripted", "generator": "kitchen-test-1", "seed": 0, "count": len(lengths),
+                     "dart": 0.0})
 
 
 def test_the_fingerprint_is_of_the_arrays_and_the_generator_not_of_the_file(tmp_path):
@@ -37,7 +38,8 @@ def test_kitchen_export_imports_to_the_same_fingerprint_and_arrays(tmp_path):
     for k in kd.ARRAYS:
         got, want = getattr(back, k), getattr(data, k)
         assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), k
-    assert back.manifest["imported_from"] == str(path.resolve()) and back.manifest["generator"] == "kitchen-test-1"
+    assert (back.manifest["imported_from"] == str(path.resolve())
+            and back.manifest["generator"] == "kitchen-test-1")
     with h5py.File(path) as f:  # Minari's fields, one group an episode
         assert list(f["episode_1"]) == ["actions", "observations", "rewards", "terminations", "truncations"]
         np.testing.assert_array_equal(f["episode_1/observations"], data.states[5:])
@@ -45,8 +47,8 @@ def test_kitchen_export_imports_to_the_same_fingerprint_and_arrays(tmp_path):
         assert f["episode_1/truncations"][-1] and f.attrs["fingerprint"] == data.fingerprint
         assert f.attrs["generator"] == "kitchen-test-1" and f.attrs["seed"] == 0
     # the scripted set found under its name is the imported one (the same generator and settings)
-    assert kd.STORE.cached(tmp_path / "b" / data.name, {"generator": "kitchen-test-1", "count": 2}, "").fingerprint \
-        == data.fingerprint
+    assert kd.STORE.cached(tmp_path / "b" / data.name, {"generator": "kitchen-test-1", "count": 2},
+                           "").fingerprint == data.fingerprint
 
 
 def test_aim_export_rebuilds_the_frames_and_windows(tmp_path, monkeypatch):
@@ -69,9 +71,11 @@ def test_the_cli_imports_an_export_and_exports_it_again(tmp_path, monkeypatch, c
     data = _kitchen(tmp_path)
     first = kd.STORE.export(tmp_path / "a" / data.name, tmp_path / "k.hdf5")
     monkeypatch.setenv("HARNESS_DATA_DIR", str(tmp_path / "b"))
-    assert main(["data", "kitchen", "--import", str(first), "--export", str(tmp_path / "again.h5"), "--json"]) == 0
+    assert (main(["data", "kitchen", "--import", str(first), "--export", str(tmp_path / "again.h5"),
+                  "--json"]) == 0)
     s = json.loads(capsys.readouterr().out)
-    assert s["name"] == data.name and s["fingerprint"] == data.fingerprint and s["export"].endswith("again.h5")
+    assert (s["name"] == data.name and s["fingerprint"] == data.fingerprint
+            and s["export"].endswith("again.h5"))
     assert kd.STORE.read_export(tmp_path / "again.h5")[1]["fingerprint"] == data.fingerprint
 
 
@@ -132,7 +136,8 @@ def _before_the_store(directory, fingerprint=None):
 def test_a_set_from_before_the_store_is_used_only_where_its_fingerprint_is_the_stores(tmp_path, monkeypatch):
     data = _kitchen(tmp_path)  # the kitchen's fingerprint was a hash of the npz file
     manifest = _before_the_store(tmp_path / "a" / data.name, "7965699281b6")
-    with pytest.raises(DatasetError, match=f"{manifest}: written by an older harness, whose fingerprint 79656"):
+    with pytest.raises(DatasetError,
+                       match=f"{manifest}: written by an older harness, whose fingerprint 79656"):
         kd.load(manifest.parent)
     monkeypatch.setenv("HARNESS_DATA_DIR", str(tmp_path / "aim"))
     aim, _ = ad.scripted(480, seed=3, width=32, height=18)  # the aim's is what it was
@@ -160,7 +165,8 @@ def test_minari_reads_the_export(tmp_path):
     assert [bool(e.terminations[-1]) for e in episodes] == [True, False]
 
 
-def test_the_aim_fingerprint_covers_what_a_model_trains_on_and_an_export_checks_the_rest(tmp_path, monkeypatch):
+def test_the_aim_fingerprint_covers_what_a_model_trains_on_and_an_export_checks_the_rest(tmp_path,
+                                                                                         monkeypatch):
     monkeypatch.setenv("HARNESS_DATA_DIR", str(tmp_path / "a"))
     data, _ = ad.scripted(480, seed=3, width=32, height=18)
     assert data.fingerprint == fingerprint(data.frames, data.starts, data.actions, salt=ad.GENERATOR_VERSION)

@@ -1,6 +1,6 @@
 """The diffusion study's factors, each a config field with the paper's setting as its default: action scaling,
-the schedule's shape and end, the weights' moving average, what the network predicts; the DDIM and flow-matching
-samplers; the open-loop diagnosis; the kitchen-ablate suite."""
+the schedule's shape and end, the weights' moving average, what the network predicts; the DDIM and
+flow-matching samplers; the open-loop diagnosis; the kitchen-ablate suite."""
 
 import math
 
@@ -77,7 +77,8 @@ def test_the_papers_schedule_keeps_most_of_the_action_and_the_others_almost_none
     assert cos.alpha_bar[-1].item() < 1e-6
     ab = cos.alpha_bar[1:].double()
     assert torch.all(ab[1:] < ab[:-1])  # strictly decreasing
-    # the squared cosine itself: alpha_bar(T/2) = cos^2((0.5 + s) / (1 + s) pi / 2) / cos^2(s / (1 + s) pi / 2)
+    # the squared cosine itself:
+    # alpha_bar(T/2) = cos^2((0.5 + s) / (1 + s) pi / 2) / cos^2(s / (1 + s) pi / 2)
     f = [math.cos((t + 0.008) / 1.008 * math.pi / 2) ** 2 for t in (0.0, 0.5)]
     assert cos.alpha_bar[50].item() == pytest.approx(f[1] / f[0], rel=1e-4)
     with pytest.raises(ValueError, match="schedule must be one of linear, cosine"):
@@ -109,7 +110,8 @@ X0 = torch.tensor([0.7, -1.3])
 
 @pytest.mark.parametrize("prediction", ["epsilon", "action"])
 @pytest.mark.parametrize("sampler", [DiffusionSampler(), DiffusionSampler(scheme="ddim", steps=5),
-                                     DiffusionSampler(scheme="ddim"), DiffusionSampler(scheme="ddim", steps=1)])
+                                     DiffusionSampler(scheme="ddim"),
+                                     DiffusionSampler(scheme="ddim", steps=1)])
 def test_a_perfect_predictor_of_either_kind_lands_on_the_data_with_ddpm_and_ddim(prediction, sampler):
     m = DiffusionBC(DiffusionConfig(prediction=prediction), (3,), 2, "basic_mlp")
     den = _Oracle(X0, m.schedule, prediction)

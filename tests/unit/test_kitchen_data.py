@@ -45,7 +45,8 @@ def test_damaged_dataset_is_reported_naming_the_file(tmp_path, damage):
 
 
 def test_cached_set_of_another_generator_is_not_used(tmp_path):
-    kd.write(tmp_path / kd.scripted_name(2, 0), _arrays(), {"generator": "old-version", "seed": 0, "count": 2})
+    kd.write(tmp_path / kd.scripted_name(2, 0), _arrays(),
+             {"generator": "old-version", "seed": 0, "count": 2})
     with pytest.raises(kd.DatasetError, match="manifest.json.*rebuild"):
         kd.scripted(2, 0, root=tmp_path)
 
@@ -56,7 +57,8 @@ def test_summary_counts(tmp_path):
     assert s["demos"] == 2 and s["attempts"] == 4 and s["attempt_success"] == 0.5
     assert s["distinct_sequences"] == 2
     assert s["first_task_shares"] == {"microwave": 0.5, "kettle": 0.5}
-    assert s["steps_per_task"]["microwave"]["mean"] == pytest.approx((3 + 1) / 2)  # 3 from start; 3 - 2 after kettle
+    # 3 from start; 3 - 2 after kettle
+    assert s["steps_per_task"]["microwave"]["mean"] == pytest.approx((3 + 1) / 2)
     assert s["steps_to_complete"]["1 tasks"] == 2.5
     json.dumps(s)
     card = kd.write_card(data, tmp_path / "card")

@@ -57,8 +57,8 @@ def test_subsample_reference_is_cached_by_fingerprint(data, monkeypatch):
 
 
 def test_an_exact_score_also_keeps_the_subsample_protocols_values(data):
-    """A run scored exactly at birth keeps the subsample protocol's values too (``<metric>_subsample``), which a
-    table of runs not all exact yet shows (``harness.rescore.one_protocol``)."""
+    """A run scored exactly at birth keeps the subsample protocol's values too (``<metric>_subsample``), which
+    a table of runs not all exact yet shows (``harness.rescore.one_protocol``)."""
     rng = np.random.default_rng(1)
     states = data.states[rng.integers(0, 200, 2500)] + rng.normal(0, 0.3, (2500, 30))  # > 2000: a subsample
     exact = score(states, [[]], reference(data), "exact")
@@ -71,8 +71,8 @@ def test_an_exact_score_also_keeps_the_subsample_protocols_values(data):
 
 
 def test_reference_draws_scored_in_worker_processes_equal_those_scored_here(data):
-    """The exact reference row's draws (minutes each at the full size) are scored one per core: the same scores,
-    in draw order, as in this process (the timings aside)."""
+    """The exact reference row's draws (minutes each at the full size) are scored one per core: the same
+    scores, in draw order, as in this process (the timings aside)."""
     here = subsample_scores(data, n=3, draws=3, cache=False, protocol="exact", workers=1)
     pooled = subsample_scores(data, n=3, draws=3, cache=False, protocol="exact", workers=2)
     values = [{k: v for k, v in s.items() if not k.startswith("metrics/")} for s in (*here, *pooled)]

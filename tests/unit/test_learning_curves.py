@@ -27,7 +27,8 @@ def test_each_job_gets_its_curve_points_and_the_final_result_is_unchanged(tmp_pa
     assert [r.status for r in records] == ["FINISHED", "FINISHED"]
     batch = jobs[0].budget_config["batch_size"]
     for rec in records:
-        assert [s for s, _ in rec.series["learnt_p_right_o1"]] == [10 * batch, 20 * batch]  # steps 10, 20 of 40
+        # steps 10, 20 of 40
+        assert [s for s, _ in rec.series["learnt_p_right_o1"]] == [10 * batch, 20 * batch]
         losses = rec.series["train/loss"]
         assert len(losses) == 40 and losses[-1][0] == 40 * batch
         assert rec.metrics["train/samples"] == 40 * batch

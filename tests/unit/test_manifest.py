@@ -15,7 +15,8 @@ def log(tracker, seed, fingerprint, torch_version="2.13.0"):
             "sampler": '{"w": 0.0}', "seed": str(seed), "env": "gridworld-v0", "dataset": "gridworld",
             "dataset_fingerprint": fingerprint, "device": "cpu", "eval_seed": "0",
             "version.torch": torch_version}
-    rec = JobRecord(f"gridworld-cfg__gridworld-v0__discretised__mlp_sieve__w=0.0__s{seed}__smoke__0000000{seed}",
+    rec = JobRecord("gridworld-cfg__gridworld-v0__discretised__mlp_sieve__"
+                    f"w=0.0__s{seed}__smoke__0000000{seed}",
                     "gridworld-cfg", "FINISHED", {"budget": {"precision": "float32"}}, METRICS, tags)
     return tracker.log_job(rec)
 
@@ -32,11 +33,14 @@ def test_runs_on_different_datasets_get_no_table_until_allowed(tmp_path):
     index = build_reports(tracker, tmp_path / "reports", results=tmp_path / "results", warn=warnings.append)
     assert not (tmp_path / "reports" / "gridworld-cfg" / "smoke" / "gridworld_cfg.md").exists()
     assert "dataset_fingerprint differs: aaaaaaaaaaaa, bbbbbbbbbbbb" in warnings[0]
-    assert "Refused: suite `gridworld-cfg`" in index.read_text() and "--allow-mixed dataset_fingerprint" in index.read_text()
+    assert ("Refused: suite `gridworld-cfg`" in index.read_text()
+            and "--allow-mixed dataset_fingerprint" in index.read_text())
 
-    build_reports(tracker, tmp_path / "mixed", results=tmp_path / "results", allow_mixed=["dataset_fingerprint"])
+    build_reports(tracker, tmp_path / "mixed", results=tmp_path / "results",
+                  allow_mixed=["dataset_fingerprint"])
     table = (tmp_path / "mixed" / "gridworld-cfg" / "smoke" / "gridworld_cfg.md").read_text()
-    assert "Mixed evaluations (--allow-mixed): dataset_fingerprint differs: aaaaaaaaaaaa, bbbbbbbbbbbb." in table
+    assert ("Mixed evaluations (--allow-mixed): dataset_fingerprint differs: aaaaaaaaaaaa, bbbbbbbbbbbb."
+            in table)
 
 
 def test_the_same_manifest_builds_and_fields_are_checked(tmp_path):
@@ -59,5 +63,6 @@ def test_runs_csv_and_parquet_come_from_mlflow_search_runs(tmp_path):
     csv_frame = pd.read_csv(tmp_path / "results" / "runs.csv")
     parquet = pd.read_parquet(tmp_path / "results" / "runs.parquet")
     assert len(csv_frame) == len(parquet) == 2 and set(parquet["experiment"]) == {"gridworld-cfg"}
-    assert {"metrics.learnt_p_right_o1", "params.budget.precision", "tags.dataset_fingerprint", "start_time"} <= set(parquet)
+    assert ({"metrics.learnt_p_right_o1", "params.budget.precision", "tags.dataset_fingerprint", "start_time"}
+            <= set(parquet))
     assert sorted(parquet["tags.seed"]) == ["0", "1"]

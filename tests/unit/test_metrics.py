@@ -79,7 +79,8 @@ def test_state_wasserstein_is_exact_emd_up_to_the_sample_size():
     rng = np.random.default_rng(4)
     x, y = rng.normal(size=(2000, 30)), rng.normal(0.1, 1.1, size=(1800, 30))
     cost = ot.dist(x, y, metric="euclidean")
-    ref, log = ot.emd2(np.full(2000, 1 / 2000), np.full(1800, 1 / 1800), cost, numItermax=50_000_000, log=True)
+    ref, log = ot.emd2(np.full(2000, 1 / 2000), np.full(1800, 1 / 1800), cost, numItermax=50_000_000,
+                       log=True)
     assert log["result_code"] == 1
     est = state_wasserstein(x, y)
     assert est.exact and est.sd == 0 and est.value == pytest.approx(ref, rel=1e-9)
@@ -94,7 +95,8 @@ def test_state_wasserstein_beyond_the_sample_size_follows_the_seeded_protocol():
     manual = []
     for r in range(4):
         g = np.random.default_rng([7, r])
-        manual.append(wasserstein_points(x[g.choice(600, 200, replace=False)], y[g.choice(900, 200, replace=False)]))
+        manual.append(wasserstein_points(x[g.choice(600, 200, replace=False)],
+                                         y[g.choice(900, 200, replace=False)]))
     assert est.value == pytest.approx(np.mean(manual), rel=1e-12)
 
 
@@ -170,7 +172,8 @@ def test_tasks_wasserstein_counts_compares_sequence_count_histograms():
     assert tasks_wasserstein_counts([()] * 100, demos) == 4.0  # nothing completed: the mean count per bin
     assert tasks_wasserstein_counts([o for o in orders for _ in range(4)], demos) == 0.0  # the same histogram
     # everything on one demonstrated sequence: counts (100, 0 x 24) against (4 x 25)
-    assert tasks_wasserstein_counts([orders[0]] * 100, demos) == wasserstein_distance([100] + [0] * 24, [4] * 25)
+    assert (tasks_wasserstein_counts([orders[0]] * 100, demos)
+            == wasserstein_distance([100] + [0] * 24, [4] * 25))
     # a sequence the demonstrations never show is a bin of its own; fewer than 4 tasks count nowhere
     half = [("x", "y", "z", "w")] * 50 + [("a",)] * 50
     expected = wasserstein_distance([50] + [0] * 25, [0] + [4] * 25)
@@ -186,7 +189,8 @@ def test_tasks_wasserstein_counts_is_zero_when_no_episode_completes_the_tasks():
 def trajectories(n_traj: int, length: int, d: int, seed: int, shift: float = 0.0) -> np.ndarray:
     """Points along smooth random walks (like rollout states): strongly clustered, not Gaussian."""
     rng = np.random.default_rng(seed)
-    steps = rng.normal(0, 0.05, size=(n_traj, length, d)).cumsum(1) + rng.normal(shift, 1.0, size=(n_traj, 1, d))
+    steps = (rng.normal(0, 0.05, size=(n_traj, length, d)).cumsum(1)
+             + rng.normal(shift, 1.0, size=(n_traj, 1, d)))
     return steps.reshape(-1, d)
 
 

@@ -19,7 +19,8 @@ OBS = (2, 5)
 
 def net(arch="mlp_sieve", **choices):
     torch.manual_seed(0)
-    return Network(arch, OBS, out_dim=3, action_dim=3, timestep=True, n_timesteps=50, net=NetConfig(**choices))
+    return Network(arch, OBS, out_dim=3, action_dim=3, timestep=True, n_timesteps=50,
+                   net=NetConfig(**choices))
 
 
 def call(n, b=4):
@@ -38,7 +39,8 @@ def test_every_method_config_carries_the_network_choices():
 
 def test_defaults_are_the_papers_then_the_official_codes():
     assert NetConfig() == NetConfig(sieve_block="batchnorm", t_encoder="sin_mlp", tf_head_dim=0,
-                                    tf_norm="layer_pre", tf_readout="all", action_scaling="zscore", ema_decay=0.0)
+                                    tf_norm="layer_pre", tf_readout="all", action_scaling="zscore",
+                                    ema_decay=0.0)
     assert METHODS.get("kmeans_residual").Config().residual_weight == 100.0
     assert METHODS.get("diffusion_bc").Sampler().variance == "beta"
 
@@ -92,7 +94,8 @@ def test_transformer_head_size_normalisation_and_readout():
 
 
 def test_the_standard_block_is_torchs_pre_norm_encoder_layer():
-    """layer_pre at width / heads is exactly nn.TransformerEncoderLayer(norm_first=True) with the same weights."""
+    """layer_pre at width / heads is exactly nn.TransformerEncoderLayer(norm_first=True) with the same
+    weights."""
     torch.manual_seed(0)
     ref = nn.TransformerEncoderLayer(TF_DIM, TF_HEADS, 4 * TF_DIM, dropout=0.0, activation="gelu",
                                      batch_first=True, norm_first=True).eval()

@@ -35,7 +35,8 @@ def test_near_constant_features_are_not_blown_up(tmp_path):
     assert float(m.obs_std[2]) == 1.0  # below the dataset's obs_min_std (1e-3): centred, not scaled
     assert np.abs(m.scale_obs(__import__("torch").from_numpy(d.obs)).numpy()[..., 2]).max() < 0.01
     bumped = d.obs[:1].copy()
-    bumped[..., 2] += 0.05  # a rollout nudges the feature the demonstrations never moved: the input stays small
+    # a rollout nudges the feature the demonstrations never moved: the input stays small
+    bumped[..., 2] += 0.05
     assert np.abs(m.scale_obs(__import__("torch").from_numpy(bumped)).numpy()[..., 2]).max() < 0.06
     m.save(tmp_path / "m.pt")
     again = cls.load(tmp_path / "m.pt")

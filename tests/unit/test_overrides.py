@@ -1,5 +1,5 @@
-"""``harness run --set SCOPE.FIELD=VALUE``: typed from the configs' own fields, applied where the field exists,
-part of each job's config and id; a misspelt field, a bad value or a bad scope is one line."""
+"""``harness run --set SCOPE.FIELD=VALUE``: typed from the configs' own fields, applied where the field
+exists, part of each job's config and id; a misspelt field, a bad value or a bad scope is one line."""
 
 import json
 
@@ -31,7 +31,8 @@ def test_budget_fields_are_typed_by_the_budget(capsys):
     jobs = dry_run_json(capsys, "--set", "budget.lr=3e-4", "--set", "budget.eval_fractions=0.25,0.5",
                         "--set", "budget.max_steps=5")
     budgets = [d["budget"] for d in jobs.values()]
-    assert all(b["lr"] == 3e-4 and b["eval_fractions"] == [0.25, 0.5] and b["max_steps"] == 5 for b in budgets)
+    assert all(b["lr"] == 3e-4 and b["eval_fractions"] == [0.25, 0.5] and b["max_steps"] == 5
+               for b in budgets)
 
 
 def test_the_command_line_wins_over_the_suites_own_overrides():

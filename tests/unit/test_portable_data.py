@@ -22,7 +22,8 @@ import pytest
 from tests.conftest import ROOT
 from tests.portable_probe import fingerprints
 
-#: the small sets of tests/portable_probe.py (kitchen-demo-3, claw-1, gridworld-1, aim-scripted-2, timing-random-2)
+#: the small sets of tests/portable_probe.py (kitchen-demo-3, claw-1, gridworld-1, aim-scripted-2,
+#: timing-random-2)
 PINNED = {
     "claw": "047f050c2127",
     "claw-validation": "43048433698a",
@@ -33,7 +34,8 @@ PINNED = {
 }
 
 x86_64 = pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"),
-                            reason="the pinned bytes are x86-64's: MuJoCo promises identical results per architecture")
+                            reason="the pinned bytes are x86-64's: MuJoCo promises identical results per "
+                                   "architecture")
 
 
 def _numpy_dispatch() -> str:
@@ -47,8 +49,10 @@ def _builds() -> dict[str, tuple[dict[str, str], int]]:
     two = {"OMP_NUM_THREADS": "2", "OPENBLAS_NUM_THREADS": "2"}
     return {
         "default": ({}, 1),
-        **{f"OPENBLAS_CORETYPE={k}": ({"OPENBLAS_CORETYPE": k}, 1) for k in ("Sandybridge", "Prescott", "Haswell")},
-        "NPY_DISABLE_CPU_FEATURES (every dispatched target)": ({"NPY_DISABLE_CPU_FEATURES": _numpy_dispatch()}, 1),
+        **{f"OPENBLAS_CORETYPE={k}": ({"OPENBLAS_CORETYPE": k}, 1)
+           for k in ("Sandybridge", "Prescott", "Haswell")},
+        "NPY_DISABLE_CPU_FEATURES (every "
+        "dispatched target)": ({"NPY_DISABLE_CPU_FEATURES": _numpy_dispatch()}, 1),
         "1 thread, 1 worker": (one, 1),
         "2 threads, 2 workers": (two, 2),
     }
@@ -84,11 +88,11 @@ def test_one_fingerprint_under_every_build_environment():
 @pytest.mark.ci
 @x86_64
 def test_generators_beside_mujoco_do_not_use_libm_variants():
-    """glibc picks its sin/cos/exp/atan by the CPU's FMA support; with FMA hidden the generators that do not run
-    MuJoCo (claw, grid world, aim, timing) give the same bytes. The kitchen's differ: MuJoCo's own kinematics calls libm's
-    sin and cos at every step (measured: the simulator alone, fed fixed actions, changes; NumPy's normal draws
-    do not), which a generator cannot change; every CPU with FMA (Intel since 2013, AMD since 2012) runs the same
-    variant."""
+    """glibc picks its sin/cos/exp/atan by the CPU's FMA support; with FMA hidden the generators that do not
+    run MuJoCo (claw, grid world, aim, timing) give the same bytes. The kitchen's differ: MuJoCo's own
+    kinematics calls libm's sin and cos at every step (measured: the simulator alone, fed fixed actions,
+    changes; NumPy's normal draws do not), which a generator cannot change; every CPU with FMA (Intel since
+    2013, AMD since 2012) runs the same variant."""
     r = _probe({"GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX2,-FMA,-AVX,-FMA4"}, 1)
     got = {k: v for k, v in r["fingerprints"].items() if k != "kitchen"}
     assert got == {k: v for k, v in PINNED.items() if k != "kitchen"}
@@ -96,9 +100,9 @@ def test_generators_beside_mujoco_do_not_use_libm_variants():
 
 @x86_64
 def test_fingerprints_are_the_pinned_ones():
-    """The same bytes as on the machine that pinned them (an AMD EPYC without AVX-512): a failure on another CPU
-    means a generator depends on it; a failure after a change of a generator means its version must be bumped and
-    these values updated (with the old datasets then no longer comparable)."""
+    """The same bytes as on the machine that pinned them (an AMD EPYC without AVX-512): a failure on another
+    CPU means a generator depends on it; a failure after a change of a generator means its version must be
+    bumped and these values updated (with the old datasets then no longer comparable)."""
     assert fingerprints() == PINNED
 
 
@@ -106,9 +110,9 @@ def test_fingerprints_are_the_pinned_ones():
 @pytest.mark.ci
 @x86_64
 def test_mujoco_and_libm_carry_no_cpu_dispatch():
-    """What cannot be run here (an AVX-512 CPU) is checked in the machine code: MuJoCo's library has no AVX-512
-    instruction, no cpuid (so no dispatch of its own) and no FMA, and the libm it calls has no AVX-512 variant; so
-    every x86-64 CPU with AVX2 and FMA runs the same instructions for the simulator."""
+    """What cannot be run here (an AVX-512 CPU) is checked in the machine code: MuJoCo's library has no
+    AVX-512 instruction, no cpuid (so no dispatch of its own) and no FMA, and the libm it calls has no AVX-512
+    variant; so every x86-64 CPU with AVX2 and FMA runs the same instructions for the simulator."""
     import shutil
 
     import mujoco
@@ -123,5 +127,5 @@ def test_mujoco_and_libm_carry_no_cpu_dispatch():
     libm = next(line.split()[-1] for line in needed.splitlines() if "NEEDED" in line and "libm.so" in line)
     path = subprocess.run(["ldd", str(lib)], capture_output=True, text=True, check=True).stdout
     libm_path = next(line.split("=>")[1].split()[0] for line in path.splitlines() if libm in line)
-    assert "%zmm" not in subprocess.run(["objdump", "-d", "--no-show-raw-insn", libm_path], capture_output=True,
-                                        text=True, check=True).stdout
+    assert "%zmm" not in subprocess.run(["objdump", "-d", "--no-show-raw-insn", libm_path],
+                                        capture_output=True, text=True, check=True).stdout

@@ -26,7 +26,8 @@ def curve(method: str, arch: str, precision: str) -> list[float]:
     cls = METHODS.get(method)
     model = cls(cls.Config(), (2, 6), 3, arch, seed=0)
     losses: list[float] = []
-    model.fit(toy(), Budget(name="quick", epochs=100, batch_size=256, lr=1e-3, max_steps=300, precision=precision),
+    model.fit(toy(),
+              Budget(name="quick", epochs=100, batch_size=256, lr=1e-3, max_steps=300, precision=precision),
               progress=lambda step, total, loss: losses.append(loss))
     return losses
 
@@ -127,7 +128,8 @@ def test_auto_picks_bfloat16_only_on_a_cpu_that_computes_it_natively(monkeypatch
     slow = precision.slow_precision({"bfloat16"}, "cpu")
     assert (slow is None) == (auto == "bfloat16")
     assert precision.slow_precision({"float32"}, "cpu") is None
-    with pytest.raises(ValueError, match="--precision: 'half' is not a precision; valid: auto, float32, bfloat16"):
+    with pytest.raises(ValueError,
+                       match="--precision: 'half' is not a precision; valid: auto, float32, bfloat16"):
         precision.resolve_precision("half", "cpu")
 
 

@@ -34,16 +34,17 @@ def test_unknown_arch_and_bad_seeds():
 def test_every_job_carries_its_resolved_config():
     job = expand(SUITES.get("claw"), "paper", methods=["diffusion_bc"])[0]
     cfg = job.resolved()
-    assert cfg["method_config"] == {"n_timesteps": 50, "schedule": "linear", "beta_min": 1e-4, "beta_max": 0.02,
-                                    "prediction": "epsilon", "sieve_block": "batchnorm", "t_encoder": "sin_mlp",
-                                    "tf_head_dim": 0, "tf_norm": "layer_pre", "tf_readout": "all",
-                                    "action_scaling": "zscore", "ema_decay": 0.0}
+    assert cfg["method_config"] == {"n_timesteps": 50, "schedule": "linear", "beta_min": 1e-4,
+                                    "beta_max": 0.02, "prediction": "epsilon", "sieve_block": "batchnorm",
+                                    "t_encoder": "sin_mlp", "tf_head_dim": 0, "tf_norm": "layer_pre",
+                                    "tf_readout": "all", "action_scaling": "zscore", "ema_decay": 0.0}
     assert cfg["budget"]["batch_size"] == 32
 
 
 def test_budget_overrides_apply_to_one_budget_and_are_recorded():
     suite = SUITES.get("claw")
-    quick = {j.method: j for j in expand(suite, "quick", methods=["ebm_dfo", "diffusion_kde", "mse"], seeds=1)}
+    quick = {j.method: j
+             for j in expand(suite, "quick", methods=["ebm_dfo", "diffusion_kde", "mse"], seeds=1)}
     paper = {j.method: j for j in expand(suite, "paper", methods=["ebm_dfo", "mse"], seeds=1)}
     assert quick["ebm_dfo"].method_config["counter_examples"] == 16
     assert quick["ebm_dfo"].budget_config["max_steps"] == 600
@@ -68,7 +69,8 @@ def test_sampling_variants_share_a_training_key_and_other_methods_do_not():
     assert [s["w"] for _, s in cfg] == [0.0, 1.0, 2.0, 4.0, 8.0]
     flow = next(v for v in keys.values() if v[0][0] == "flow_matching")
     assert [s["steps"] for _, s in flow] == [2, 10]
-    assert all(len(v) == 1 for v in keys.values() if v[0][0] not in ("diffusion_bc", "diffusion_cfg", "flow_matching"))
+    assert all(len(v) == 1 for v in keys.values()
+               if v[0][0] not in ("diffusion_bc", "diffusion_cfg", "flow_matching"))
 
 
 def test_encoder_weights_need_a_resnet_suite_and_an_existing_file(tmp_path):
@@ -98,7 +100,8 @@ def test_sampler_and_seed_count_overrides_apply_to_one_budget():
     assert len(expand(suite, "quick", methods=["ebm_dfo"], seeds=2)) == 2  # --seeds wins
     from harness.job import train_key
 
-    keys = {train_key(j) for j in expand(suite, "quick", methods=["diffusion_bc", "diffusion_x", "diffusion_kde"])}
+    keys = {train_key(j)
+            for j in expand(suite, "quick", methods=["diffusion_bc", "diffusion_x", "diffusion_kde"])}
     assert len(keys) == 9  # one diffusion model per architecture and seed, three samplers each
 
 
@@ -106,9 +109,11 @@ def test_an_unknown_sampler_override_names_the_valid_options():
     import dataclasses
 
     kitchen = SUITES.get("kitchen")
-    bad = dataclasses.replace(kitchen, grid=(GridEntry.of("diffusion_kde", ["mlp_sieve"],
-                                                          budget_overrides={"quick": {"sampler.kde_sample": 4}}),))
-    with pytest.raises(ValueError, match=r"diffusion_kde, sampler options: unknown field\(s\) kde_sample.*kde_samples"):
+    bad = dataclasses.replace(kitchen,
+                              grid=(GridEntry.of("diffusion_kde", ["mlp_sieve"],
+                                                 budget_overrides={"quick": {"sampler.kde_sample": 4}}),))
+    with pytest.raises(ValueError,
+                       match=r"diffusion_kde, sampler options: unknown field\(s\) kde_sample.*kde_samples"):
         expand(bad, "quick")
 
 
@@ -123,9 +128,11 @@ def test_kitchen_paper_budget_is_the_papers_kitchen_appendix():
             assert (b["lr"], b["batch_size"], b["lr_schedule"]) == (5e-4, 1024, "cosine"), method
         else:
             assert (b["lr"], b["batch_size"], b["lr_schedule"]) == (1e-3, 512, "cosine"), (method, arch)
-        assert b["precision"] == "float32", (method, arch)  # every budget's (bfloat16: harness run --precision)
+        # every budget's (bfloat16: harness run --precision)
+        assert b["precision"] == "float32", (method, arch)
         # learning curves on every model, except Diffusion-KDE's costly samples (evaluated at the end)
-        assert b["eval_fractions"] == ([] if method == "diffusion_kde" else [0.0625, 0.125, 0.25, 0.5]), method
+        assert (b["eval_fractions"]
+                == ([] if method == "diffusion_kde" else [0.0625, 0.125, 0.25, 0.5])), method
     assert by[("kmeans_residual", "transformer")]["batch_size"] == 1024
     cfg = {j.method: j.method_config for j in jobs}
     assert cfg["kmeans"]["n_clusters"] == 64 and cfg["kmeans_residual"]["n_clusters"] == 64
@@ -139,7 +146,9 @@ def test_architecture_budgets_are_checked():
 
     suite = SUITES.get("kitchen")
     with pytest.raises(ProtocolError, match="unknown architecture 'transfomer'.*did you mean 'transformer'"):
-        expand(dataclasses.replace(suite, arch_budgets=per_arch({"paper": {"transfomer": {"lr": 1.0}}})), "paper")
+        expand(dataclasses.replace(suite, arch_budgets=per_arch({"paper": {"transfomer": {"lr": 1.0}}})),
+               "paper")
     with pytest.raises(ValueError, match="unknown field.*learning_rate.*valid fields"):
-        expand(dataclasses.replace(suite, arch_budgets=per_arch({"paper": {"transformer": {"learning_rate": 1}}})),
+        expand(dataclasses.replace(suite,
+                                   arch_budgets=per_arch({"paper": {"transformer": {"learning_rate": 1}}})),
                "paper")

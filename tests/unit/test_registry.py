@@ -74,15 +74,18 @@ SUITES = Registry("suite", "harness.test-none", "{pkg}", module="suite", check=_
 
 
 def test_a_report_module_may_import_its_suite_module(tmp_path, monkeypatch):
-    """Registering the suite while its reports are still loading checks its feeds once they have all registered."""
+    """Registering the suite while its reports are still loading checks its feeds once they have all
+    registered."""
     _package(tmp_path, {
         "fakereg_a.py": FAKE_REGISTRIES.format(pkg="fakeenvs_a"),
         "fakeenvs_a/__init__.py": "", "fakeenvs_a/alpha/__init__.py": "",
-        "fakeenvs_a/alpha/report.py": ("from fakeenvs_a.alpha.suite import WEIGHTS\nfrom fakereg_a import REPORTS\n"
-                                       "@REPORTS.register('alpha_table')\ndef alpha_table(ctx):\n    return []\n"),
-        "fakeenvs_a/alpha/suite.py": ("from fakereg_a import SUITES\nfrom harness.specs import Budget, Suite\n"
-                                      "WEIGHTS = (1.0,)\nSUITES.add('alpha', Suite('alpha', 'claw-v0', 'd', (), "
-                                      "(Budget(name='smoke'),), feeds=('alpha_table',)))\n"),
+        "fakeenvs_a/alpha/report.py": ("from fakeenvs_a.alpha.suite import WEIGHTS\nfrom fakereg_a import "
+                                       "REPORTS\n@REPORTS.register('alpha_table')\ndef "
+                                       "alpha_table(ctx):\n    return []\n"),
+        "fakeenvs_a/alpha/suite.py": ("from fakereg_a import SUITES\nfrom harness.specs import "
+                                      "Budget, Suite\nWEIGHTS = (1.0,)\nSUITES.add('alpha', Suite('alpha', "
+                                      "'claw-v0', 'd', (), (Budget(name='smoke'),), "
+                                      "feeds=('alpha_table',)))\n"),
     })
     monkeypatch.syspath_prepend(str(tmp_path))
     import fakereg_a

@@ -38,7 +38,8 @@ def test_empty_cells_stay_blank():
 
 
 def test_latex_escapes_every_special_character_once():
-    t = Table("t", "Tasks>=4 {ours} & 50% #1 ~ x^2 $5 p(a|o) <1", ("Method",), (Column("acc", "Tasks>=4", "higher"),))
+    t = Table("t", "Tasks>=4 {ours} & 50% #1 ~ x^2 $5 p(a|o) <1", ("Method",),
+              (Column("acc", "Tasks>=4", "higher"),))
     t.rows.append(Row(("diffusion_x (M=8)",), {"acc": Cell.of([0.5, 0.7])}))
     t.notes.append(r"a\b")
     tex = latex(t)

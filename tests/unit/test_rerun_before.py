@@ -36,17 +36,20 @@ def test_a_rerun_before_a_time_goes_on_where_it_stopped(workdir, monkeypatch):
     assert all(redone[j.id].run_id != first[j.id].run_id for j in jobs)
     assert not any("train/resumed_at_step" in r.metrics for r in redone.values())
     # the same models, the same scores (deterministic), and nothing left to do before the same time
-    assert all(redone[j.id].metrics["learnt_p_right_o1"] == first[j.id].metrics["learnt_p_right_o1"] for j in jobs)
+    assert all(redone[j.id].metrics["learnt_p_right_o1"] == first[j.id].metrics["learnt_p_right_o1"]
+               for j in jobs)
     assert run_grid(jobs, tracker, workers=1, staging_root=stage, rerun_before=t).finished == 0
 
-    # a rerun from T2 stopped part way (its resume file is written after T2): started again, it goes on from it
+    # a rerun from T2 stopped part way (its resume file is written after T2): started again, it goes on from
+    # it
     t2 = now_ms()
     run_task(jobs, stage, progress=kill_at(30))
     again = run_grid(jobs, tracker, workers=1, staging_root=stage, rerun_before=t2)
     assert again.finished == 2
     latest = {r.tags["job_id"]: r for r in tracker.runs("gridworld-cfg")}
     assert all(latest[j.id].metrics["train/resumed_at_step"] > 20 for j in jobs)
-    assert all(latest[j.id].metrics["learnt_p_right_o1"] == first[j.id].metrics["learnt_p_right_o1"] for j in jobs)
+    assert all(latest[j.id].metrics["learnt_p_right_o1"] == first[j.id].metrics["learnt_p_right_o1"]
+               for j in jobs)
     assert not resume_path(stage, jobs[0]).exists()
 
 

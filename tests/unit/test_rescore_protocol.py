@@ -1,5 +1,6 @@
-"""A table never mixes the exact state Wasserstein with the subsample protocol: runs rescored before the rest of
-their table show their values before the rescore until every run is exact (``harness.rescore.one_protocol``)."""
+"""A table never mixes the exact state Wasserstein with the subsample protocol: runs rescored before the rest
+of their table show their values before the rescore until every run is exact
+(``harness.rescore.one_protocol``)."""
 
 from envs.kitchen.report import state_w_note
 from harness.report.manifest import mixed_fields

@@ -37,8 +37,8 @@ def toy() -> Dataset:
 @pytest.mark.parametrize("method", ["mse", "diffusion_bc", "kmeans_residual"])
 def test_a_killed_fit_resumes_to_the_same_weights(tmp_path, method):
     """6 steps an epoch, 42 steps; a resume file after every step; killed at step 27 mid-epoch, before its
-    file was written (the last file at step 26). The resumed model's weights, fitted state and final loss equal an unbroken run's to the
-    bit, and a resume file written for another budget is ignored."""
+    file was written (the last file at step 26). The resumed model's weights, fitted state and final loss
+    equal an unbroken run's to the bit, and a resume file written for another budget is ignored."""
     cls = METHODS.get(method)
     budget = Budget(name="smoke", epochs=7, batch_size=16, lr=1e-3, lr_schedule="cosine")
     whole = cls(cls.Config(), (2, 5), 3, "mlp_sieve", seed=3)
@@ -62,7 +62,8 @@ def test_a_killed_fit_resumes_to_the_same_weights(tmp_path, method):
     for (k, a), (_, b) in zip(whole.net.state_dict().items(), second.net.state_dict().items(), strict=True):
         assert torch.equal(a, b), k
     for k, v in whole.extra_state.items():
-        assert torch.equal(v, second.extra_state[k]) if isinstance(v, torch.Tensor) else v == second.extra_state[k]
+        assert (torch.equal(v, second.extra_state[k]) if isinstance(v, torch.Tensor)
+                else v == second.extra_state[k])
 
     other = ResumeFile(tmp_path / "r.pt", every_s=0)
     third = cls(cls.Config(), (2, 5), 3, "mlp_sieve", seed=3)
@@ -75,7 +76,8 @@ def test_a_resume_file_of_other_data_or_another_model_is_not_used(tmp_path):
     budget = Budget(name="smoke", epochs=7, batch_size=16, lr=1e-3)
     with pytest.raises(Killed):
         cls(cls.Config(), (2, 5), 3, "mlp_sieve", seed=3).fit(toy(), budget, progress=kill_at(27),
-                                                                resume=ResumeFile(tmp_path / "r.pt", every_s=0))
+                                                                resume=ResumeFile(tmp_path / "r.pt",
+                                                                                  every_s=0))
     data = toy()
     rebuilt = Dataset(data.name, data.obs, data.actions, "another-fingerprint")  # same size, other content
     for dataset, seed in ((rebuilt, 3), (data, 4)):
@@ -149,7 +151,8 @@ def test_a_task_that_died_after_one_evaluation_does_not_evaluate_it_again(tmp_pa
     again = run_task(jobs, stage)
     assert calls == [f"{jobs[1].id}{job_module.PARTIAL}"]  # the second job only
     assert [r.status for r in again] == ["FINISHED", "FINISHED"]
-    assert again[0].tags["evaluation_from_staging"] == "true" and "evaluation_from_staging" not in again[1].tags
+    assert (again[0].tags["evaluation_from_staging"] == "true"
+            and "evaluation_from_staging" not in again[1].tags)
     for a, b in zip(plain, again, strict=True):
         assert a.metrics["learnt_p_right_o1"] == b.metrics["learnt_p_right_o1"]
         assert a.series == b.series
@@ -167,5 +170,6 @@ def test_a_task_that_died_after_one_evaluation_does_not_evaluate_it_again(tmp_pa
     calls[:] = []
     third = run_task(jobs, stage)
     assert calls == [f"{jobs[0].id}{job_module.PARTIAL}"]  # the second job's sealed record still matches
-    assert "evaluation_from_staging" not in third[0].tags and third[1].tags["evaluation_from_staging"] == "true"
+    assert ("evaluation_from_staging" not in third[0].tags
+            and third[1].tags["evaluation_from_staging"] == "true")
     assert third[0].metrics["learnt_p_right_o1"] == plain[0].metrics["learnt_p_right_o1"]

@@ -18,7 +18,8 @@ def test_a_logged_job_carries_times_sources_dataset_and_curves(tmp_path):
     mlflow.set_tracking_uri(uri)
     df = mlflow.search_runs(experiment_names=["claw"], output_format="pandas")
     row = df[df.run_id == run_id].iloc[0]
-    assert row["start_time"].value // 1_000_000 == rec.start_ms and row["end_time"].value // 1_000_000 == rec.end_ms
+    assert (row["start_time"].value // 1_000_000 == rec.start_ms
+            and row["end_time"].value // 1_000_000 == rec.end_ms)
     assert row["tags.mlflow.source.name"] == "harness" and row["tags.mlflow.user"]
     assert len(row["tags.mlflow.source.git.commit"]) == 40  # this checkout's commit
     for pkg in ("gymnasium", "gymnasium-robotics", "scipy", "torch"):
@@ -32,8 +33,9 @@ def test_a_logged_job_carries_times_sources_dataset_and_curves(tmp_path):
 
 
 def test_a_rerun_job_is_read_as_its_latest_run_everywhere_the_reports_look(tmp_path):
-    """A job run twice (``--rerun``) keeps both runs in the store; the reports, the runs table, and the rescore and
-    the export read through ``Tracker.runs``, only the later one, whatever order the store lists them in."""
+    """A job run twice (``--rerun``) keeps both runs in the store; the reports, the runs table, and the
+    rescore and the export read through ``Tracker.runs``, only the later one, whatever order the store lists
+    them in."""
     import pandas as pd
 
     from harness.report.build import export_runs
@@ -43,13 +45,15 @@ def test_a_rerun_job_is_read_as_its_latest_run_everywhere_the_reports_look(tmp_p
     job = "timing__timing-kitchen-v0__mse__mlp_sieve__default__s0__quick__abcdef12"
     later = tracker.log_job(JobRecord(job, "timing", "FINISHED", {}, {"sampling_ms": 0.4}, {"job_id": job},
                                       start_ms=1_700_000_500_000, end_ms=1_700_000_600_000))
+    # logged second, started first
     tracker.log_job(JobRecord(job, "timing", "FINISHED", {}, {"sampling_ms": 9.0}, {"job_id": job},
-                              start_ms=1_700_000_000_000, end_ms=1_700_000_100_000))  # logged second, started first
+                              start_ms=1_700_000_000_000, end_ms=1_700_000_100_000))
     other = job.replace("mse", "kmeans")
     tracker.log_job(JobRecord(other, "timing", "FINISHED", {}, {"sampling_ms": 0.5}, {"job_id": other},
                               start_ms=1_700_000_000_000, end_ms=1_700_000_100_000))
     assert sorted(r.metrics["sampling_ms"] for r in tracker.runs("timing")) == [0.4, 0.5]
-    assert sorted(r.metrics["sampling_ms"] for r in tracker.runs("timing", superseded=True)) == [0.4, 0.5, 9.0]
+    assert (sorted(r.metrics["sampling_ms"] for r in tracker.runs("timing", superseded=True))
+            == [0.4, 0.5, 9.0])
     assert tracker.finished_runs("timing")[job] == later
     table = pd.read_csv(export_runs(tracker, tmp_path / "runs.csv", "timing"))
     assert sorted(table["metrics.sampling_ms"]) == [0.4, 0.5]

@@ -21,7 +21,8 @@ def _log(tracker, tmp_path, job_id, loss):
     (art / "model.pt").write_bytes(b"x" * 4096)
     series = {"train/loss": [(64, loss * 2), (128, loss)], "tasks_mean": [(64, 0.5)]}
     rec = JobRecord(job_id, "claw", "FINISHED", {"method": "mse", "budget": {"name": "smoke", "lr": 1e-3}},
-                    {"wasserstein": loss, "train/seconds": 1.5}, {"budget": "smoke", "seed": "0"}, art, series)
+                    {"wasserstein": loss, "train/seconds": 1.5}, {"budget": "smoke", "seed": "0"}, art,
+                    series)
     return tracker.log_job(rec)
 
 
@@ -31,7 +32,8 @@ def test_export_then_import_gives_back_every_run(tmp_path):
     summary = export_runs(src, tmp_path / "export", max_artifact_bytes=1024)
     assert (summary.runs, summary.artifacts, summary.left_out) == (2, 2, 2)
     runs = read_export(tmp_path / "export")
-    assert [r["left_out"] for r in runs] == [[["model.pt", 4096]]] * 2 and runs[0]["artifacts"] == ["summary.json"]
+    assert ([r["left_out"] for r in runs] == [[["model.pt", 4096]]] * 2
+            and runs[0]["artifacts"] == ["summary.json"])
 
     dst = _store(tmp_path / "b")
     assert import_runs(dst, tmp_path / "export").imported == 2

@@ -1,5 +1,5 @@
-"""The version has one source, ``harness.__version__``: the installed package's metadata and ``harness --version``
-give it."""
+"""The version has one source, ``harness.__version__``: the installed package's metadata and
+``harness --version`` give it."""
 
 import importlib.metadata
 
