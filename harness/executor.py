@@ -99,15 +99,16 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
              device: str = "cpu", siblings: list[JobSpec] | None = None,
              options: ExecutorOptions = ExecutorOptions(), reuse_models: bool = False,
              rerun_before: int | None = None) -> GridSummary:
-    """Run every job not yet FINISHED in the store (every job with ``rerun``; with ``rerun_before``, in ms since
-    the epoch, every job without a FINISHED run started at that time or later) on ``device`` (cpu, cuda); returns
-    how many finished and failed. A task loads the model of a FINISHED job among ``jobs`` and ``siblings`` (the
-    jobs of the suite it trains with) that trained it, where that run stored one (with ``rerun_before``, a run
-    started then or later); with ``rerun`` it trains again, and with either, ``reuse_models`` loads any.
+    """Run every job not yet FINISHED in the store (every job with ``rerun``; with ``rerun_before``, in ms
+    since the epoch, every job without a FINISHED run started at that time or later) on ``device`` (cpu,
+    cuda); returns how many finished and failed. A task loads the model of a FINISHED job among ``jobs`` and
+    ``siblings`` (the jobs of the suite it trains with) that trained it, where that run stored one (with
+    ``rerun_before``, a run started then or later); with ``rerun`` it trains again, and with either,
+    ``reuse_models`` loads any.
 
-    ``rerun`` starts every task from scratch (its resume file and sealed evaluations removed); ``rerun_before``
-    keeps those written at that time or later, so that a grid stopped part way, started again with the same
-    time, goes on where it stopped."""
+    ``rerun`` starts every task from scratch (its resume file and sealed evaluations removed);
+    ``rerun_before`` keeps those written at that time or later, so that a grid stopped part way, started again
+    with the same time, goes on where it stopped."""
     done: set[str] = set()
     if not rerun:
         for s in sorted({j.suite for j in jobs}):
@@ -151,9 +152,9 @@ class _Scheduler:
     worker died once. Tasks another grid holds wait until nothing else is left."""
 
     def __init__(self, tasks: list[list[JobSpec]], tracker: Tracker, claims: Claims, rerun: bool,
-                 trained: dict[int, TrainedModel], candidates: list[JobSpec], models: Path, staging_root: Path,
-                 summary: GridSummary, n_todo: int, echo: Callable[[str], None], rerun_before: int | None = None,
-                 models_since: int | None = None) -> None:
+                 trained: dict[int, TrainedModel], candidates: list[JobSpec], models: Path,
+                 staging_root: Path, summary: GridSummary, n_todo: int, echo: Callable[[str], None],
+                 rerun_before: int | None = None, models_since: int | None = None) -> None:
         self.tasks, self.tracker, self.claims, self.rerun = tasks, tracker, claims, rerun
         self.rerun_before, self.models_since = rerun_before, models_since
         self.trained, self.models, self.staging_root = trained, models, staging_root
@@ -166,7 +167,8 @@ class _Scheduler:
         self.attempts: Counter[int] = Counter()
         #: ids of the jobs this grid started (its staging directories, removed at the end)
         self.started: set[str] = set()
-        self.overall = tqdm(total=n_todo, position=0, desc="grid", unit="job", dynamic_ncols=True, disable=None)
+        self.overall = tqdm(total=n_todo, position=0, desc="grid", unit="job", dynamic_ncols=True,
+                            disable=None)
 
     def run(self, backend) -> None:
         pending = list(range(len(self.tasks)))
@@ -201,18 +203,20 @@ class _Scheduler:
                         continue
                     reason = f"{result.reason}, on each of its {self.attempts[i]} attempts"
                     result = [JobRecord(j.id, j.suite, "FAILED", j.resolved(),
-                                        tags={**job_tags(j), "failure_reason": reason}) for j in self.tasks[i]]
+                                        tags={**job_tags(j), "failure_reason": reason})
+                              for j in self.tasks[i]]
                 for rec in result:
                     self._record(rec)
                 self.claims.release(self.keys[i])
 
     def _claimed(self, i: int) -> bool:
-        """Once a task is claimed, read the store again: a RUNNING run of its jobs is ended FAILED (under the claim
-        no live grid is logging it: its grid was killed while logging); without ``--rerun``, jobs another grid
-        finished meanwhile are dropped and a model another grid stored since is loaded; with it, the task's
-        resume file and its jobs' sealed staging directories are removed (it trains and evaluates from the start);
-        with ``rerun_before``, only FINISHED runs started at that time or later count, and only a resume file and
-        sealed evaluations written before it are removed. False when nothing is left to run."""
+        """Once a task is claimed, read the store again: a RUNNING run of its jobs is ended FAILED (under the
+        claim no live grid is logging it: its grid was killed while logging); without ``--rerun``, jobs
+        another grid finished meanwhile are dropped and a model another grid stored since is loaded; with it,
+        the task's resume file and its jobs' sealed staging directories are removed (it trains and evaluates
+        from the start); with ``rerun_before``, only FINISHED runs started at that time or later count, and
+        only a resume file and sealed evaluations written before it are removed.
+        False when nothing is left to run."""
         task = self.tasks[i]
         runs: dict[str, list[tuple[str, str, int]]] = {}
         for suite in sorted({j.suite for j in task}):
@@ -220,7 +224,8 @@ class _Scheduler:
         for job in task:
             for run_id, status, _ in runs.get(job.id, []):
                 if status == "RUNNING":
-                    self.tracker.end_failed(run_id, "orphaned: the grid logging it stopped before the run was complete")
+                    self.tracker.end_failed(run_id, "orphaned: the grid logging it stopped before the run "
+                                                    "was complete")
         if self.rerun:
             resume_path(self.staging_root, task[0]).unlink(missing_ok=True)
             for job in task:  # and its jobs' evaluations a died process left sealed
@@ -230,17 +235,20 @@ class _Scheduler:
             _drop_stale(self.staging_root, task, self.rerun_before)
         since = self.rerun_before or 0
         left = [job for job in task
-                if not any(status == "FINISHED" and start >= since for _, status, start in runs.get(job.id, []))]
+                if not any(status == "FINISHED" and start >= since
+                           for _, status, start in runs.get(job.id, []))]
         if len(left) < len(task):  # another grid finished them since this one started
             n = len(task) - len(left)
             self.summary.skipped += n
             self.overall.update(n)
             tqdm.write(f"{n} job(s) of {task[0].id} finished by another grid: skipped")
             self.tasks[i] = left
-        if left and i not in self.trained:  # a model of this training stored since (by a job outside this task)
+        # a model of this training stored since (by a job outside this task)
+        if left and i not in self.trained:
             mine = {j.id for j in left}
             others = [c for c in self.by_key.get(train_key(left[0]), []) if c.id not in mine]
-            found = _stored_models([left], others, self.tracker, self.models, self.models_since) if others else {}
+            found = (_stored_models([left], others, self.tracker, self.models, self.models_since) if others
+                     else {})
             if found:
                 self.trained[i] = found[0]
         return bool(left)
@@ -265,8 +273,8 @@ def _log(tracker: Tracker, rec: JobRecord) -> JobRecord:
 
 
 def _drop_stale(staging_root: Path, task: list[JobSpec], before_ms: int) -> None:
-    """Remove the task's resume file and its jobs' sealed evaluations where written before ``before_ms``: what a
-    rerun from that time must not go on from (an older grid's, perhaps of other code)."""
+    """Remove the task's resume file and its jobs' sealed evaluations where written before ``before_ms``: what
+    a rerun from that time must not go on from (an older grid's, perhaps of other code)."""
     path = resume_path(staging_root, task[0])
     try:
         if path.stat().st_mtime * 1000 < before_ms:
@@ -282,7 +290,8 @@ def _drop_stale(staging_root: Path, task: list[JobSpec], before_ms: int) -> None
 def _stored_models(tasks: list[list[JobSpec]], candidates: list[JobSpec], tracker: Tracker,
                    dst: Path, since_ms: int | None = None) -> dict[int, TrainedModel]:
     """Task index -> the stored model of a FINISHED job with the task's training key (of a run started at
-    ``since_ms`` or later, where given; its checkpoint downloaded into ``dst``); tasks with none are trained."""
+    ``since_ms`` or later, where given; its checkpoint downloaded into ``dst``);
+    tasks with none are trained."""
     by_key: dict[tuple, list[JobSpec]] = {}
     for job in candidates:
         by_key.setdefault(train_key(job), []).append(job)

@@ -1,12 +1,12 @@
 """The diffusion study's reports (suite ``kitchen-ablate``): the ablation table and its learning curves.
 
 Each row is one setting: a method on the MLP sieve with what its runs changed from the paper's setting (the
-method's config defaults and the suite's budget), read from the runs' recorded params, so a row names the factor
-it changes. Columns: tasks per rollout, Tasks>=4, State W, density, coverage, the open-loop mean |a| of the
-model's samples on held-out demonstration windows (``envs.kitchen.openloop``) beside the demonstrator's, the
-rollouts' mean |a|, and the step of the first completed task; each with its 95% bootstrap interval where the runs
-give one (over seeds and rollouts for the per-rollout metrics, over seeds otherwise). The diffusion rows also give
-alpha_bar_T, what the noisiest training input keeps of the action.
+method's config defaults and the suite's budget), read from the runs' recorded params, so a row names the
+factor it changes. Columns: tasks per rollout, Tasks>=4, State W, density, coverage, the open-loop mean |a| of
+the model's samples on held-out demonstration windows (``envs.kitchen.openloop``) beside the demonstrator's,
+the rollouts' mean |a|, and the step of the first completed task; each with its 95% bootstrap interval where
+the runs give one (over seeds and rollouts for the per-rollout metrics, over seeds otherwise). The diffusion
+rows also give alpha_bar_T, what the noisiest training input keeps of the action.
 """
 
 from __future__ import annotations
@@ -38,13 +38,14 @@ COLUMNS = (
     Column("alpha_bar_T", "alpha_bar_T", None, 3),
     Column("runs", "Runs", None, 0),
 )
-NOTE = ("One factor changed at a time from the paper's setting (the first row of each method); `setting` names what "
-        "its runs changed. Open-loop mean abs(a): the mean |a| of one sample per held-out demonstration window (512 "
-        "windows of the validation demonstrations), against the demonstrator's {demo}; rollout mean abs(a): over "
-        "every action of the 100 rollouts. first-task step: the mean step at which a rollout completed its first "
-        "task (280, the episode's end, for one that completed none). alpha_bar_T: what the noisiest training input keeps of the action's variance (sqrt of it: of its "
-        "scale). Intervals: 95% bootstrap, over seeds and rollouts where each rollout has the metric, else over "
-        "seeds (none for one seed).")
+NOTE = ("One factor changed at a time from the paper's setting (the first row of each method); `setting` "
+        "names what its runs changed. Open-loop mean abs(a): the mean |a| of one sample per held-out "
+        "demonstration window (512 windows of the validation demonstrations), against the demonstrator's "
+        "{demo}; rollout mean abs(a): over every action of the 100 rollouts. first-task step: the mean step "
+        "at which a rollout completed its first task (280, the episode's end, for one that completed none). "
+        "alpha_bar_T: what the noisiest training input keeps of the action's variance (sqrt of it: of its "
+        "scale). Intervals: 95% bootstrap, over seeds and rollouts where each rollout has the metric, else "
+        "over seeds (none for one seed).")
 
 
 def setting(ctx: Context, run: RunRecord) -> str:
@@ -73,7 +74,8 @@ def rows(ctx: Context) -> list[tuple[tuple[str, str], list[RunRecord]]]:
 
 
 def alpha_bar_T(run: RunRecord) -> float:
-    """alpha_bar at tau = T of a diffusion run's schedule, from its recorded config (NaN for another method)."""
+    """alpha_bar at tau = T of a diffusion run's schedule, from its recorded config
+    (NaN for another method)."""
     cls = METHODS.get(run.tags["method"])
     fields = {f.name: f.default for f in dataclasses.fields(cls.Config)}
     if "schedule" not in fields:
@@ -81,7 +83,8 @@ def alpha_bar_T(run: RunRecord) -> float:
     from methods.diffusion import Schedule
 
     names = ("schedule", "beta_min", "beta_max", "n_timesteps")
-    cfg = {k: type(fields[k])(run.params[f"method_config.{k}"]) for k in names if f"method_config.{k}" in run.params}
+    cfg = {k: type(fields[k])(run.params[f"method_config.{k}"]) for k in names
+           if f"method_config.{k}" in run.params}
     return float(Schedule(cls.Config(**cfg)).alpha_bar[-1])
 
 
@@ -119,7 +122,8 @@ def _curve(ctx: Context, rs: Sequence[RunRecord], metric: str) -> tuple[list[int
 
 @REPORTS.register("kitchen_ablation_curves")
 def kitchen_ablation_curves(ctx: Context) -> list[Item]:
-    """Figure: tasks per rollout and Tasks>=4 against training samples, one line per setting (mean over seeds)."""
+    """Figure: tasks per rollout and Tasks>=4 against training samples, one line per setting
+    (mean over seeds)."""
     groups = rows(ctx)
     metrics = (("tasks_mean", "tasks per rollout"), ("tasks_ge_4", "Tasks>=4"))
     plt = pyplot()
@@ -141,7 +145,9 @@ def kitchen_ablation_curves(ctx: Context) -> list[Item]:
     for ax, (_, title) in zip(axes, metrics, strict=True):
         ax.set(xscale="log", xlabel="training samples", title=title)
     axes[0].legend(fontsize=5)
-    fig.suptitle(f"Kitchen: the diffusion study's learning curves (budget {ctx.budget}; mean over seeds)", fontsize=9)
+    fig.suptitle(f"Kitchen: the diffusion study's learning curves (budget {ctx.budget}; mean over seeds)",
+                 fontsize=9)
     fig.tight_layout()
     files = save_figure(fig, ctx.out_dir / "kitchen_ablation_curves")
-    return [figure_item(ctx, "Kitchen: the diffusion study's learning curves", files, list({r.run_id: r for r in drawn}.values()))]
+    return [figure_item(ctx, "Kitchen: the diffusion study's learning curves", files,
+                        list({r.run_id: r for r in drawn}.values()))]

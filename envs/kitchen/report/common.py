@@ -5,8 +5,8 @@ labels of runs on CPU-dependent data.
 The reference rows come from the demonstration set the runs trained on: "demonstrations" (all of them) and
 "demonstrations sub-sampled" (100 drawn without replacement, 5 draws, scored like a method:
 envs/kitchen/scoring.py). They, the dataset card and the time figure's demonstrations are read as the set's
-facts (:func:`kitchen_facts`, ``harness.report.carried``): computed from the local cache where the set is there
-with the runs' fingerprint, else those the export carries.
+facts (:func:`kitchen_facts`, ``harness.report.carried``): computed from the local cache where the set is
+there with the runs' fingerprint, else those the export carries.
 
 Runs trained on a set made by a generator whose bytes depend on the CPU (``CPU_DEPENDENT_GENERATORS``) are
 labelled under every kitchen table and at the top of the page, with their precision.
@@ -48,7 +48,8 @@ TASKS_COLS = (Column("tasks_mean", "Tasks", "higher", 2),
               *(Column(f"tasks_ge_{k}", f"Tasks>={k}", "higher", 2) for k in range(1, 6)))
 
 
-TIME_COLS = (*(Column(f"time_wasserstein/{k}", f"{k} task{'s' if k > 1 else ''}", "lower", 2) for k in range(1, 5)),
+TIME_COLS = (*(Column(f"time_wasserstein/{k}", f"{k} task{'s' if k > 1 else ''}", "lower", 2)
+               for k in range(1, 5)),
              Column("time_wasserstein", "Mean", "lower", 2))
 
 
@@ -59,38 +60,41 @@ RUNS = Column("runs", "Runs", None, 0)
 
 
 DEFINITIONS = (
-    "Each run: 100 rollouts of 280 steps from fixed reset seeds (rollout i: seed 1000000 + i); a task counts once, "
-    "when its object is within 0.3 (L2) of its goal. Tasks W: exact EMD between the distributions of completed task "
-    "sequences of rollouts and demonstrations, ground metric the Levenshtein edit distance between sequences (ours; "
-    "the paper does not state one). Tasks W (counts): our reconstruction of the paper's, scipy's 1-D Wasserstein "
-    "between the vectors of per-sequence counts (4-task sequences; demonstrations scaled to 100 rollouts) taken as "
-    "samples (harness/metrics/tasks.py; it matches 14 of the paper's 16 published values from their Tasks>=4, not "
-    "K-Means's 5.25); the paper-vs-run table compares the paper's Tasks W with both. Time W: per N = 1..4, 1-D Wasserstein between the step at which the N-th task "
-    "completed (rollouts and demonstrations that completed N), then their mean; blank where a method never completed "
-    "N tasks. State W: EMD (Euclidean) between rollout states (28,000) and every demonstration state; which protocol "
-    "each run used (exact at the full size, or the mean of 5 exact EMDs between fixed-seed subsamples of 2000 "
-    "states per side, biased upwards) is said under the table. "
-    "Density, Coverage: Naeem et al. (2020), k = 10, real = every demonstration state, fake = the rollout states."
+    "Each run: 100 rollouts of 280 steps from fixed reset seeds (rollout i: seed 1000000 + i); a task "
+    "counts once, when its object is within 0.3 (L2) of its goal. Tasks W: exact EMD between the "
+    "distributions of completed task sequences of rollouts and demonstrations, ground metric the Levenshtein "
+    "edit distance between sequences (ours; the paper does not state one). Tasks W (counts): our "
+    "reconstruction of the paper's, scipy's 1-D Wasserstein between the vectors of per-sequence counts "
+    "(4-task sequences; demonstrations scaled to 100 rollouts) taken as samples (harness/metrics/tasks.py; "
+    "it matches 14 of the paper's 16 published values from their Tasks>=4, not K-Means's 5.25); the "
+    "paper-vs-run table compares the paper's Tasks W with both. Time W: per N = 1..4, 1-D Wasserstein "
+    "between the step at which the N-th task completed (rollouts and demonstrations that completed N), then "
+    "their mean; blank where a method never completed N tasks. State W: EMD (Euclidean) between rollout "
+    "states (28,000) and every demonstration state; which protocol each run used (exact at the full size, or "
+    "the mean of 5 exact EMDs between fixed-seed subsamples of 2000 states per side, biased upwards) is said "
+    "under the table. Density, Coverage: Naeem et al. (2020), k = 10, real = every demonstration state, "
+    "fake = the rollout states."
 )
 
 
-TASKS_NOTE = ("Tasks: mean number of tasks completed per rollout; Tasks>=N: share of rollouts that completed at "
-              "least N of the 7 tasks (the demonstrations do 4).")
+TASKS_NOTE = ("Tasks: mean number of tasks completed per rollout; Tasks>=N: share of rollouts that "
+              "completed at least N of the 7 tasks (the demonstrations do 4).")
 
 
-TIME_NOTE = ("Per N: 1-D Wasserstein (in env steps) between the step at which the N-th task completed in rollouts "
-             "and in demonstrations; blank where no rollout of a run completed N tasks (a cell averages the runs "
-             "where it is defined).")
+TIME_NOTE = ("Per N: 1-D Wasserstein (in env steps) between the step at which the N-th task completed in "
+             "rollouts and in demonstrations; blank where no rollout of a run completed N tasks (a cell "
+             "averages the runs where it is defined).")
 
 
-CFG_NOTE = ("diffusion_cfg on the MLP sieve, trained with observation dropout 0.1 (one model per seed, sampled at "
-            "every w). First-task columns: share of rollouts (%) whose first completed task is each; other or none: "
-            "another task first, or no task.")
+CFG_NOTE = ("diffusion_cfg on the MLP sieve, trained with observation dropout 0.1 (one model per seed, "
+            "sampled at every w). First-task columns: share of rollouts (%) whose first completed task is "
+            "each; other or none: another task first, or no task.")
 
 
-#: generator versions of the kitchen demonstrator whose demonstrations depend on the CPU that builds them (issue
-#: 30: the BLAS kernel and the libm variant a CPU gets reach the data; kitchen-demo-2 gave 7965699281b6 on the
-#: Intel Xeon machines, f6a4e59c50d9 on AMD EPYC): runs trained on their sets are labelled until trained again
+#: generator versions of the kitchen demonstrator whose demonstrations depend on the CPU that builds them
+#: (issue 30: the BLAS kernel and the libm variant a CPU gets reach the data; kitchen-demo-2 gave 7965699281b6
+#: on the Intel Xeon machines, f6a4e59c50d9 on AMD EPYC):
+#: runs trained on their sets are labelled until trained again
 CPU_DEPENDENT_GENERATORS = ("kitchen-demo-2",)
 
 
@@ -144,7 +148,8 @@ def kitchen_facts(data: kd.KitchenData, protocols: Sequence[str], files: Path) -
 
 def subsampled(data: kd.KitchenData, protocol: str) -> dict:
     """The "demonstrations sub-sampled" reference row under a State W protocol: per column, the mean, standard
-    error and count of its draws' values (``Cell.of``), with the number of draws and of demonstrations each."""
+    error and count of its draws' values (``Cell.of``), with the number of draws and of
+    demonstrations each."""
     subs = subsample_scores(data, protocol=protocol)
     cells = {k: Cell.of([s.get(k, math.nan) for s in subs]) for k in REFERENCE_KEYS}
     return {"draws": len(subs), "demos": min(SUBSAMPLE_DEMOS, len(data.lengths)),
@@ -175,7 +180,8 @@ def dataset_facts(ctx: Context) -> Facts | None:
 
 
 def _subsampled(ctx: Context, facts: Facts, protocol: str) -> dict | None:
-    """The sub-sampled reference row under ``protocol``: the facts' (an export's) or computed from the local set."""
+    """The sub-sampled reference row under ``protocol``: the facts' (an export's) or computed
+    from the local set."""
     if protocol in facts.values.get("subsampled", {}):
         return facts.values["subsampled"][protocol]
     data = _dataset(ctx)
@@ -185,8 +191,8 @@ def _subsampled(ctx: Context, facts: Facts, protocol: str) -> dict | None:
 
 
 def table_labels(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:
-    """The label of runs trained on CPU-dependent demonstrations (``harness.report.carried.labels``), also said
-    at the top of the page."""
+    """The label of runs trained on CPU-dependent demonstrations (``harness.report.carried.labels``), also
+    said at the top of the page."""
     facts = dataset_facts(ctx)
     lines = labels(runs, {facts.key: facts} if facts else {})
     for line in lines:
@@ -228,12 +234,14 @@ def state_w_note(runs: Sequence[RunRecord]) -> tuple[str, str]:
     born = sum("rescored" not in r.tags and f"state_wasserstein{SUBSAMPLE}" in r.metrics for r in shown)
     already = [f"{held} {'is' if held == 1 else 'are'} rescored already"] if held else []
     already += [f"{born} {'was' if born == 1 else 'were'} scored exactly at birth"] if born else []
-    return "subsample", (f"State W follows the subsample protocol for {len(runs) - len(exact)} of {len(runs)} runs "
-                         "(5 exact EMDs between 2000-state subsamples, biased upwards); `harness rescore` makes "
-                         "them exact from their stored rollouts, and `HARNESS_STATE_W=exact harness run --rerun` "
-                         "one imported from an export, which has none"
-                         + (f" ({' and '.join(already)}: {'its' if held + born == 1 else 'their'} values by the "
-                            "subsample protocol are shown until every run is exact)." if already else "."))
+    return "subsample", (f"State W follows the subsample protocol for {len(runs) - len(exact)} of "
+                         f"{len(runs)} runs (5 exact EMDs between 2000-state subsamples, biased upwards); "
+                         "`harness rescore` makes them exact from their stored rollouts, and "
+                         "`HARNESS_STATE_W=exact harness run --rerun` one imported from an export, which "
+                         "has none"
+                         + (f" ({' and '.join(already)}: {'its' if held + born == 1 else 'their'} "
+                            "values by the subsample protocol are shown until every run is exact)." if already
+                            else "."))
 
 
 def _reference_rows(ctx: Context, columns: Sequence[Column]) -> tuple[list[Row], list[str]]:
@@ -245,15 +253,16 @@ def _reference_rows(ctx: Context, columns: Sequence[Column]) -> tuple[list[Row],
         return [], ["Reference rows left out: the runs' demonstration set is not in the local data cache"
                     + (", nor in the export the runs come from." if ctx.carried else ".")]
     full = facts.values["demonstrations"]
-    rows = [Row(("dataset", "demonstrations"), {c.key: Cell.of([full[c.key]]) for c in columns if c.key in full}
+    rows = [Row(("dataset", "demonstrations"),
+                {c.key: Cell.of([full[c.key]]) for c in columns if c.key in full}
                 | {"runs": Cell(text="")}, ranked=False)]
     cells = sub["cells"]
     rows.append(Row(("dataset", "demonstrations sub-sampled"),
                     {c.key: Cell(cells[c.key][0], cells[c.key][1], int(cells[c.key][2])) for c in columns
                      if c.key in cells} | {"runs": Cell(text=f"{sub['draws']} draws")}, ranked=False))
-    note = (f"Reference rows: all {facts.values['demos']} demonstrations of {facts.name} ({facts.fingerprint}), "
-            f"and {sub['demos']} of them drawn without replacement ({sub['draws']} fixed-seed draws, mean ± SE over "
-            "draws) scored like a method's rollouts against all of them "
+    note = (f"Reference rows: all {facts.values['demos']} demonstrations of {facts.name} "
+            f"({facts.fingerprint}), and {sub['demos']} of them drawn without replacement ({sub['draws']} "
+            "fixed-seed draws, mean ± SE over draws) scored like a method's rollouts against all of them "
             f"(State W: {protocol}).")
     if facts.source != COMPUTED:
         note += f" These rows and the dataset card: {facts.source}."

@@ -22,13 +22,13 @@ COST_COLS = (Column("sampling_ms", "ms per action", "lower", 2), Column("max_hz"
              Column("tasks_ge_4_per_ms", "Tasks>=4 per ms", "higher", 4), RUNS)
 
 
-COST_NOTE = ("ms per action: the median of the suite's timed calls at batch 1 (one observation of the held-out "
-             "demonstrations, one action, after warm-up calls; the environment excluded), on the device and "
-             "threads recorded with each run. Every diffusion row samples one trained model (`model_from_run` "
-             "names the run that trained it). steps: denoising steps of a respaced schedule (Nichol & Dhariwal "
-             "2021); DDIM: the deterministic sampler of the same model (Song et al. 2021); M: Diffusion-X's extra "
-             "steps at tau = 1; kde_samples: Diffusion-KDE's candidates per action; flow: flow matching (its own "
-             "model, trained here) with that many Euler steps.")
+COST_NOTE = ("ms per action: the median of the suite's timed calls at batch 1 (one observation of the "
+             "held-out demonstrations, one action, after warm-up calls; the environment excluded), on the "
+             "device and threads recorded with each run. Every diffusion row samples one trained model "
+             "(`model_from_run` names the run that trained it). steps: denoising steps of a respaced "
+             "schedule (Nichol & Dhariwal 2021); DDIM: the deterministic sampler of the same model (Song et "
+             "al. 2021); M: Diffusion-X's extra steps at tau = 1; kde_samples: Diffusion-KDE's candidates "
+             "per action; flow: flow matching (its own model, trained here) with that many Euler steps.")
 
 
 def _cost_label(key: Key, run: RunRecord) -> str:
@@ -61,15 +61,16 @@ def kitchen_cost_quality(ctx: Context) -> list[Item]:
                   notes=[*table_labels(ctx, ctx.runs), COST_NOTE, state_w_note(ctx.runs)[1],
                          *overrides_note(ctx, ctx.runs)])
     for key, rs in groups.items():
-        row = {c.key: metric_cell(rs, c.key, ctx) for c in COST_COLS[:-2]}  # the logged metrics; then derived, count
+        # the logged metrics; then derived, count
+        row = {c.key: metric_cell(rs, c.key, ctx) for c in COST_COLS[:-2]}
         row["tasks_ge_4_per_ms"] = Cell.of([r.metrics["tasks_ge_4"] / r.metrics["sampling_ms"] for r in rs])
         table.rows.append(Row(cell_label(key), row | {"runs": Cell(text=str(len(rs)))}))
     runs = [r for rs in groups.values() for r in rs]
     items = [write_table(ctx, table, runs)]
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    colors = {"mse": "black", "diffusion_bc": "tab:blue", "diffusion_x": "tab:orange", "diffusion_kde": "tab:green",
-              "flow_matching": "tab:purple"}
+    colors = {"mse": "black", "diffusion_bc": "tab:blue", "diffusion_x": "tab:orange",
+              "diffusion_kde": "tab:green", "flow_matching": "tab:purple"}
     protocol = state_w_note(runs)[0]
     for ax, (metric, title) in zip(axes, (("tasks_ge_4", "Tasks>=4 (higher is better)"),
                                           ("state_wasserstein", f"State W, {protocol} (lower is better)")),
@@ -85,7 +86,8 @@ def kitchen_cost_quality(ctx: Context) -> list[Item]:
     handles = [plt.Line2D([], [], ls="", marker="o", color=c, label=m) for m, c in colors.items()
                if any(k[0] == m for k in groups)]
     axes[0].legend(handles=handles, fontsize=7)
-    fig.suptitle(f"Kitchen: what each sampler costs and buys (budget {ctx.budget}; mean over seeds)", fontsize=9)
+    fig.suptitle(f"Kitchen: what each sampler costs and buys (budget {ctx.budget}; mean over seeds)",
+                 fontsize=9)
     fig.tight_layout()
     files = save_figure(fig, ctx.out_dir / "kitchen_cost_quality")
     items.append(figure_item(ctx, "Kitchen: sampling cost against quality", files, runs))

@@ -34,7 +34,8 @@ def kitchen_time_figure(ctx: Context) -> list[Item]:
     plt = pyplot()
     facts = dataset_facts(ctx)
     groups = cells(ctx.runs)
-    wanted = [(k, groups[k]) for k in sorted(groups) if k[1] == "transformer" and k[0] in ("mse", "diffusion_x")]
+    wanted = [(k, groups[k]) for k in sorted(groups)
+              if k[1] == "transformer" and k[0] in ("mse", "diffusion_x")]
     if facts is None or "completion_steps" not in facts.values or not wanted:
         return []
     demo = facts.values["completion_steps"]
@@ -53,10 +54,12 @@ def kitchen_time_figure(ctx: Context) -> list[Item]:
         ax.set_xlabel("env step")
         ax.legend(fontsize=6)
     axes[0].set_ylabel("density")
-    fig.suptitle(f"Kitchen: time to complete 1-4 tasks (transformer, all seeds, budget {ctx.budget})", fontsize=9)
+    fig.suptitle(f"Kitchen: time to complete 1-4 tasks (transformer, all seeds, budget {ctx.budget})",
+                 fontsize=9)
     fig.tight_layout()
     files = save_figure(fig, ctx.out_dir / "kitchen_time_to_complete")
-    return [figure_item(ctx, "Kitchen: time to complete 1-4 tasks", files, [r for _, _, rs in series for r in rs])]
+    return [figure_item(ctx, "Kitchen: time to complete 1-4 tasks", files,
+                        [r for _, _, rs in series for r in rs])]
 
 
 ACTION_STEPS = (0, 50, 100, 150, 200, 250)
@@ -75,11 +78,13 @@ def kitchen_actions_figure(ctx: Context) -> list[Item]:
     groups = cells(ctx.runs)
     # a run imported from an export (`harness import`, `report --from`) has no checkpoint: not drawn
     keys = [k for k in groups if k[0] == "diffusion_bc"
-            and any(ctx.has_artifact(r, "model.pt") and ctx.has_artifact(r, "rollouts.npz") for r in groups[k])]
+            and any(ctx.has_artifact(r, "model.pt") and ctx.has_artifact(r, "rollouts.npz")
+                    for r in groups[k])]
     if not keys:
         return []
     key = min(keys, key=lambda k: ({"mlp_sieve": 0, "transformer": 1}.get(k[1], 2), k))
-    run = next(r for r in groups[key] if ctx.has_artifact(r, "model.pt") and ctx.has_artifact(r, "rollouts.npz"))
+    run = next(r for r in groups[key]
+               if ctx.has_artifact(r, "model.pt") and ctx.has_artifact(r, "rollouts.npz"))
     model = load_checkpoint(ctx.artifact(run, "model.pt"))
     with np.load(ctx.artifact(run, "rollouts.npz")) as z:
         states = z["states"][0]
@@ -106,18 +111,18 @@ def kitchen_actions_figure(ctx: Context) -> list[Item]:
                 ax.set_xlabel(f"a{j}", fontsize=7)
             if j == 0:
                 ax.set_ylabel(f"a{i}", fontsize=7)
-    handles = [plt.Line2D([], [], ls="", marker="o", color=c, label=f"t={t}") for t, c in zip(ACTION_STEPS, colors,
-                                                                                                 strict=True)]
+    handles = [plt.Line2D([], [], ls="", marker="o", color=c, label=f"t={t}")
+               for t, c in zip(ACTION_STEPS, colors, strict=True)]
     fig.legend(handles=handles, loc="upper right", fontsize=8)
-    fig.suptitle(f"Kitchen: {N_ACTION_SAMPLES} diffusion_bc ({key[1]}, seed {run.tags.get('seed')}) action samples at "
-                 f"six timesteps of rollout 0 (budget {ctx.budget})", fontsize=9)
+    fig.suptitle(f"Kitchen: {N_ACTION_SAMPLES} diffusion_bc ({key[1]}, seed {run.tags.get('seed')}) action "
+                 f"samples at six timesteps of rollout 0 (budget {ctx.budget})", fontsize=9)
     fig.tight_layout(rect=(0, 0, 0.93, 0.97))
     files = save_figure(fig, ctx.out_dir / "kitchen_action_samples", dpi=100)
     return [figure_item(ctx, "Kitchen: diffusion_bc action samples along a rollout", files, [run])]
 
 
-CURVE_METRICS = (("tasks_mean", "tasks per rollout"), ("tasks_ge_4", "Tasks>=4"), ("train/loss", "training loss"),
-                 ("val_loss", "validation loss (held-out demonstrations)"))
+CURVE_METRICS = (("tasks_mean", "tasks per rollout"), ("tasks_ge_4", "Tasks>=4"),
+                 ("train/loss", "training loss"), ("val_loss", "validation loss (held-out demonstrations)"))
 
 
 #: the curves drawn as lines on a log scale (logged often), not as evaluation points
@@ -126,21 +131,24 @@ LOSSES = ("train/loss", "val_loss")
 
 @REPORTS.register("kitchen_learning_curves")
 def kitchen_learning_curves(ctx: Context) -> list[Item]:
-    """Figure: tasks per rollout, Tasks>=4, the training and validation losses against training samples, one line per
-    cell (mean over seeds), the seeds' range as a band; from the runs' stepped metrics."""
+    """Figure: tasks per rollout, Tasks>=4, the training and validation losses against training samples, one
+    line per cell (mean over seeds), the seeds' range as a band; from the runs' stepped metrics."""
     # each run's stepped metrics, read from the store once
-    stepped = {r.run_id: {m: dict(ctx.tracker.curve(r.run_id, m)) for m, _ in CURVE_METRICS} for r in ctx.runs}
+    stepped = {r.run_id: {m: dict(ctx.tracker.curve(r.run_id, m)) for m, _ in CURVE_METRICS}
+               for r in ctx.runs}
     groups = {k: rs for k, rs in ordered(ctx) if any(stepped[r.run_id]["tasks_mean"] for r in rs)}
     if not groups:
         return []
     plt = pyplot()
     fig, axes = plt.subplots(1, len(CURVE_METRICS), figsize=(5 * len(CURVE_METRICS), 3.6))
-    for (key, rs), color in zip(groups.items(), plt.cm.tab20(np.linspace(0, 1, max(len(groups), 2))), strict=False):
+    for (key, rs), color in zip(groups.items(), plt.cm.tab20(np.linspace(0, 1, max(len(groups), 2))),
+                                strict=False):
         for ax, (metric, _) in zip(axes, CURVE_METRICS, strict=True):
             curves = []
             for r in rs:  # the runs with a curve (a run logged without one is left out of the line)
                 pts = dict(stepped[r.run_id][metric])
-                if pts and metric in r.metrics and "train/samples" in r.metrics:  # the final evaluation closes it
+                # the final evaluation closes it
+                if pts and metric in r.metrics and "train/samples" in r.metrics:
                     pts[int(r.metrics["train/samples"])] = r.metrics[metric]
                 if pts:
                     curves.append(pts)
@@ -156,7 +164,8 @@ def kitchen_learning_curves(ctx: Context) -> list[Item]:
         if metric in LOSSES:
             ax.set_yscale("log")
     axes[0].legend(fontsize=6)
-    fig.suptitle(f"Kitchen: learning curves (mean over seeds, band: their range; budget {ctx.budget})", fontsize=9)
+    fig.suptitle(f"Kitchen: learning curves (mean over seeds, band: their range; budget {ctx.budget})",
+                 fontsize=9)
     fig.tight_layout()
     files = save_figure(fig, ctx.out_dir / "kitchen_learning_curves")
     return [figure_item(ctx, "Kitchen: learning curves", files, [r for rs in groups.values() for r in rs])]

@@ -35,9 +35,10 @@ PAPER_COLS = (Column("paper", "Paper", None, 3), Column("run", "This run", None,
               Column("diff", "This run - paper", None, 3))
 
 
-PAPER_NOTE = ("Paper: the published value (Pearce et al., ICLR 2023; envs/kitchen/paper/, transcribed as reference "
-              "data), obtained on 566 human demonstrations at the paper's budget. This run: this harness's runs, on "
-              "the dataset and budget named below; the difference is not a test of the method at another budget.")
+PAPER_NOTE = ("Paper: the published value (Pearce et al., ICLR 2023; envs/kitchen/paper/, transcribed as "
+              "reference data), obtained on 566 human demonstrations at the paper's budget. This run: this "
+              "harness's runs, on the dataset and budget named below; the difference is not a test of the "
+              "method at another budget.")
 
 
 PAPER_MAIN = {"tasks_ge_4": "tasks_ge4", "tasks_wasserstein": "tasks_wasserstein",
@@ -83,9 +84,11 @@ def kitchen_paper(ctx: Context) -> list[Item]:
     for key, rs in ordered(ctx):
         method, arch, _ = key
         for fname, (mapping, columns) in tables.items():
-            ref = next((p for p in paper_rows(fname) if p["architecture"] == arch and p["method"] == method), None)
+            ref = next((p for p in paper_rows(fname) if p["architecture"] == arch and p["method"] == method),
+                       None)
             for col in columns:
                 if col.key not in mapping or (fname != "kitchen_main.csv" and col.key in PAPER_MAIN):
                     continue  # each metric once: from the main table where it is there
-                cmp.rows.append(paper_row((*cell_label(key), col.title), metric_cell(rs, col.key, ctx), paper_num(ref, mapping[col.key])))
+                cmp.rows.append(paper_row((*cell_label(key), col.title), metric_cell(rs, col.key, ctx),
+                                          paper_num(ref, mapping[col.key])))
     return [write_table(ctx, cmp, ctx.runs)]

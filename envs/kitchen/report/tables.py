@@ -38,8 +38,8 @@ def kitchen_main(ctx: Context) -> list[Item]:
     """The kitchen main table (Tasks>=4, Tasks / Time / State W, density, coverage) and the dataset card."""
     if not ctx.runs:
         return []
-    table, _ = metric_table(ctx, "kitchen_main", "Kitchen: tasks, and Wasserstein, density and coverage against "
-                             "the demonstrations", MAIN, [DEFINITIONS])
+    table, _ = metric_table(ctx, "kitchen_main", "Kitchen: tasks, and Wasserstein, density and coverage "
+                             "against the demonstrations", MAIN, [DEFINITIONS])
     items = [write_table(ctx, table, ctx.runs)]
     card = dataset_card(ctx)
     if card:
@@ -77,7 +77,8 @@ def kitchen_cfg(ctx: Context) -> list[Item]:
     cols = (Column("tasks_ge_4", "Tasks>=4", "higher", 2),
             *(Column(f"first/{t}", f"{t} first (%)", None, 1) for t in CFG_FIRST),
             Column("first/other", "other or none first (%)", None, 1), RUNS)
-    table = Table(name="kitchen_cfg", title="Kitchen: classifier-free guidance, Tasks>=4 and the first task completed",
+    table = Table(name="kitchen_cfg",
+                  title="Kitchen: classifier-free guidance, Tasks>=4 and the first task completed",
                   label_columns=("Guidance w",), columns=cols,
                   notes=[*table_labels(ctx, ctx.runs), CFG_NOTE, *overrides_note(ctx, ctx.runs)])
     by_w: dict[float, list[RunRecord]] = {}
@@ -108,7 +109,8 @@ def kitchen_cfg(ctx: Context) -> list[Item]:
         w = row.label[0]
         ref = next((p for p in paper if same_w(p["guidance_w"], w)), None)
         for col, pkey in (("tasks_ge_4", "tasks_ge4"), ("first/microwave", "first_microwave_pct"),
-                          ("first/kettle", "first_kettle_pct"), ("first/bottom burner", "first_bottom_burner_pct"),
+                          ("first/kettle", "first_kettle_pct"),
+                          ("first/bottom burner", "first_bottom_burner_pct"),
                           ("first/other", "first_other_or_failure_pct")):
             title = next(c.title for c in cols if c.key == col)
             cmp.rows.append(paper_row((w, title), row.cells.get(col, Cell()), paper_num(ref, pkey)))
