@@ -15,6 +15,8 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from harness.specs import NO_OPTIONS, RunOptions
+
 
 class FrameWindows:
     """Observations that are each the last ``history`` frames of an episode, with every frame stored once.
@@ -182,9 +184,6 @@ class DataResult:
 
 
 ACTION_KINDS = ("continuous", "binary")
-#: set (to 1) by ``harness run --realtime``: an env that plays at a fixed rate charges each decision its
-#: wall-clock time instead of a latency calibrated at the start of its evaluation
-REALTIME_ENV = "HARNESS_REALTIME"
 
 
 class DataBuilder(ABC):
@@ -204,6 +203,18 @@ class DataBuilder(ABC):
         """Build (or verify, or import) the dataset ``config`` describes; ``quiet``: no progress bars."""
 
 
+@dataclass(frozen=True)
+class Rescorable:
+    """What ``harness rescore`` can compute again for an env's runs (``Env.rescore``): from which stored
+    artifact, which metric a run carries (as 1.0) once its metrics are by the exact protocol, and the suffix of
+    the values a run scored exactly at birth also keeps by the earlier protocol (``<metric><suffix>``), which a
+    table shows until every run of it is exact (``harness.rescore.one_protocol``)."""
+
+    artifact: str
+    exact_flag: str
+    earlier_suffix: str
+
+
 class Env(ABC):
     """An environment: its demonstrations and how a policy is scored on it."""
 
@@ -218,19 +229,24 @@ class Env(ABC):
     #: what each action dimension is: ``continuous``, or ``binary`` (0 or 1, as a click: a method may model
     #: it as a class, as mse does by cross-entropy); empty: all continuous
     action_kinds: ClassVar[tuple[str, ...]] = ()
+    #: what ``harness rescore`` can compute again from the runs' stored artifacts (None: nothing)
+    rescorable: ClassVar[Rescorable | None] = None
 
     @abstractmethod
     def demonstrations(self) -> Dataset:
         """The env's default demonstration dataset (deterministic)."""
 
     @abstractmethod
-    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
-        """Score ``policy``; write what reports need (samples, rollouts) under ``artifact_dir``."""
+    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path,
+                 options: RunOptions = NO_OPTIONS) -> dict[str, float]:
+        """Score ``policy``; write what reports need (samples, rollouts) under ``artifact_dir``; ``options``:
+        what ``harness run`` passes on (``--realtime``)."""
 
-    def evaluate_curve(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
+    def evaluate_curve(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path,
+                       options: RunOptions = NO_OPTIONS) -> dict[str, float]:
         """Score ``policy`` at a learning-curve point (a model still training). Default: as ``evaluate``; an
         env may leave out there what is costly and not drawn as a curve."""
-        return self.evaluate(policy, n_eval, seed, artifact_dir)
+        return self.evaluate(policy, n_eval, seed, artifact_dir, options)
 
     def rescore(self, artifact_dir: Path, dataset_fingerprint: str) -> dict[str, float]:
         """Metrics computed again from what an earlier ``evaluate`` stored under ``artifact_dir`` (``harness
@@ -247,10 +263,10 @@ class Env(ABC):
         """Build what every job of this env shares (a cached dataset), once, in the ``harness run``
         process before any worker starts, with progress shown. Default: nothing to build."""
 
-    def eval_protocol(self) -> str:
+    def eval_protocol(self, options: RunOptions = NO_OPTIONS) -> str:
         """What an evaluation's numbers depend on beyond the env, its data and the seed (a metric's protocol,
-        a timing rule), recorded with every run; runs that differ in it are not put side by side. Default:
-        ""."""
+        a timing rule; under ``options``), recorded with every run; runs that differ in it are not put side by
+        side. Default: ""."""
         return ""
 
     def per_rollout(self, artifact: Callable[[str], Path | None]) -> dict[str, np.ndarray]:

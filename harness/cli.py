@@ -15,8 +15,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from harness.api import REALTIME_ENV
 from harness.config import option
+
+
+@dataclass(frozen=True)
+class StoreOptions:
+    """The tracking store, an option of every subcommand that reads or writes runs."""
+
+    tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or "
+                                   "sqlite:///results/mlflow.db)")
 
 
 @dataclass(frozen=True)
@@ -27,7 +34,7 @@ class ListArgs:
 
 
 @dataclass(frozen=True)
-class RunArgs:
+class RunArgs(StoreOptions):
     """Train and evaluate a suite's grid, logging one MLflow run per job."""
 
     suite: str = option("", "suite to run (see `harness list suites`)")
@@ -44,7 +51,6 @@ class RunArgs:
     address: str = option("", "with --executor ray: the address of a running Ray cluster (e.g. "
                               "ray://head:10001 or auto)")
     cpus_per_task: int = option(1, "with --executor ray: CPUs each training task asks Ray for (its torch threads)")
-    tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
     rerun: bool = option(False, "run every job again, even those with a FINISHED run")
     rerun_before: str = option("", "run again every job without a FINISHED run started at this time or later "
                                    "(ISO 8601, e.g. 2026-12-18T02:45; UTC unless it gives an offset): a --rerun "
@@ -79,12 +85,11 @@ class RunArgs:
 
 
 @dataclass(frozen=True)
-class ReportArgs:
+class ReportArgs(StoreOptions):
     """Rebuild every table and figure from the logged runs (never trains)."""
 
     suite: str = option("", "only this suite (default: every suite with runs)")
     out: str = option("reports", "output directory")
-    tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
     allow_mixed: str = option("", "comma-separated evaluation-manifest fields (dataset_fingerprint, device, "
                                   "version.torch, ...) on which a table's runs may differ; said under each table")
     from_: str = option("", "build from this run export (`harness export`, e.g. results/reference) instead of a "
@@ -92,7 +97,7 @@ class ReportArgs:
 
 
 @dataclass(frozen=True)
-class ExportArgs:
+class ExportArgs(StoreOptions):
     """Write finished runs (params, tags, metric histories, small artifacts) to a folder that can be
     committed or copied, and read back with `harness import` or `harness report --from`."""
 
@@ -101,20 +106,18 @@ class ExportArgs:
     budget: str = option("", "only runs of this budget (default: every budget)")
     max_artifact_kb: int = option(512, "leave out artifacts larger than this many KiB (checkpoints, raw rollout "
                                        "states); each is listed in runs.jsonl")
-    tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
 
 
 @dataclass(frozen=True)
-class ImportArgs:
+class ImportArgs(StoreOptions):
     """Recreate the runs of an export in a tracking store: `harness report` shows them and `harness run`
     counts their jobs as done (a grid continues in another store or another sitting)."""
 
     src: str = option("", "the export folder (`harness export --to`)")
-    tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
 
 
 @dataclass(frozen=True)
-class RescoreArgs:
+class RescoreArgs(StoreOptions):
     """Compute a metric again from what finished runs stored (the kitchen's exact state Wasserstein, from their
     rollouts) and log it to the same runs; runs already exact are skipped."""
 
@@ -122,7 +125,6 @@ class RescoreArgs:
     budget: str = option("", "only runs of this budget (default: every budget)")
     force: bool = option(False, "rescore runs that are already exact too")
     workers: int = option(1, "runs rescored at once, each in its own process (the CPU's threads split between them)")
-    tracking_uri: str = option("", "MLflow tracking URI (default: $MLFLOW_TRACKING_URI or sqlite:///results/mlflow.db)")
 
 
 @dataclass(frozen=True)
@@ -247,13 +249,15 @@ def cmd_run(args: RunArgs) -> int:
     from harness.overrides import parse_overrides
     from harness.protocol import expand
     from harness.registry import SUITES
+    from harness.specs import RunOptions
 
     rerun_before = _check_run_flags(args)
     suite = SUITES.get(args.suite)
     precision = _precision(args.precision, args.device)
     sets = parse_overrides(args.set)
     jobs = expand(suite, args.budget, methods=_csv(args.methods) or None, archs=_csv(args.archs) or None,
-                  seeds=args.seeds, encoder_weights=args.encoder_weights, precision=precision, sets=sets)
+                  seeds=args.seeds, encoder_weights=args.encoder_weights, precision=precision, sets=sets,
+                  options=RunOptions(realtime=args.realtime))
     if args.seed_ids:
         jobs = _only_seeds(jobs, args.seed_ids)
     if args.dry_run:
@@ -271,8 +275,6 @@ def cmd_run(args: RunArgs) -> int:
                        "--allow-slow-precision to train in bfloat16 anyway")
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
-    if args.realtime:
-        os.environ[REALTIME_ENV] = "1"  # read by the envs' evaluations, in this process and its workers
     _prepare_envs(sorted({job.env for job in jobs}))
     if not args.allow_other_data:
         _check_datasets(suite.name, jobs, tracker, args.rerun, rerun_before)

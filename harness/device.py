@@ -7,6 +7,7 @@ another device is the same experiment, with numbers equal within floating-point 
 from __future__ import annotations
 
 import functools
+import os
 import platform
 from pathlib import Path
 
@@ -48,3 +49,16 @@ def cpu_model() -> str:
 def compute_tags() -> dict[str, str]:
     """What a run's timings depend on beside its device: the CPU model and torch's thread count."""
     return {"cpu_model": cpu_model(), "threads": str(torch.get_num_threads())}
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity: a cluster's cpuset or ``taskset``), else all."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # no affinity on this platform
+        return os.cpu_count() or 1
+
+
+def worker_threads(threads: int) -> None:
+    """A worker process's initializer: ``threads`` torch threads (a pool of workers shares the cores)."""
+    torch.set_num_threads(threads)

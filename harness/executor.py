@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 from harness.claims import Claims, claims_root
 from harness.config import stable_hash
+from harness.device import available_cores
 from harness.job import PARTIAL, TrainedModel, job_tags, resume_path, sealed_record, train_key, trainer_name
 from harness.registry import METHODS
 from harness.specs import JobSpec
@@ -46,14 +47,6 @@ class GridSummary:
     finished: int
     failed: int
     failures: list[tuple[str, str]]
-
-
-def available_cores() -> int:
-    """The cores this process may run on (its CPU affinity: a cluster's cpuset or ``taskset``), else all."""
-    try:
-        return len(os.sched_getaffinity(0)) or 1
-    except AttributeError:  # no affinity on this platform
-        return os.cpu_count() or 1
 
 
 def group_tasks(jobs: list[JobSpec]) -> list[list[JobSpec]]:
@@ -324,8 +317,8 @@ def _count(summary: GridSummary, rec: JobRecord, n_todo: int) -> None:
 
 def _clean(staging_root: Path, job_ids: list[str]) -> None:
     """Leave nothing half-written: remove this grid's staging directories (and the root once empty). Only
-    its own: another grid running from the same directory stages its jobs beside them (a whole-root
-    removal deleted a concurrent grid's job mid-run, measured)."""
+    its own: another grid running from the same directory stages its jobs beside them (removing the whole
+    root would delete a concurrent grid's job mid-run)."""
     for job_id in job_ids:
         shutil.rmtree(staging_root / job_id, ignore_errors=True)
         shutil.rmtree(staging_root / f"{job_id}{PARTIAL}", ignore_errors=True)

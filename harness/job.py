@@ -170,7 +170,7 @@ def _train_or_load(jobs: list[JobSpec], staging_root: Path, tags: dict[str, str]
     fractions = sorted({float(f) for job in jobs for f in job.budget_config.get("eval_fractions", ())})
     budget = dataclasses.replace(budget_of(first.budget_config), eval_fractions=tuple(fractions))
     env, data, validation = env_and_data(first.env)
-    tags["eval_protocol"] = env.eval_protocol()
+    tags["eval_protocol"] = env.eval_protocol(first.options)
     train = budget_subset(data, budget)
     if validation is not None:  # a budget that caps the training set caps the held-out one too
         validation = budget_subset(validation, budget)
@@ -212,7 +212,7 @@ def _evaluate(job: JobSpec, task: _Task, stage: Path, done: JobRecord | None, ta
             shutil.rmtree(done.artifact_dir, ignore_errors=True)  # evaluated with another model: again
         n_eval = job.budget_config["n_eval"]  # a variant may evaluate on fewer samples than its task
         policy = BoundPolicy(method, dict(job.sampler))
-        metrics = task.env.evaluate(policy, n_eval, EVAL_SEED, stage)
+        metrics = task.env.evaluate(policy, n_eval, EVAL_SEED, stage, job.options)
         if timed:
             held_out = task.data if task.validation is None else task.validation
             metrics.update(time_sampling(policy, held_out.obs, timed, EVAL_SEED, stage))
@@ -311,7 +311,7 @@ class _Curves:
             method = self.model.as_variant(METHODS.get(job.method))
             with tempfile.TemporaryDirectory(prefix="harness-curve-") as tmp:
                 metrics = self.env.evaluate_curve(BoundPolicy(method, dict(job.sampler)),
-                                                  job.budget_config["n_eval"], EVAL_SEED, Path(tmp))
+                                                  job.budget_config["n_eval"], EVAL_SEED, Path(tmp), job.options)
             for key, value in metrics.items():
                 self.series[job.id].setdefault(key, []).append((samples, float(value)))
 

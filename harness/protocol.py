@@ -14,7 +14,7 @@ from typing import Any
 from harness.config import replace_checked, to_dict
 from harness.overrides import Override, changes_for, check_overrides
 from harness.registry import ENVS, METHODS, REPORTS, SUITES, RegistryError, did_you_mean
-from harness.specs import PRECISIONS, Budget, GridEntry, JobSpec, Suite, parse_job_id
+from harness.specs import NO_OPTIONS, PRECISIONS, Budget, GridEntry, JobSpec, RunOptions, Suite, parse_job_id
 
 
 class ProtocolError(ValueError):
@@ -74,8 +74,8 @@ def check_suite(suite: Suite) -> None:
 
 
 def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] | None, seeds: int | None,
-                encoder_weights: str, precision: str | None = None,
-                sets: Sequence[Override] = ()) -> list[JobSpec]:
+                encoder_weights: str, precision: str | None = None, sets: Sequence[Override] = (),
+                options: RunOptions = NO_OPTIONS) -> list[JobSpec]:
     """The jobs of one grid entry under budget ``b`` (every field checked); ``precision``, when given, is
     every job's training precision (``harness run --precision``: it wins over the budget's); ``sets``
     (``harness run --set``) win over the entry's own method and budget overrides."""
@@ -101,7 +101,7 @@ def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] 
         # a weights file goes to the encoders that load one (another entry's CNN keeps its job id)
         weights = encoder_weights if encoder in METHODS.get(entry.method).pretrained_encoders else ""
         jobs += [JobSpec(suite.name, suite.env, entry.method, arch, sampler, seed, b.name, method_config=cfg,
-                         budget_config=budget, encoder=encoder, encoder_weights=weights)
+                         budget_config=budget, encoder=encoder, encoder_weights=weights, options=options)
                  for sampler in samplers for seed in range(budget["n_seeds"] if seeds is None else seeds)]
     return jobs
 
@@ -109,7 +109,7 @@ def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] 
 def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
            archs: Sequence[str] | None = None, seeds: int | None = None,
            encoder_weights: str = "", precision: str | None = None,
-           sets: Sequence[Override] = ()) -> list[JobSpec]:
+           sets: Sequence[Override] = (), options: RunOptions = NO_OPTIONS) -> list[JobSpec]:
     """Every job of ``suite`` under ``budget``, optionally restricted to some methods/archs; ``precision``
     (float32 or bfloat16; None: the budget's) is every job's training precision, so part of its id; ``sets``
     (``harness run --set``) change method and budget fields of every job they apply to."""
@@ -130,7 +130,7 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
     check_overrides(sets, [METHODS.get(e.method).Config for e in chosen], Budget)
     # every entry is resolved (so checked), then the selection applies
     jobs = [job for entry in suite.grid
-            for job in _entry_jobs(suite, entry, b, archs, seeds, encoder_weights, precision, sets)
+            for job in _entry_jobs(suite, entry, b, archs, seeds, encoder_weights, precision, sets, options)
             if not methods or entry.method in methods]
     ids = [j.id for j in jobs]
     if len(set(ids)) != len(ids):

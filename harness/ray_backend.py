@@ -110,7 +110,7 @@ class RayBackend:
                 if address:
                     ray.init(address=address, **kwargs)
                 else:
-                    # Ray starts its workers at niceness 15: behind any other work, a grid crawled (measured)
+                    # Ray starts its workers at niceness 15, behind any other work on the machine
                     ray.init(_system_config={"worker_niceness": 0}, **kwargs)
             except (ConnectionError, RuntimeError, ValueError) as e:
                 first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
@@ -143,8 +143,7 @@ class RayBackend:
     def poll(self, timeout: float) -> list[tuple[int, Result]]:
         if not self._refs:
             return []
-        # back as soon as one ends (a slot left idle until the timeout cost 0.5 s a task, measured), with any
-        # others that ended by then
+        # back as soon as one ends, so no slot waits for the timeout, with any others that ended by then
         ready, rest = self.ray.wait(list(self._refs), num_returns=1, timeout=timeout)
         if ready and rest:
             ready += self.ray.wait(rest, num_returns=len(rest), timeout=0)[0]

@@ -236,6 +236,19 @@ ID_FORMAT = SEP.join([*("s<seed>" if f.name == "seed" else f.name for f in datac
 
 
 @dataclass(frozen=True)
+class RunOptions:
+    """Options of ``harness run`` that reach an env's evaluation (``Env.evaluate``, ``Env.eval_protocol``): an
+    env records them in its metrics and protocol where they change its numbers; not part of a job's id."""
+
+    realtime: bool = option(False, "an env that plays at a fixed rate (aim) charges each decision its wall-clock "
+                                   "time instead of a latency calibrated at the start of the evaluation")
+
+
+#: the options of a run that gives none
+NO_OPTIONS = RunOptions()
+
+
+@dataclass(frozen=True)
 class JobSpec(JobKey):
     """One training seed of one grid cell under one budget: a single MLflow run."""
 
@@ -244,6 +257,8 @@ class JobSpec(JobKey):
     #: observation encoder (one of the method's ``encoders``) and an optional local weights file for it
     encoder: str = dataclasses.field(compare=False, default="auto")
     encoder_weights: str = dataclasses.field(compare=False, default="")
+    #: what ``harness run`` passes to the env's evaluation (not part of the id)
+    options: RunOptions = dataclasses.field(compare=False, default=NO_OPTIONS)
 
     def resolved(self) -> dict[str, Any]:
         """The fully resolved config: what the MLflow run's params record."""

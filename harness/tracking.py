@@ -229,9 +229,8 @@ class Tracker:
             if path is None:
                 self._client = MlflowClient(tracking_uri=self.uri)
                 return self._client
-            # MLflow creates and migrates a SQLite store's schema on first use: two processes doing it at once
-            # left a half-migrated store that would not open ("table _alembic_tmp_experiments already exists",
-            # measured); one at a time, under a lock beside the file, the second finds it done
+            # MLflow creates and migrates a SQLite store's schema on first use, and two processes doing it at
+            # once leave a half-migrated store: one at a time, under a lock beside the file
             with _file_lock(path.with_name(path.name + ".lock")):
                 client = MlflowClient(tracking_uri=self.uri)
                 client.search_experiments(max_results=1)

@@ -321,8 +321,7 @@ class EncoderBlock(nn.Module):
         b, n, _ = x.shape
         q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
         # softmax(q k^T / sqrt(d)) v written out: with a few tokens and heads of 4, PyTorch's fused CPU
-        # kernel (scaled_dot_product_attention) costs more than the three plain operations (1.7x in
-        # float32, 2.5x in bfloat16, forward and backward, measured); the same function
+        # kernel (scaled_dot_product_attention) is slower than the three plain operations; the same function
         scores = (q @ k.transpose(-1, -2)) * self.head_dim ** -0.5
         y = scores.softmax(-1) @ v  # (b, heads, n, head_dim)
         return self.proj(y.transpose(1, 2).reshape(b, n, self.heads * self.head_dim))

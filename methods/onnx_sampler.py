@@ -27,8 +27,7 @@ if TYPE_CHECKING:
     from methods.nets import SieveDenoiser
 
 #: the most rows (observations x samples) a call runs through the graph: above it PyTorch's eager loop is as
-#: fast or faster (measured, one thread: 53 against 60 ms at 100 rows, 671 against 636 ms at 1,000, 9.7
-#: against 8.4 s at 10,000)
+#: fast or faster (docs/benchmarks.md)
 MAX_ROWS = 256
 
 #: calls of at most this many rows run on one ONNX Runtime thread whatever torch's thread count: below it a

@@ -12,7 +12,7 @@ new action (which was decided on the frame it started from). By default each pol
 latency measured for it in a short calibration at the start of the evaluation (the median of
 ``CALIBRATION_CALLS`` timed calls at batch 1 after warm-up; recorded as ``latency_ms`` with the frames it
 misses, ``frames_missed``), so that a noisy machine gives the same score for the same latency class;
-``harness run --realtime`` (``HARNESS_REALTIME=1``) charges each decision its own wall-clock time
+``harness run --realtime`` (``RunOptions.realtime``, passed to ``evaluate``) charges each decision its own wall-clock time
 instead, stepping the episodes one at a time.
 
 Evaluation: ``n_eval`` episodes of ``EVAL_EPISODE_SECONDS`` game seconds (``HARNESS_AIM_EPISODE_SECONDS``
@@ -40,7 +40,7 @@ import numpy as np
 
 from envs.aim import dataset as ad
 from envs.aim.game import AimGame, register
-from harness.api import REALTIME_ENV, Dataset, Env, FrameWindows, Policy
+from harness.api import NO_OPTIONS, Dataset, Env, FrameWindows, Policy, RunOptions
 from harness.registry import ENVS
 
 #: real time a decision may take: 8 Hz (the game at half speed, 1/16 s of game time a step)
@@ -53,9 +53,6 @@ WINDOWS = (1, 16, 32)
 TRACE_FRAMES = (32, 96, 160, 224)
 
 
-def _realtime() -> bool:
-    """Whether ``harness run --realtime`` asked for wall-clock latency (``$HARNESS_REALTIME``)."""
-    return os.environ.get(REALTIME_ENV, "") not in ("", "0")
 
 
 def frames_missed(latency_ms: float, frame_ms: float = FRAME_MS) -> int:
@@ -228,11 +225,11 @@ class AimEnv(Env):
                         episode_seconds=self.eval_seconds()) for _ in range(n)]
 
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path,
-                 latency_ms: float | None = None) -> dict[str, float]:
+                 options: RunOptions = NO_OPTIONS, latency_ms: float | None = None) -> dict[str, float]:
         """``n_eval`` episodes at the fixed rate; ``latency_ms`` charges that latency instead of
-        calibrating."""
+        calibrating, ``options.realtime`` each decision's wall-clock time."""
         data = self.load_data()
-        realtime = _realtime()
+        realtime = options.realtime
         t0 = time.perf_counter()
         if latency_ms is None and not realtime:
             latency_ms = calibrate(policy, self.validation().obs, seed)
@@ -268,8 +265,8 @@ class AimEnv(Env):
         return metrics | {"eval/calibration_seconds": t_play - t0, "eval/play_seconds": t_metrics - t_play,
                           "metrics/seconds": t_end - t_metrics}
 
-    def eval_protocol(self) -> str:
-        return (f"fixed rate {FRAME_MS:g} ms, {'wall-clock' if _realtime() else 'calibrated'} latency, "
+    def eval_protocol(self, options: RunOptions = NO_OPTIONS) -> str:
+        return (f"fixed rate {FRAME_MS:g} ms, {'wall-clock' if options.realtime else 'calibrated'} latency, "
                 "action W subsample")
 
     def describe(self) -> dict[str, Any]:

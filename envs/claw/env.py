@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from envs.claw.toys import TOY_COLOURS, Crescent, Cross, LShape, Ring, Star, Toy
-from harness.api import Dataset, Env, Policy, fingerprint
+from harness.api import NO_OPTIONS, Dataset, Env, Policy, RunOptions, fingerprint
 from harness.registry import ENVS
 
 GENERATOR_VERSION = "claw-1"
@@ -110,7 +110,8 @@ class ClawEnv(Env):
     def true_samples(self, image: int, n: int, seed: int) -> np.ndarray:
         return sample_valid(self.scenes[image], n, np.random.default_rng([seed, image]))
 
-    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
+    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path,
+                 options: RunOptions = NO_OPTIONS) -> dict[str, float]:
         from harness.metrics import wasserstein_points
 
         metrics: dict[str, float] = {}

@@ -64,8 +64,7 @@ CLAW = SUITES.add("claw", Suite(
     budgets=(
         Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=8, max_train_examples=512,
                n_eval=64, n_seeds=2),
-        # A laptop: an mse training on the sieve took 7.4 minutes of both cores (measured; see
-        # docs/suites/claw.md).
+        # A laptop's budget: the whole grid in under an hour on 2 cores (docs/suites/claw.md)
         Budget(name="quick", epochs=40, batch_size=256, lr=3e-3, n_eval=500, n_seeds=3),
         # The paper's appendix: 100 epochs, batch 32, Adam, decaying lr from 1e-4.
         Budget(name="paper", epochs=100, batch_size=32, lr=1e-4, n_eval=1000, n_seeds=3),

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.api import Dataset, Env, Policy, fingerprint
+from harness.api import NO_OPTIONS, Dataset, Env, Policy, RunOptions, fingerprint
 from harness.registry import ENVS
 
 LEFT, STRAIGHT, RIGHT = -1.0, 0.0, 1.0
@@ -76,7 +76,8 @@ class GridWorld(Env):
         acts = actions.astype(np.float32)[:, None]
         return Dataset(name, obs, acts, fingerprint(obs, acts, salt=GENERATOR_VERSION))
 
-    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
+    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path,
+                 options: RunOptions = NO_OPTIONS) -> dict[str, float]:
         a = np.asarray(policy.sample(one_hot(1)[None], n=n_eval, seed=seed))[0, :, 0]
         nearest = np.array([LEFT, STRAIGHT, RIGHT])[np.abs(a[:, None] - [[LEFT, STRAIGHT, RIGHT]]).argmin(1)]
         w = float(policy.options.get("w", 0.0))

@@ -36,6 +36,8 @@ import numpy as np
 from envs.kitchen import dataset as kd
 from envs.kitchen.openloop import OpenLoop, diagnose
 from envs.kitchen.scoring import (
+    EXACT_FLAG,
+    SUBSAMPLE,
     first_steps,
     reference,
     rollout_actions,
@@ -44,7 +46,7 @@ from envs.kitchen.scoring import (
     state_w_metrics,
 )
 from envs.kitchen.tasks import ACTION_DIM, EPISODE_STEPS, STATE_DIM, TASKS
-from harness.api import Dataset, Env, Policy
+from harness.api import NO_OPTIONS, Dataset, Env, Policy, Rescorable, RunOptions
 from harness.registry import ENVS
 
 #: how rollouts step their batch: 0 = in-process, N > 1 = N worker processes (default: see rollout_workers)
@@ -60,8 +62,8 @@ def validation_demos(n_train: int) -> int:
 #: scaled: with the general floor of 1e-3 an unused knob or the hinge door turned a small bump in a rollout
 #: into |z| of 10-100 (docs/suites/kitchen.md, "Observation scaling")
 OBS_MIN_STD = 1e-2
-#: kitchen-dart-v0: the deviation of the noise on every executed action (action units; 0.05 keeps 75% of
-#: attempts, 0.1 only 20%: the microwave door slips from a shaken grasp; measured on 40 and 98 attempts)
+#: kitchen-dart-v0: the deviation of the noise on every executed action (action units): larger noise shakes
+#: the grasp loose and most attempts fail (docs/suites/kitchen.md, "DART")
 DART_NOISE = 0.05
 
 
@@ -83,7 +85,7 @@ def rollout_workers() -> int:
 
     A job owns ``cores / grid workers`` torch threads. With one core (a grid running a job per
     core) the slots step in-process; a job alone on the machine steps them in that many
-    processes, which measured faster on 2 cores (docs/benchmarks.md).
+    processes, the faster of the two on 2 cores (docs/benchmarks.md).
     """
     import torch
 
@@ -112,6 +114,8 @@ class KitchenEnv(Env):
     action_low = -np.ones(ACTION_DIM)
     action_high = np.ones(ACTION_DIM)
     data_builder = kd.KitchenDataBuilder
+    #: the exact state Wasserstein, from a run's stored rollouts (``harness rescore``)
+    rescorable = Rescorable("rollouts.npz", EXACT_FLAG, SUBSAMPLE)
     #: noise on the demonstrator's executed actions (DART); 0: none
     dart = 0.0
 
@@ -156,7 +160,7 @@ class KitchenEnv(Env):
 
     # --- evaluation ---
     def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path,
-                 state_w: str | None = None) -> dict[str, float]:
+                 options: RunOptions = NO_OPTIONS, state_w: str | None = None) -> dict[str, float]:
         """100 rollouts (``n_eval``) scored against every demonstration; the state Wasserstein by the protocol
         ``state_w`` names (default: ``state_w_protocol()``)."""
         from envs.kitchen.rollout import rollout
@@ -189,10 +193,11 @@ class KitchenEnv(Env):
             self._open_loop = OpenLoop(self.demonstrations(), held_out, self.action_low, self.action_high)
         return self._open_loop
 
-    def evaluate_curve(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
+    def evaluate_curve(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path,
+                       options: RunOptions = NO_OPTIONS) -> dict[str, float]:
         """A learning-curve point: the state Wasserstein by the subsample protocol (the curves do not draw it;
         the exact value costs minutes per evaluation)."""
-        return self.evaluate(policy, n_eval, seed, artifact_dir, state_w="subsample")
+        return self.evaluate(policy, n_eval, seed, artifact_dir, options, state_w="subsample")
 
     def rescore(self, artifact_dir: Path, dataset_fingerprint: str) -> dict[str, float]:
         """The exact state Wasserstein of a run's stored rollouts (``rollouts.npz``) against its

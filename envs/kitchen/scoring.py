@@ -27,7 +27,7 @@ import numpy as np
 
 from envs.kitchen.dataset import KitchenData, data_dir
 from envs.kitchen.tasks import EPISODE_STEPS, STATE_DIM, TASKS
-from harness.executor import available_cores
+from harness.device import available_cores, worker_threads
 from harness.metrics import (
     density_coverage,
     first_task_shares,
@@ -40,11 +40,14 @@ from harness.metrics import (
     time_wasserstein,
 )
 from harness.metrics.transport import DENSE_PAIRS
-from harness.rescore import SUBSAMPLE, worker_threads
 
 #: bump when a score's definition changes (invalidates cached reference scores)
 SCORES_VERSION = "kitchen-scores-2"  # 2: tasks_wasserstein_counts
 K = 10
+#: set (1.0) on a run whose state Wasserstein is exact at the full size (``harness rescore`` skips it)
+EXACT_FLAG = "state_wasserstein_exact"
+#: a run scored exactly at birth also keeps its values by the subsample protocol, as ``<metric>_subsample``
+SUBSAMPLE = "_subsample"
 SUBSAMPLE_DEMOS = 100
 SUBSAMPLE_DRAWS = 5
 
@@ -123,7 +126,7 @@ def score(states: np.ndarray, completions: Completions, ref: Reference,
     t2 = time.perf_counter()
     if protocol == "exact":  # and by the subsample protocol: a table of runs not all exact yet shows these
         out.update({f"{k}{SUBSAMPLE}": v for k, v in state_w_metrics(fake, ref, "subsample").items()
-                    if k != "state_wasserstein_exact"})
+                    if k != EXACT_FLAG})
     t3 = time.perf_counter()
     out["density"], out["coverage"] = density_coverage(ref.states, fake, K, radii=ref.radii)
     t4 = time.perf_counter()
@@ -148,7 +151,7 @@ def state_w_metrics(states: np.ndarray, ref: Reference, protocol: str = "exact")
     sw = state_wasserstein(np.asarray(states, dtype=np.float64).reshape(-1, STATE_DIM), ref.states,
                            protocol=protocol)
     return {"state_wasserstein": sw.value, "state_wasserstein_sd": sw.sd, "state_wasserstein_gap": sw.gap,
-            "state_wasserstein_exact": float(sw.exact)}
+            EXACT_FLAG: float(sw.exact)}
 
 
 #: how near its bound an action component counts as at it: this share of the box's half-width

@@ -117,9 +117,8 @@ KITCHEN = SUITES.add("kitchen", Suite(
         # the paper's best K-Means+residual setting: "a fixed learning rate of 1e-4, with K=64"
         GridEntry.of("kmeans_residual", SIEVE_TF, budget_overrides={
             "paper": {"budget.lr": 1e-4, "budget.lr_schedule": "constant"}}),
-        # every counter-example and inference candidate is a forward pass: 256 / 16000 would take
-        # hours per model here (measured: 16 counter-examples, 2000 steps trained in 23 minutes);
-        # the paper ran it once, for 0 tasks>=4
+        # every counter-example and inference candidate is a forward pass: the paper's 256 / 16000 would
+        # take hours per model on a CPU; the paper ran it once, for 0 tasks>=4
         GridEntry.of("ebm_dfo", SIEVE, budget_overrides={
             "smoke": {"counter_examples": 4, "inference_samples": 32},
             "quick": {"counter_examples": 8, "inference_samples": 64, "budget.max_steps": 1000,
@@ -127,8 +126,8 @@ KITCHEN = SUITES.add("kitchen", Suite(
         GridEntry.of("diffusion_bc", ALL),
         GridEntry.of("diffusion_x", ALL),
         # 100 diffusion samples per action cost 100 diffusion rollouts: 4 at quick; at paper it is
-        # evaluated once, at the end (an evaluation takes about an hour on one core here: 12-15 s per
-        # step of 100 rollouts, measured), not at the learning-curve points of the model it shares
+        # evaluated once, at the end (an evaluation is about an hour of one core), not at the
+        # learning-curve points of the model it shares
         GridEntry.of("diffusion_kde", ALL, budget_overrides={"smoke": {"sampler.kde_samples": 2},
                                                               "quick": {"sampler.kde_samples": 4},
                                                               "paper": {"budget.eval_fractions": ()}}),

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.api import Dataset, Env, Policy, fingerprint
+from harness.api import NO_OPTIONS, Dataset, Env, Policy, RunOptions, fingerprint
 from harness.registry import ENVS
 from harness.timing import WARMUP_CALLS, time_sampling
 
@@ -50,7 +50,8 @@ class KitchenTimingEnv(Env):
                                  fingerprint(obs, acts, salt=GENERATOR_VERSION))
         return self._data
 
-    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path) -> dict[str, float]:
+    def evaluate(self, policy: Policy, n_eval: int, seed: int, artifact_dir: Path,
+                 options: RunOptions = NO_OPTIONS) -> dict[str, float]:
         return time_sampling(policy, self.demonstrations().obs, n_eval, seed, artifact_dir)
 
     def per_rollout(self, artifact: Any) -> dict[str, np.ndarray]:

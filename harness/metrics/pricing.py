@@ -6,8 +6,7 @@ A numba kernel walks 64-row blocks against 1024-column tiles: BLAS gives the til
 float64, in L2), then one fused loop turns them into distances and keeps per row the ``k_row`` smallest
 c_ij - v_j and per column the ``k_col`` smallest c_ij - u_i - v_j (insertion into short sorted lists). The row
 range is split among threads (the GIL released), each with its own column lists, merged at the end; BLAS runs
-single-threaded inside them. Measured on 4,000 x 130,876 kitchen states, 2 threads: 2.5 s against 13-20 s for
-the torch tiles it replaced (topk over 16 MB tiles), on a loaded machine, same run."""
+single-threaded inside them; several times faster than torch tiles with topk (docs/benchmarks.md)."""
 
 from __future__ import annotations
 

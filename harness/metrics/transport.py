@@ -23,9 +23,8 @@ exact to their gap (plus the float64 rounding of the distances, bounded and adde
 ``state_wasserstein`` is exact by default (dense where the matrix fits, column generation above);
 ``protocol="subsample"`` keeps the earlier protocol: exact EMD between fixed-seed subsamples of
 ``sample_size`` points drawn without replacement from each side, ``repeats`` times, the mean and
-the standard deviation over repeats. A subsample's EMD is biased upwards against the full sets'
-(measured: +25% at 1,000 points, +7% at 4,000 on trajectory-like 30-d data), so its values are
-comparable only at the same protocol.
+the standard deviation over repeats. A subsample's EMD is biased upwards against the full sets' (more
+so for smaller subsamples; docs/metrics.md), so its values are comparable only at the same protocol.
 """
 
 from __future__ import annotations

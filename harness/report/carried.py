@@ -88,7 +88,7 @@ def carries(facts: FactsFn) -> Callable[[R], R]:
 def collect(runs: Sequence[RunRecord], scratch: Path) -> list[Facts]:
     """The facts the reports of ``runs`` read, for the datasets on this machine: each suite's reports asked
     once per suite and budget, with the runs a report would show (``harness.report.build``)."""
-    from harness.registry import REPORTS, SUITES, RegistryError
+    from harness.registry import ENVS, REPORTS, SUITES, RegistryError
     from harness.rescore import one_protocol
 
     out: dict[str, Facts] = {}
@@ -100,7 +100,7 @@ def collect(runs: Sequence[RunRecord], scratch: Path) -> list[Facts]:
         fns = dict.fromkeys(fn for feed in suite.feeds
                             if (fn := getattr(REPORTS.get(feed), "dataset_facts", None)))
         for fn in fns:
-            for f in fn(one_protocol(group), scratch):
+            for f in fn(one_protocol(group, ENVS.get(suite.env).rescorable), scratch):
                 if f.key in out:
                     out[f.key].merge(f)
                 else:

@@ -40,3 +40,14 @@ def test_a_broken_link_fails_the_build(tmp_path):
     page.write_text(page.read_text() + "\nSee [the methods](methods.md#no-such-anchor).\n")
     r = build(copy, tmp_path / "site")
     assert r.returncode != 0 and "no-such-anchor" in r.stderr
+
+
+def test_every_environment_variable_the_code_reads_is_documented():
+    """``git grep HARNESS_`` outside the tests and docs: only the settings the getting-started page lists."""
+    used = set()
+    for root in ("harness", "methods", "envs"):
+        for path in (ROOT / root).rglob("*.py"):
+            used |= set(re.findall(r"\bHARNESS_[A-Z0-9_]+\b", path.read_text()))
+    table = (ROOT / "docs" / "getting-started.md").read_text()
+    documented = set(re.findall(r"^\| `(HARNESS_[A-Z0-9_]+)` \|", table, re.MULTILINE))
+    assert used and used <= documented, sorted(used - documented)

@@ -152,3 +152,16 @@ def test_architecture_budgets_are_checked():
         expand(dataclasses.replace(suite,
                                    arch_budgets=per_arch({"paper": {"transformer": {"learning_rate": 1}}})),
                "paper")
+
+
+def test_run_options_reach_every_job_but_not_its_id():
+    from envs.aim.env import AimEnv
+    from harness.specs import RunOptions
+
+    plain = expand(SUITES.get("aim"), "smoke")
+    live = expand(SUITES.get("aim"), "smoke", options=RunOptions(realtime=True))
+    assert [j.id for j in live] == [j.id for j in plain]
+    assert all(j.options.realtime for j in live) and not any(j.options.realtime for j in plain)
+    env = AimEnv()
+    assert "wall-clock latency" in env.eval_protocol(live[0].options)
+    assert "calibrated latency" in env.eval_protocol(plain[0].options)

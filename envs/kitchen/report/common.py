@@ -22,12 +22,19 @@ from pathlib import Path
 import numpy as np
 
 from envs.kitchen import dataset as kd
-from envs.kitchen.scoring import SUBSAMPLE_DEMOS, demo_completions, reference, subsample_scores, task_metrics
+from envs.kitchen.scoring import (
+    EXACT_FLAG,
+    SUBSAMPLE,
+    SUBSAMPLE_DEMOS,
+    demo_completions,
+    reference,
+    subsample_scores,
+    task_metrics,
+)
 from harness.report.carried import COMPUTED, Facts, labels
 from harness.report.context import Context, Item
 from harness.report.grid import Key, cell_order, cells, method_label, metric_cell, overrides_note
 from harness.report.table import Cell, Column, Row, Table
-from harness.rescore import SUBSAMPLE
 from harness.tracking import RunRecord
 
 PAPER_DIR = Path(__file__).resolve().parents[1] / "paper"  # envs/kitchen/paper
@@ -220,7 +227,7 @@ def ordered(ctx: Context) -> list[tuple[Key, list[RunRecord]]]:
 def state_w_note(runs: Sequence[RunRecord]) -> tuple[str, str]:
     """The state-Wasserstein protocol the runs used ("exact" when every run's value is, else "subsample") and
     the note saying so."""
-    exact = [r for r in runs if r.metrics.get("state_wasserstein_exact") == 1.0]
+    exact = [r for r in runs if r.metrics.get(EXACT_FLAG) == 1.0]
     if runs and len(exact) == len(runs):
         gap = max(r.metrics.get("state_wasserstein_gap", 0.0) for r in exact)
         rescored = sum("rescored" in r.tags for r in exact)
