@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: run test bench docs clean browser
+.PHONY: run test lint bench docs clean browser
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -34,9 +34,13 @@ browser:
 
 # the default suite, then the slow tests CI must run too (marked ci: the kitchen and aim smoke grids, Ray, the
 # tracking server, the fault injections)
-test: $(TEST_STAMP) browser
+test: $(TEST_STAMP) browser lint
 	$(BIN)/python -m pytest -q
 	$(BIN)/python -m pytest -q -m ci
+
+# ruff with the configured rules and line length (pyproject.toml)
+lint: $(TEST_STAMP)
+	$(BIN)/ruff check .
 
 # the documentation site (mkdocs.yml, docs/) into site/, warnings (a broken link or anchor) as errors
 docs: $(TEST_STAMP)

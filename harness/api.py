@@ -206,9 +206,9 @@ class DataBuilder(ABC):
 @dataclass(frozen=True)
 class Rescorable:
     """What ``harness rescore`` can compute again for an env's runs (``Env.rescore``): from which stored
-    artifact, which metric a run carries (as 1.0) once its metrics are by the exact protocol, and the suffix of
-    the values a run scored exactly at birth also keeps by the earlier protocol (``<metric><suffix>``), which a
-    table shows until every run of it is exact (``harness.rescore.one_protocol``)."""
+    artifact, which metric a run carries (as 1.0) once its metrics are by the exact protocol, and the suffix
+    of the values a run scored exactly at birth also keeps by the earlier protocol (``<metric><suffix>``),
+    which a table shows until every run of it is exact (``harness.rescore.one_protocol``)."""
 
     artifact: str
     exact_flag: str

@@ -41,47 +41,51 @@ class RunArgs(StoreOptions):
     budget: str = option("quick", "training budget: smoke, quick or paper")
     methods: str = option("", "comma-separated subset of the suite's methods (default: all)")
     archs: str = option("", "comma-separated subset of the suite's architectures (default: all)")
-    seeds: int | None = option(None, "number of training seeds, at least 1 (default: the budget's protocol, 3)")
-    seed_ids: str = option("", "comma-separated training seeds to run, of the grid's (0 to --seeds - 1): e.g. 2, or "
-                               "1,2 (default: all of them)")
-    workers: int | None = option(None, "worker processes of the local executor, at least 1 (default: the number "
-                                       "of CPU cores)")
+    seeds: int | None = option(None,
+                               "number of training seeds, at least 1 (default: the budget's protocol, 3)")
+    seed_ids: str = option("", "comma-separated training seeds to run, of the grid's (0 to --seeds - 1): "
+                               "e.g. 2, or 1,2 (default: all of them)")
+    workers: int | None = option(None, "worker processes of the local executor, at least 1 (default: "
+                                       "the number of CPU cores)")
     executor: str = option("local", "where tasks run: local (a pool of --workers processes) or ray (a Ray "
                                     "cluster: --address, else a local one with this machine's cores)")
     address: str = option("", "with --executor ray: the address of a running Ray cluster (e.g. "
                               "ray://head:10001 or auto)")
-    cpus_per_task: int = option(1, "with --executor ray: CPUs each training task asks Ray for (its torch threads)")
+    cpus_per_task: int = option(1, "with --executor ray: CPUs each training task asks Ray for (its torch "
+                                   "threads)")
     rerun: bool = option(False, "run every job again, even those with a FINISHED run")
     rerun_before: str = option("", "run again every job without a FINISHED run started at this time or later "
-                                   "(ISO 8601, e.g. 2026-12-18T02:45; UTC unless it gives an offset): a --rerun "
-                                   "that, stopped part way and started again with the same time, goes on where "
-                                   "it stopped (resume files and sealed evaluations written since are kept)")
-    allow_other_data: bool = option(False, "train even where the suite's finished runs of the same env and budget "
-                                           "used other demonstrations (another dataset fingerprint); `harness "
-                                           "report` then needs --allow-mixed dataset_fingerprint to show them")
-    reuse_models: bool = option(False, "with --rerun or --rerun-before: a job whose training a FINISHED run stored "
-                                       "(model.pt) is evaluated again with that model, not trained again (e.g. to "
-                                       "score it by a new protocol)")
+                                   "(ISO 8601, e.g. 2026-12-18T02:45; UTC unless it gives an offset): a "
+                                   "--rerun that, stopped part way and started again with the same time, "
+                                   "goes on where it stopped (resume files and sealed evaluations written "
+                                   "since are kept)")
+    allow_other_data: bool = option(False, "train even where the suite's finished runs of the same env "
+                                           "and budget used other demonstrations (another dataset "
+                                           "fingerprint); `harness report` then needs --allow-mixed "
+                                           "dataset_fingerprint to show them")
+    reuse_models: bool = option(False, "with --rerun or --rerun-before: a job whose training a FINISHED "
+                                       "run stored (model.pt) is evaluated again with that model, not "
+                                       "trained again (e.g. to score it by a new protocol)")
     encoder_weights: str = option("", "local file of weights for the suite's pixel encoder (e.g. ResNet-18); "
                                       "nothing is downloaded")
-    device: str = option("auto", "where models train and sample: cpu, cuda, or auto (cuda when PyTorch sees one, "
-                                 "else cpu); recorded with every run, not part of its id")
+    device: str = option("auto", "where models train and sample: cpu, cuda, or auto (cuda when PyTorch "
+                                 "sees one, else cpu); recorded with every run, not part of its id")
     precision: str = option("", "training precision: float32, bfloat16 (autocast around the forward pass and "
-                                "loss), or auto (bfloat16 where the device computes it natively: a CUDA device "
-                                "with bfloat16, a CPU with AMX-BF16 or AVX512-BF16; else float32); default: the "
-                                "budget's, float32. Part of each job's config and id")
-    allow_slow_precision: bool = option(False, "train in bfloat16 even where the device only emulates it (a CPU "
-                                               "without AMX-BF16 or AVX512-BF16: a step 5-22x as long as in "
-                                               "float32, measured)")
-    set: tuple[str, ...] = option((), "SCOPE.FIELD=VALUE, repeatable: change a method-config field of every job "
-                                      "whose method has it (method.n_timesteps=20) or a budget field of every "
-                                      "job (budget.lr=1e-4); typed and checked like the field, part of each "
-                                      "job's config and id")
+                                "loss), or auto (bfloat16 where the device computes it natively: a "
+                                "CUDA device with bfloat16, a CPU with AMX-BF16 or AVX512-BF16; else "
+                                "float32); default: the budget's, float32. Part of each job's config and id")
+    allow_slow_precision: bool = option(False, "train in bfloat16 even where the device only emulates "
+                                               "it (a CPU without AMX-BF16 or AVX512-BF16: a step 5-22x as "
+                                               "long as in float32, measured)")
+    set: tuple[str, ...] = option((), "SCOPE.FIELD=VALUE, repeatable: change a method-config field of "
+                                      "every job whose method has it (method.n_timesteps=20) or a budget "
+                                      "field of every job (budget.lr=1e-4); typed and checked like the "
+                                      "field, part of each job's config and id")
     dry_run: bool = option(False, "expand the grid and print each job id; train nothing, touch no store")
     json: bool = option(False, "with --dry-run: one JSON object per job with its fully resolved config")
-    realtime: bool = option(False, "envs that play at a fixed rate (aim) charge each decision its wall-clock time "
-                                   "instead of the latency calibrated at the start (recorded as the metric "
-                                   "realtime; add --rerun to replace calibrated runs)")
+    realtime: bool = option(False, "envs that play at a fixed rate (aim) charge each decision its "
+                                   "wall-clock time instead of the latency calibrated at the start (recorded "
+                                   "as the metric realtime; add --rerun to replace calibrated runs)")
 
 
 @dataclass(frozen=True)
@@ -91,9 +95,11 @@ class ReportArgs(StoreOptions):
     suite: str = option("", "only this suite (default: every suite with runs)")
     out: str = option("reports", "output directory")
     allow_mixed: str = option("", "comma-separated evaluation-manifest fields (dataset_fingerprint, device, "
-                                  "version.torch, ...) on which a table's runs may differ; said under each table")
-    from_: str = option("", "build from this run export (`harness export`, e.g. results/reference) instead of a "
-                            "tracking store: its runs are read into a temporary store; nothing else is read")
+                                  "version.torch, ...) on which a table's runs may differ; said under "
+                                  "each table")
+    from_: str = option("", "build from this run export (`harness export`, e.g. results/reference) "
+                            "instead of a tracking store: its runs are read into a temporary store; nothing "
+                            "else is read")
 
 
 @dataclass(frozen=True)
@@ -104,8 +110,8 @@ class ExportArgs(StoreOptions):
     to: str = option("", "the export folder (replaced as a whole when the export is complete)")
     suite: str = option("", "only this suite's runs (default: every suite)")
     budget: str = option("", "only runs of this budget (default: every budget)")
-    max_artifact_kb: int = option(512, "leave out artifacts larger than this many KiB (checkpoints, raw rollout "
-                                       "states); each is listed in runs.jsonl")
+    max_artifact_kb: int = option(512, "leave out artifacts larger than this many KiB (checkpoints, raw "
+                                       "rollout states); each is listed in runs.jsonl")
 
 
 @dataclass(frozen=True)
@@ -118,13 +124,14 @@ class ImportArgs(StoreOptions):
 
 @dataclass(frozen=True)
 class RescoreArgs(StoreOptions):
-    """Compute a metric again from what finished runs stored (the kitchen's exact state Wasserstein, from their
-    rollouts) and log it to the same runs; runs already exact are skipped."""
+    """Compute a metric again from what finished runs stored (the kitchen's exact state Wasserstein, from
+    their rollouts) and log it to the same runs; runs already exact are skipped."""
 
     suite: str = option("", "the suite whose runs to rescore")
     budget: str = option("", "only runs of this budget (default: every budget)")
     force: bool = option(False, "rescore runs that are already exact too")
-    workers: int = option(1, "runs rescored at once, each in its own process (the CPU's threads split between them)")
+    workers: int = option(1, "runs rescored at once, each in its own process (the CPU's threads split "
+                             "between them)")
 
 
 @dataclass(frozen=True)
@@ -158,7 +165,8 @@ def _add_options(p: argparse.ArgumentParser, cls: type, positional: Sequence[str
         else:
             typ = {int: int, "int": int, "int | None": int, float: float, "float": float}.get(f.type, str)
             p.add_argument(flag, dest=f.name, type=typ, default=f.default, metavar=f.name.strip("_").upper(),
-                           help=help_ + (f" (default: {f.default})" if f.default not in ("", 0, None) else ""))
+                           help=help_
+                           + (f" (default: {f.default})" if f.default not in ("", 0, None) else ""))
 
 
 def _parse(cls: type, ns: argparse.Namespace) -> Any:
@@ -175,8 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"harness (bc-harness) {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     for name, cls, pos in (("list", ListArgs, ("what",)), ("run", RunArgs, ()), ("report", ReportArgs, ()),
-                           ("data", DataArgs, ()), ("export", ExportArgs, ()), ("import", ImportArgs, ("src",)),
-                           ("rescore", RescoreArgs, ())):
+                           ("data", DataArgs, ()), ("export", ExportArgs, ()),
+                           ("import", ImportArgs, ("src",)), ("rescore", RescoreArgs, ())):
         sp = sub.add_parser(name, help=cls.__doc__.splitlines()[0], description=cls.__doc__)
         _add_options(sp, cls, pos)
     return p
@@ -200,7 +208,8 @@ def _time_ms(text: str, flag: str) -> int:
 
 
 def _only_seeds(jobs: list, text: str) -> list:
-    """The jobs of the seeds ``--seed-ids`` names; an id that is not a seed of the grid is an error naming them."""
+    """The jobs of the seeds ``--seed-ids`` names; an id that is not a seed of the grid is an error naming
+    them."""
     have = sorted({job.seed for job in jobs})
     wanted = []
     for part in _csv(text):
@@ -301,16 +310,16 @@ def _check_run_flags(args: RunArgs) -> int | None:
     if not args.suite:
         raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
     if args.workers is not None and args.workers < 1:
-        raise CLIError(f"--workers must be at least 1, not {args.workers} (leave it out for one worker per CPU "
-                       "core)")
+        raise CLIError(f"--workers must be at least 1, not {args.workers} (leave it out for one worker "
+                       "per CPU core)")
     if args.executor not in EXECUTORS:
         raise CLIError(f"--executor: unknown executor {args.executor!r}; valid executors: "
                        f"{', '.join(EXECUTORS)}")
     if args.executor != "ray" and (args.address or args.cpus_per_task != 1):
         raise CLIError("--address and --cpus-per-task go with --executor ray")
     if args.executor == "ray" and args.workers is not None:
-        raise CLIError("--workers goes with the local executor; Ray runs as many tasks at once as the cluster's "
-                       "CPUs allow (--cpus-per-task each)")
+        raise CLIError("--workers goes with the local executor; Ray runs as many tasks at once as the "
+                       "cluster's CPUs allow (--cpus-per-task each)")
     if args.cpus_per_task < 1:
         raise CLIError(f"--cpus-per-task must be at least 1, not {args.cpus_per_task}")
     if args.json and not args.dry_run:
@@ -320,8 +329,8 @@ def _check_run_flags(args: RunArgs) -> int | None:
                        "--rerun-before what has no FINISHED run since that time)")
     rerun_before = _time_ms(args.rerun_before, "--rerun-before") if args.rerun_before else None
     if args.reuse_models and not (args.rerun or args.rerun_before):
-        raise CLIError("--reuse-models goes with --rerun or --rerun-before (without them, a job with a FINISHED "
-                       "run is skipped and one without loads a stored model of its training anyway)")
+        raise CLIError("--reuse-models goes with --rerun or --rerun-before (without them, a job with a "
+                       "FINISHED run is skipped and one without loads a stored model of its training anyway)")
     return rerun_before
 
 
@@ -383,7 +392,8 @@ def _dry_run(jobs: list[Any], as_json: bool) -> int:
     if not as_json:
         trainings = len({train_key(j) for j in jobs})
         precisions = ", ".join(sorted({j.budget_config["precision"] for j in jobs}))
-        print(f"{len(jobs)} jobs, {trainings} trainings in {precisions} (dry run: nothing trained, nothing logged)")
+        print(f"{len(jobs)} jobs, {trainings} trainings in {precisions} (dry run: nothing trained, "
+              "nothing logged)")
     return 0
 
 
@@ -396,10 +406,10 @@ def _prepare_envs(names: list[str]) -> None:
 
 
 def _check_datasets(suite: str, jobs: list[Any], tracker: Any, rerun: bool, rerun_before: int | None) -> None:
-    """Refuse, before any training, to add runs to ``suite`` whose finished runs of the same env and budget were
-    trained on other demonstrations than this machine has (another fingerprint: a dataset built again elsewhere,
-    e.g. on another CPU): their tables would mix datasets, which ``harness report`` refuses. The runs compared are
-    those this grid keeps, not those it runs again."""
+    """Refuse, before any training, to add runs to ``suite`` whose finished runs of the same env and budget
+    were trained on other demonstrations than this machine has (another fingerprint: a dataset built again
+    elsewhere, e.g. on another CPU): their tables would mix datasets, which ``harness report`` refuses. The
+    runs compared are those this grid keeps, not those it runs again."""
     from harness.device import cpu_model
     from harness.job import budget_subset, env_and_data
     from harness.specs import budget_of
@@ -408,7 +418,8 @@ def _check_datasets(suite: str, jobs: list[Any], tracker: Any, rerun: bool, reru
     to_run = {job.id: job for job in jobs if job.id not in done}
     if not to_run:
         return
-    kept = [r for r in tracker.runs(suite) if r.tags.get("job_id") not in to_run and r.tags.get("dataset_fingerprint")]
+    kept = [r for r in tracker.runs(suite)
+            if r.tags.get("job_id") not in to_run and r.tags.get("dataset_fingerprint")]
     for job in {(job.env, job.budget): job for job in to_run.values()}.values():
         theirs = [r for r in kept if r.tags.get("env") == job.env and r.tags.get("budget") == job.budget]
         if not theirs:
@@ -421,12 +432,12 @@ def _check_datasets(suite: str, jobs: list[Any], tracker: Any, rerun: bool, reru
         cpus = sorted({r.tags["cpu_model"] for r in other if r.tags.get("cpu_model")})
         where = f"on {'; '.join(cpus)}; " if cpus else ""
         raise CLIError(
-            f"{job.env}, budget {job.budget}: the demonstrations here have fingerprint {here}, but {len(other)} "
-            f"finished run{'' if len(other) == 1 else 's'} of suite {suite} in {tracker.uri} trained on "
-            f"{', '.join(prints)} ({where}this CPU: {cpu_model()}); new runs could not share their tables "
-            "(`harness report` refuses mixed dataset fingerprints). Use the demonstrations those runs used "
-            "(the dataset built by `harness data` on their kind of CPU), run the suite's whole grid again "
-            "(--rerun), or pass --allow-other-data")
+            f"{job.env}, budget {job.budget}: the demonstrations here have fingerprint {here}, but "
+            f"{len(other)} finished run{'' if len(other) == 1 else 's'} of suite {suite} in {tracker.uri} "
+            f"trained on {', '.join(prints)} ({where}this CPU: {cpu_model()}); new runs could not share "
+            "their tables (`harness report` refuses mixed dataset fingerprints). Use the demonstrations "
+            "those runs used (the dataset built by `harness data` on their kind of CPU), run the suite's "
+            "whole grid again (--rerun), or pass --allow-other-data")
 
 
 def data_builders() -> dict[str, Any]:
@@ -467,7 +478,8 @@ def cmd_data(argv: Sequence[str]) -> int:
     # the name may stand anywhere among the options; else it is the first word that is no option
     # (preferring one that does not follow a flag, which would be that flag's value)
     words = [a for a in argv if not a.startswith("-")]
-    free = [a for i, a in enumerate(argv) if not a.startswith("-") and (i == 0 or not argv[i - 1].startswith("-"))]
+    free = [a for i, a in enumerate(argv)
+            if not a.startswith("-") and (i == 0 or not argv[i - 1].startswith("-"))]
     what = next((a for a in argv if a in names), None) or next(iter(free + words), None)
     if what is None:
         if {"-h", "--help"} & set(argv):
@@ -593,11 +605,13 @@ def cmd_rescore(args: RescoreArgs) -> int:
     tracker.check()
     s = rescore_runs(tracker, args.suite, budget=args.budget or None, force=args.force, workers=args.workers)
     if s.seconds:
-        print(f"{s.rescored} runs rescored ({min(s.seconds):.0f}-{max(s.seconds):.0f} s each), {s.skipped} already exact")
+        print(f"{s.rescored} runs rescored ({min(s.seconds):.0f}-{max(s.seconds):.0f} s each), {s.skipped} "
+              "already exact")
     else:
         print(f"0 runs rescored, {s.skipped} already exact")
     if s.missing:
-        print(f"{len(s.missing)} runs lack their stored rollouts (imported from an export?), left as they were: "
+        print(f"{len(s.missing)} runs lack their stored rollouts (imported from an export?), left as "
+              "they were: "
               + ", ".join(s.missing[:5]) + (" ..." if len(s.missing) > 5 else ""))
     return 0
 
@@ -617,12 +631,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if argv[:1] == ["data"]:
             return cmd_data(argv[1:])
         ns = build_parser().parse_args(argv)
-        handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run), "report": (ReportArgs, cmd_report),
-                    "export": (ExportArgs, cmd_export), "import": (ImportArgs, cmd_import),
-                    "rescore": (RescoreArgs, cmd_rescore)}
+        handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run),
+                    "report": (ReportArgs, cmd_report), "export": (ExportArgs, cmd_export),
+                    "import": (ImportArgs, cmd_import), "rescore": (RescoreArgs, cmd_rescore)}
         cls, handler = handlers[ns.command]
         return handler(_parse(cls, ns))
-    except (CLIError, RegistryError, ProtocolError, TrackingError, ValueError) as e:  # data errors are ValueErrors
+    # data errors are ValueErrors
+    except (CLIError, RegistryError, ProtocolError, TrackingError, ValueError) as e:
         msg = e.args[0] if isinstance(e, RegistryError) and e.args else str(e)
         print(f"harness: error: {msg}", file=sys.stderr)
         return 2

@@ -119,8 +119,9 @@ class _Task:
     resume: ResumeFile | None
 
 
-def run_task(jobs: list[JobSpec], staging_root: Path, progress: Callable[[int, int, float], None] | None = None,
-             device: str = "cpu", trained: TrainedModel | None = None) -> list[JobRecord]:
+def run_task(jobs: list[JobSpec], staging_root: Path,
+             progress: Callable[[int, int, float], None] | None = None, device: str = "cpu",
+             trained: TrainedModel | None = None) -> list[JobRecord]:
     """Train once (or load ``trained``, a finished sibling's model), evaluate every job (sampling variant) of
     the task; artifacts go to ``staging_root/<job id>``.
 
@@ -162,8 +163,8 @@ def _stage(jobs: list[JobSpec], staging_root: Path, done: dict[str, JobRecord]) 
 
 def _train_or_load(jobs: list[JobSpec], staging_root: Path, tags: dict[str, str],
                    series: dict[str, dict[str, list[tuple[int, float]]]],
-                   progress: Callable[[int, int, float], None] | None, device: str, trained: TrainedModel | None,
-                   t0: float) -> _Task:
+                   progress: Callable[[int, int, float], None] | None, device: str,
+                   trained: TrainedModel | None, t0: float) -> _Task:
     """The task's data (its tags added to ``tags``) and its model: trained under the first job's budget,
     stopping at every learning-curve point any job asks for, or loaded from ``trained``."""
     first = jobs[0]
@@ -184,7 +185,8 @@ def _train_or_load(jobs: list[JobSpec], staging_root: Path, tags: dict[str, str]
         fit_metrics = {"train/task_seconds": time.perf_counter() - t0, "train/reused_model": 1.0}
         return _Task(model, env, data, validation, fit_metrics, None)
     trainer = METHODS.get(trainer_name(first))
-    cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in first.method_config.items()})
+    cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v
+                            for k, v in first.method_config.items()})
     model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
                     encoder_weights=first.encoder_weights, device=device, action_kinds=env.action_kinds,
                     action_box=(env.action_low, env.action_high))
@@ -291,7 +293,8 @@ class _Curves:
 
     def __init__(self, jobs: list[JobSpec], model: Any, env: Env, series: dict[str, dict[str, list]],
                  batch: int, progress: Callable[[int, int, float], None] | None) -> None:
-        self.jobs, self.model, self.env, self.series, self.batch, self.bar = jobs, model, env, series, batch, progress
+        self.jobs, self.model, self.env, self.series, self.batch, self.bar = (jobs, model, env, series, batch,
+                                                                              progress)
 
     def progress(self, step: int, total: int, loss: float) -> None:
         if step % max(1, total // 200) == 0 or step == total:
@@ -311,7 +314,8 @@ class _Curves:
             method = self.model.as_variant(METHODS.get(job.method))
             with tempfile.TemporaryDirectory(prefix="harness-curve-") as tmp:
                 metrics = self.env.evaluate_curve(BoundPolicy(method, dict(job.sampler)),
-                                                  job.budget_config["n_eval"], EVAL_SEED, Path(tmp), job.options)
+                                                  job.budget_config["n_eval"], EVAL_SEED, Path(tmp),
+                                                  job.options)
             for key, value in metrics.items():
                 self.series[job.id].setdefault(key, []).append((samples, float(value)))
 
@@ -321,7 +325,8 @@ def job_tags(job: JobSpec) -> dict[str, str]:
     return {"method": job.method, "sampler": json.dumps(dict(job.sampler))}
 
 
-def _failed(job: JobSpec, e: Exception, staging: Path, tags: dict[str, str], t0: float, start_ms: int) -> JobRecord:
+def _failed(job: JobSpec, e: Exception, staging: Path, tags: dict[str, str], t0: float,
+            start_ms: int) -> JobRecord:
     reason = f"{type(e).__name__}: {e}"
     (staging / "traceback.txt").write_text(traceback.format_exc())
     return JobRecord(job.id, job.suite, "FAILED", job.resolved(), {"job/seconds": time.perf_counter() - t0},

@@ -7,8 +7,8 @@ is kept as ``<metric>_before_rescore``, and the tag ``rescored`` says when and w
 afterwards names the same runs. Until every run of a suite's budget is rescored, its tables show the rescored
 runs' values before (``one_protocol``): a column never mixes protocols. Runs already exact are skipped unless
 forced. Each run is logged as soon as it is done, so an interrupted rescore keeps what it finished;
-``workers`` > 1 scores that many runs at once in spawned processes (the store is written by this process only),
-splitting the CPU's threads between them.
+``workers`` > 1 scores that many runs at once in spawned processes (the store is written by this process
+only), splitting the CPU's threads between them.
 """
 
 from __future__ import annotations
@@ -49,8 +49,8 @@ def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force:
     env = SUITES.get(suite).env
     spec = ENVS.get(env).rescorable
     if spec is None:
-        raise RescoreError(f"suite {suite}: its env {env} has nothing to rescore (no Env.rescorable); envs that "
-                           f"do: {', '.join(n for n, e in ENVS.items() if e.rescorable) or 'none'}")
+        raise RescoreError(f"suite {suite}: its env {env} has nothing to rescore (no Env.rescorable); "
+                           f"envs that do: {', '.join(n for n, e in ENVS.items() if e.rescorable) or 'none'}")
     out = RescoreSummary()
     runs = [r for r in tracker.runs(suite) if budget is None or r.tags.get("budget") == budget]
     todo = [r for r in runs if force or r.metrics.get(spec.exact_flag) != 1.0]
@@ -73,7 +73,8 @@ def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force:
         out.rescored += 1
         out.seconds.append(seconds)
         shown = ", ".join(f"{k} {v:.6g}" for k, v in new.items() if not k.startswith("metrics/"))
-        echo(f"[{out.rescored}/{len(stored)}] {run.tags.get('job_id', run.run_id)}: {shown} ({seconds:.0f} s)")
+        echo(f"[{out.rescored}/{len(stored)}] {run.tags.get('job_id', run.run_id)}: {shown} "
+             f"({seconds:.0f} s)")
 
     with tempfile.TemporaryDirectory(prefix="harness-rescore-") as tmp:
         def fetch(run) -> Path:
@@ -92,7 +93,8 @@ def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force:
                                  initializer=worker_threads, initargs=(threads,)) as pool:
             queue, running = list(stored), {}
             while queue or running:
-                while queue and len(running) < workers:  # fetch each run's rollouts only when a worker is free
+                # fetch each run's artifact only when a worker is free
+                while queue and len(running) < workers:
                     run = queue.pop(0)
                     running[pool.submit(_score, run.tags["env"], fetch(run),
                                         run.tags.get("dataset_fingerprint", ""))] = run
@@ -103,13 +105,14 @@ def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force:
 
 
 def one_protocol(runs: list[RunRecord], spec: Rescorable | None) -> list[RunRecord]:
-    """``runs`` (one table's) as the table shows them: where some are exact and others are not exact yet, the exact
-    ones carry their values by the earlier protocol again, so that no column mixes the exact protocol with it: a
-    rescored run its values before the rescore (``<metric>_before_rescore``, and the evaluation protocol tag it
-    had, or none where it recorded none; the tag ``rescored`` stays), a run scored exactly at birth the values its
-    evaluation also computed by the earlier protocol (``<metric>_subsample``; its ``eval_protocol`` tag, which names
-    the exact one, is left out); once all are exact, as they are. An exact run with neither is shown as it is.
-    ``spec``: the runs' env's ``rescorable`` (None: nothing to rescore, the runs as they are)."""
+    """``runs`` (one table's) as the table shows them: where some are exact and others are not exact yet, the
+    exact ones carry their values by the earlier protocol again, so that no column mixes the exact protocol
+    with it: a rescored run its values before the rescore (``<metric>_before_rescore``, and the evaluation
+    protocol tag it had, or none where it recorded none; the tag ``rescored`` stays), a run scored exactly at
+    birth the values its evaluation also computed by the earlier protocol (``<metric>_subsample``; its
+    ``eval_protocol`` tag, which names the exact one, is left out); once all are exact, as they are. An exact
+    run with neither is shown as it is. ``spec``: the runs' env's ``rescorable`` (None: nothing to rescore,
+    the runs as they are)."""
     if spec is None or all(r.metrics.get(spec.exact_flag) == 1.0 for r in runs):
         return runs
     out = []
@@ -127,7 +130,8 @@ def one_protocol(runs: list[RunRecord], spec: Rescorable | None) -> list[RunReco
 
 
 def _score(env_name: str, folder: Path, fingerprint: str) -> tuple[dict[str, float], float]:
-    """One run's new metrics from its rollouts in ``folder`` (in a worker process or this one), and the seconds."""
+    """One run's new metrics from its rollouts in ``folder`` (in a worker process or this one), and the
+    seconds."""
     t0 = time.perf_counter()
     new = ENVS.get(env_name)().rescore(folder, fingerprint)
     return new, time.perf_counter() - t0

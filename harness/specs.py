@@ -240,8 +240,9 @@ class RunOptions:
     """Options of ``harness run`` that reach an env's evaluation (``Env.evaluate``, ``Env.eval_protocol``): an
     env records them in its metrics and protocol where they change its numbers; not part of a job's id."""
 
-    realtime: bool = option(False, "an env that plays at a fixed rate (aim) charges each decision its wall-clock "
-                                   "time instead of a latency calibrated at the start of the evaluation")
+    realtime: bool = option(False, "an env that plays at a fixed rate (aim) charges each decision its "
+                                   "wall-clock time instead of a latency calibrated at the start of the "
+                                   "evaluation")
 
 
 #: the options of a run that gives none

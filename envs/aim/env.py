@@ -12,8 +12,8 @@ new action (which was decided on the frame it started from). By default each pol
 latency measured for it in a short calibration at the start of the evaluation (the median of
 ``CALIBRATION_CALLS`` timed calls at batch 1 after warm-up; recorded as ``latency_ms`` with the frames it
 misses, ``frames_missed``), so that a noisy machine gives the same score for the same latency class;
-``harness run --realtime`` (``RunOptions.realtime``, passed to ``evaluate``) charges each decision its own wall-clock time
-instead, stepping the episodes one at a time.
+``harness run --realtime`` (``RunOptions.realtime``, passed to ``evaluate``) charges each decision its own
+wall-clock time instead, stepping the episodes one at a time.
 
 Evaluation: ``n_eval`` episodes of ``EVAL_EPISODE_SECONDS`` game seconds (``HARNESS_AIM_EPISODE_SECONDS``
 sets another length, for quick checks; episode ``i`` resets with seed
