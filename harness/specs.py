@@ -66,6 +66,32 @@ def _freeze(d: dict[str, Any] | tuple | None) -> tuple[tuple[str, Any], ...]:
 
 
 @dataclass(frozen=True)
+class Changes:
+    """What a grid entry changes under one budget: fields of its method's config, of the budget, and sampler
+    options merged into every sampler variant (so they show in the job id and the table label). Each is
+    checked like the field it sets; recorded with every run; reports list them under their tables."""
+
+    method: tuple[tuple[str, Any], ...] = ()
+    budget: tuple[tuple[str, Any], ...] = ()
+    sampler: tuple[tuple[str, Any], ...] = ()
+
+    @staticmethod
+    def of(method: dict[str, Any] | None = None, budget: dict[str, Any] | None = None,
+           sampler: dict[str, Any] | None = None) -> Changes:
+        return Changes(_freeze(method), _freeze(budget), _freeze(sampler))
+
+    def __or__(self, other: Changes) -> Changes:
+        """These changes, then ``other``'s (which win on a field both set)."""
+        return Changes.of({**dict(self.method), **dict(other.method)},
+                          {**dict(self.budget), **dict(other.budget)},
+                          {**dict(self.sampler), **dict(other.sampler)})
+
+
+#: an entry's changes under a budget it does not name
+NO_CHANGES = Changes()
+
+
+@dataclass(frozen=True)
 class GridEntry:
     """One method of a suite, on some architectures, with config overrides and sampler variants."""
 
@@ -73,34 +99,37 @@ class GridEntry:
     archs: tuple[str, ...]
     overrides: tuple[tuple[str, Any], ...] = ()
     samplers: tuple[tuple[tuple[str, Any], ...], ...] = ((),)
-    #: per budget name, overrides that apply under that budget only: method-config fields, budget
-    #: fields prefixed "budget." (e.g. fewer counter-examples and steps for an energy model at the
-    #: quick budget, or "budget.n_seeds") and sampler options prefixed "sampler." (merged into every
-    #: sampler variant, so they show in the job id and the table label). Recorded with every run;
-    #: reports list them under their tables.
-    budget_overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
+    #: per budget name, the :class:`Changes` that apply under that budget only (e.g. fewer
+    #: counter-examples and steps for an energy model at the quick budget, or its own seed count)
+    budget_overrides: tuple[tuple[str, Changes], ...] = ()
     #: this entry's observation encoder ("": the suite's ``encoder``); a suite may grid over encoders
     encoder: str = ""
 
     @staticmethod
     def of(method: str, archs: tuple[str, ...] | list[str], overrides: dict | None = None,
-           samplers: list[dict] | None = None, budget_overrides: dict[str, dict] | None = None,
+           samplers: list[dict] | None = None, budget_overrides: dict[str, Changes] | None = None,
            encoder: str = "") -> GridEntry:
+        for name, changes in (budget_overrides or {}).items():
+            if not isinstance(changes, Changes):
+                raise TypeError(f"grid entry {method}: budget_overrides[{name!r}] must be a "
+                                "harness.specs.Changes (Changes.of(method=..., budget=..., sampler=...)), "
+                                f"not {type(changes).__name__}")
         return GridEntry(method, tuple(archs), _freeze(overrides),
                          tuple(_freeze(s) for s in (samplers or [{}])),
-                         tuple(sorted((b, _freeze(o)) for b, o in (budget_overrides or {}).items())), encoder)
+                         tuple(sorted((budget_overrides or {}).items())), encoder)
+
+    def changes_for(self, budget: str) -> Changes:
+        """What this entry changes under ``budget``."""
+        return dict(self.budget_overrides).get(budget, NO_CHANGES)
 
     def overrides_for(self, budget: str) -> tuple[tuple[tuple[str, Any], ...], dict[str, Any]]:
         """(method-config overrides, budget-field changes) under ``budget``."""
-        extra = dict(dict(self.budget_overrides).get(budget, ()))
-        changes = {k[len("budget."):]: v for k, v in extra.items() if k.startswith("budget.")}
-        method = {k: v for k, v in extra.items() if not k.startswith(("budget.", "sampler."))}
-        return _freeze({**dict(self.overrides), **method}), changes
+        changes = self.changes_for(budget)
+        return _freeze({**dict(self.overrides), **dict(changes.method)}), dict(changes.budget)
 
     def samplers_for(self, budget: str) -> tuple[tuple[tuple[str, Any], ...], ...]:
-        """The sampler variants under ``budget``, with its "sampler." overrides merged in."""
-        extra = {k[len("sampler."):]: v for k, v in dict(dict(self.budget_overrides).get(budget, ())).items()
-                 if k.startswith("sampler.")}
+        """The sampler variants under ``budget``, with its sampler changes merged in."""
+        extra = dict(self.changes_for(budget).sampler)
         return tuple(_freeze({**dict(s), **extra}) for s in self.samplers) if extra else self.samplers
 
 

@@ -14,7 +14,7 @@ episodes (30 minutes of play, as the paper's three rollouts of 10 minutes).
 """
 
 from harness.registry import SUITES
-from harness.specs import Budget, CellRef, Claim, Compare, GridEntry, Suite
+from harness.specs import Budget, CellRef, Changes, Claim, Compare, GridEntry, Suite
 
 SIEVE = ("mlp_sieve",)
 ENCODERS = ("cnn", "resnet18")
@@ -35,16 +35,17 @@ def _budgets() -> tuple[Budget, ...]:
 
 def _entry(method: str, encoder: str) -> GridEntry:
     overrides = DIFFUSION if method.startswith("diffusion") else {}
-    budget: dict[str, dict] = {}
+    budget: dict[str, Changes] = {}
     if encoder == "resnet18":
         # ResNet-18 costs about 30x the CNN a window: fewer steps at quick; the paper's fixed lr 1e-4,
         # 100 epochs, tested every 20
-        budget = {"quick": {"budget.max_steps": 150},
-                  "paper": {"budget.epochs": 100, "budget.lr_schedule": "constant",
-                            "budget.eval_fractions": (0.2, 0.4, 0.6, 0.8)}}
+        budget = {"quick": Changes.of(budget={"max_steps": 150}),
+                  "paper": Changes.of(budget={"epochs": 100, "lr_schedule": "constant",
+                                              "eval_fractions": (0.2, 0.4, 0.6, 0.8)})}
     if method == "ebm_dfo":  # every counter-example and candidate is a head call (docs/suites/aim.md)
-        budget = {**budget, "smoke": {"counter_examples": 4, "inference_samples": 32},
-                  "quick": {**budget.get("quick", {}), "counter_examples": 64, "inference_samples": 2048}}
+        budget = {**budget, "smoke": Changes.of(method={"counter_examples": 4, "inference_samples": 32}),
+                  "quick": budget.get("quick", Changes())
+                  | Changes.of(method={"counter_examples": 64, "inference_samples": 2048})}
     samplers = [{"M": 16}] if method == "diffusion_x" else None
     return GridEntry.of(method, SIEVE, overrides=overrides, samplers=samplers, budget_overrides=budget,
                         encoder=encoder)

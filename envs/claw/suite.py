@@ -7,7 +7,7 @@ and MCMC steps, so at the quick budget they run with fewer (listed under each ta
 """
 
 from harness.registry import SUITES
-from harness.specs import AnyOf, Budget, CellRef, Claim, Compare, GridEntry, Suite
+from harness.specs import AnyOf, Budget, CellRef, Changes, Claim, Compare, GridEntry, Suite
 
 BOTH = ("basic_mlp", "mlp_sieve")
 SIEVE = ("mlp_sieve",)
@@ -45,18 +45,19 @@ CLAW = SUITES.add("claw", Suite(
         GridEntry.of("kmeans", SIEVE, overrides={"n_clusters": 10}),
         GridEntry.of("kmeans_residual", SIEVE, overrides={"n_clusters": 10}),
         GridEntry.of("ebm_dfo", SIEVE, budget_overrides={
-            "smoke": {"counter_examples": 16, "inference_samples": 1000},
-            "quick": {"counter_examples": 16, "inference_samples": 4096, "budget.max_steps": 600}}),
+            "smoke": Changes.of(method={"counter_examples": 16, "inference_samples": 1000}),
+            "quick": Changes.of(method={"counter_examples": 16, "inference_samples": 4096},
+                                budget={"max_steps": 600})}),
         GridEntry.of("ebm_langevin", SIEVE, budget_overrides={
-            "smoke": {"counter_examples": 4, "mcmc_steps": 5, "extra_sampling_steps": 5},
-            "quick": {"counter_examples": 8, "mcmc_steps": 10, "extra_sampling_steps": 40,
-                      "budget.max_steps": 150}}),
+            "smoke": Changes.of(method={"counter_examples": 4, "mcmc_steps": 5, "extra_sampling_steps": 5}),
+            "quick": Changes.of(method={"counter_examples": 8, "mcmc_steps": 10, "extra_sampling_steps": 40},
+                                budget={"max_steps": 150})}),
         # beside the paper's sampler, the deterministic DDIM sampler of the same model (Song et al. 2021)
         GridEntry.of("diffusion_bc", BOTH, samplers=[{}, {"scheme": "ddim", "steps": 10}]),
         GridEntry.of("diffusion_x", SIEVE, samplers=[{"M": 8}, {"M": 32}]),
         # 100 diffusion samples per returned action: fewer returned actions per image keep it cheap
-        GridEntry.of("diffusion_kde", SIEVE, budget_overrides={"quick": {"budget.n_eval": 50},
-                                                                "smoke": {"budget.n_eval": 16}}),
+        GridEntry.of("diffusion_kde", SIEVE, budget_overrides={"quick": Changes.of(budget={"n_eval": 50}),
+                                                                "smoke": Changes.of(budget={"n_eval": 16})}),
         GridEntry.of("diffusion_cfg", SIEVE, samplers=[{"w": w} for w in CFG_WEIGHTS]),
         # beyond the paper: flow matching, Euler sampling with few steps
         GridEntry.of("flow_matching", SIEVE, samplers=[{"steps": 2}, {"steps": 10}]),

@@ -24,7 +24,7 @@ import dataclasses
 import itertools
 
 from harness.registry import SUITES
-from harness.specs import Budget, CellRef, Claim, Compare, GridEntry, Suite, per_arch
+from harness.specs import Budget, CellRef, Changes, Claim, Compare, GridEntry, Suite, per_arch
 
 ALL = ("basic_mlp", "mlp_sieve", "transformer")
 SIEVE_TF = ("mlp_sieve", "transformer")
@@ -111,26 +111,28 @@ KITCHEN = SUITES.add("kitchen", Suite(
                 "rollouts",
     grid=(
         # at smoke, mse (the cheapest to sample) also evaluates half-way, so that CI draws the learning curves
-        GridEntry.of("mse", SIEVE_TF, budget_overrides={"smoke": {"budget.eval_fractions": (0.5,)}}),
+        GridEntry.of("mse", SIEVE_TF,
+                     budget_overrides={"smoke": Changes.of(budget={"eval_fractions": (0.5,)})}),
         GridEntry.of("discretised", SIEVE_TF),
         GridEntry.of("kmeans", SIEVE_TF),
         # the paper's best K-Means+residual setting: "a fixed learning rate of 1e-4, with K=64"
         GridEntry.of("kmeans_residual", SIEVE_TF, budget_overrides={
-            "paper": {"budget.lr": 1e-4, "budget.lr_schedule": "constant"}}),
+            "paper": Changes.of(budget={"lr": 1e-4, "lr_schedule": "constant"})}),
         # every counter-example and inference candidate is a forward pass: the paper's 256 / 16000 would
         # take hours per model on a CPU; the paper ran it once, for 0 tasks>=4
         GridEntry.of("ebm_dfo", SIEVE, budget_overrides={
-            "smoke": {"counter_examples": 4, "inference_samples": 32},
-            "quick": {"counter_examples": 8, "inference_samples": 64, "budget.max_steps": 1000,
-                      "budget.n_seeds": 1}}),
+            "smoke": Changes.of(method={"counter_examples": 4, "inference_samples": 32}),
+            "quick": Changes.of(method={"counter_examples": 8, "inference_samples": 64},
+                                budget={"max_steps": 1000, "n_seeds": 1})}),
         GridEntry.of("diffusion_bc", ALL),
         GridEntry.of("diffusion_x", ALL),
         # 100 diffusion samples per action cost 100 diffusion rollouts: 4 at quick; at paper it is
         # evaluated once, at the end (an evaluation is about an hour of one core), not at the
         # learning-curve points of the model it shares
-        GridEntry.of("diffusion_kde", ALL, budget_overrides={"smoke": {"sampler.kde_samples": 2},
-                                                              "quick": {"sampler.kde_samples": 4},
-                                                              "paper": {"budget.eval_fractions": ()}}),
+        GridEntry.of("diffusion_kde", ALL, budget_overrides={
+            "smoke": Changes.of(sampler={"kde_samples": 2}),
+            "quick": Changes.of(sampler={"kde_samples": 4}),
+            "paper": Changes.of(budget={"eval_fractions": ()})}),
     ),
     budgets=_budgets(),
     arch_budgets=TRANSFORMER_PAPER,
@@ -188,7 +190,8 @@ KITCHEN_DART = SUITES.add("kitchen-dart", Suite(
     env="kitchen-dart-v0",
     description="Franka kitchen on DART demonstrations (noise on the executed actions, clean labels): "
                 "mse and diffusion on the MLP sieve, to set beside the same cells of `kitchen`",
-    grid=(GridEntry.of("mse", SIEVE, budget_overrides={"smoke": {"budget.eval_fractions": (0.5,)}}),
+    grid=(GridEntry.of("mse", SIEVE,
+                       budget_overrides={"smoke": Changes.of(budget={"eval_fractions": (0.5,)})}),
           GridEntry.of("diffusion_bc", SIEVE),
           GridEntry.of("diffusion_x", SIEVE)),
     budgets=_budgets(),
@@ -241,13 +244,13 @@ def ablation_entries() -> tuple[GridEntry, ...]:
     for method, config, budget in ABLATION:
         per_budget = {}
         for b in _ablate_budgets():
-            changes = {f"budget.{k}": v for k, v in budget.items() if k != "length"}
+            changes = {k: v for k, v in budget.items() if k != "length"}
             if "length" in budget:
-                changes["budget.epochs"] = b.epochs * budget["length"]
+                changes["epochs"] = b.epochs * budget["length"]
                 if b.max_steps:
-                    changes["budget.max_steps"] = b.max_steps * budget["length"]
+                    changes["max_steps"] = b.max_steps * budget["length"]
             if changes:
-                per_budget[b.name] = changes
+                per_budget[b.name] = Changes.of(budget=changes)
         entries.append(GridEntry.of(method, SIEVE, overrides=config or None,
                                     budget_overrides=per_budget or None))
     return tuple(entries)

@@ -11,17 +11,16 @@ import dataclasses
 
 from envs.kitchen.suite import KITCHEN
 from harness.registry import SUITES
-from harness.specs import Budget, CellRef, Claim, Compare, GridEntry, Suite, per_arch
+from harness.specs import Budget, CellRef, Changes, Claim, Compare, GridEntry, Suite, per_arch
 
 
 def _timing_entry(entry: GridEntry) -> GridEntry:
     """A kitchen cell for timing: without the overrides that size its learning runs (the methods are timed
     as the paper's budget trains and samples them), except the smoke budget's cheap method and sampler
     settings (CI checks the pipeline, not the times)."""
-    smoke = {k: v for k, v in dict(dict(entry.budget_overrides).get("smoke", ())).items()
-             if not k.startswith("budget.")}
-    return dataclasses.replace(entry,
-                               budget_overrides=(("smoke", tuple(sorted(smoke.items()))),) if smoke else ())
+    smoke = entry.changes_for("smoke")
+    kept = Changes(method=smoke.method, sampler=smoke.sampler)
+    return dataclasses.replace(entry, budget_overrides=(("smoke", kept),) if kept != Changes() else ())
 
 
 GRID = tuple(_timing_entry(e) for e in KITCHEN.grid)

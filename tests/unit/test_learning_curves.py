@@ -7,16 +7,15 @@ import pytest
 from harness.job import run_task
 from harness.protocol import expand
 from harness.registry import SUITES
-from harness.specs import Budget, GridEntry
+from harness.specs import Budget, Changes
 from harness.tracking import Tracker
 
 
 def gridworld_jobs(fractions):
     suite = SUITES.get("gridworld-cfg")
     entry = dataclasses.replace(suite.grid[0], samplers=((("w", 0.0),), (("w", 4.0),)),
-                                budget_overrides=GridEntry.of("x", [], budget_overrides={
-                                    "smoke": {"budget.eval_fractions": fractions, "budget.max_steps": 40}}
-                                ).budget_overrides)
+                                budget_overrides=(("smoke", Changes.of(
+                                    budget={"eval_fractions": fractions, "max_steps": 40})),))
     return expand(dataclasses.replace(suite, grid=(entry,)), "smoke", seeds=1)
 
 

@@ -2,7 +2,7 @@ import pytest
 
 from harness.protocol import ProtocolError, expand
 from harness.registry import SUITES
-from harness.specs import GridEntry
+from harness.specs import Changes, GridEntry
 
 
 def test_grid_times_seeds():
@@ -110,8 +110,8 @@ def test_an_unknown_sampler_override_names_the_valid_options():
 
     kitchen = SUITES.get("kitchen")
     bad = dataclasses.replace(kitchen,
-                              grid=(GridEntry.of("diffusion_kde", ["mlp_sieve"],
-                                                 budget_overrides={"quick": {"sampler.kde_sample": 4}}),))
+                              grid=(GridEntry.of("diffusion_kde", ["mlp_sieve"], budget_overrides={
+                                  "quick": Changes.of(sampler={"kde_sample": 4})}),))
     with pytest.raises(ValueError,
                        match=r"diffusion_kde, sampler options: unknown field\(s\) kde_sample.*kde_samples"):
         expand(bad, "quick")

@@ -54,3 +54,17 @@ def test_budget_names_are_checked():
 def test_paper_budget_holds_the_papers_claw_hyperparameters():
     b = SUITES.get("claw").budget("paper")
     assert (b.epochs, b.batch_size, b.lr, b.lr_schedule, b.n_seeds) == (100, 32, 1e-4, "cosine", 3)
+
+
+def test_budget_overrides_are_typed_changes():
+    from harness.specs import Changes, GridEntry
+
+    entry = GridEntry.of("ebm_dfo", ["mlp_sieve"], overrides={"noise": 0.5}, budget_overrides={
+        "quick": Changes.of(method={"counter_examples": 8}, budget={"max_steps": 10}, sampler={"k": 1})})
+    assert entry.overrides_for("quick") == ((("counter_examples", 8), ("noise", 0.5)), {"max_steps": 10})
+    assert entry.overrides_for("paper") == ((("noise", 0.5),), {})
+    assert entry.samplers_for("quick") == ((("k", 1),),) and entry.samplers_for("paper") == ((),)
+    merged = Changes.of(budget={"lr": 1.0, "epochs": 2}) | Changes.of(budget={"lr": 3.0})
+    assert dict(merged.budget) == {"lr": 3.0, "epochs": 2}
+    with pytest.raises(TypeError, match=r"budget_overrides\['quick'\] must be a harness.specs.Changes"):
+        GridEntry.of("mse", ["mlp_sieve"], budget_overrides={"quick": {"budget.lr": 1e-4}})
