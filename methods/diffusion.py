@@ -171,8 +171,12 @@ class DiffusionBC(Method):
     Config = DiffusionConfig
     Sampler = DiffusionSampler
 
+    def make_schedule(self) -> Any:
+        """The noise schedule the network is trained and sampled on (a subclass may bring its own)."""
+        return Schedule(self.config)
+
     def build(self) -> nn.Module:
-        self.schedule = Schedule(self.config)
+        self.schedule = self.make_schedule()
         return Network(self.arch, self.obs_shape, out_dim=self.action_dim, action_dim=self.action_dim,
                        timestep=True, n_timesteps=self.config.n_timesteps, **self.encoder_options)
 

@@ -15,12 +15,11 @@ from itertools import pairwise
 from typing import Any
 
 import torch
-from torch import nn
 
 from harness.config import option
 from harness.registry import METHODS
 from methods.diffusion import DiffusionBC
-from methods.nets import NetConfig, Network
+from methods.nets import NetConfig
 from methods.onnx_sampler import Step
 
 MAX_STEPS = 10
@@ -72,10 +71,9 @@ class FlowMatching(DiffusionBC):
     Config = FlowConfig
     Sampler = FlowSampler
 
-    def build(self) -> nn.Module:
-        self.schedule = EulerTimes(self.config.n_timesteps)
-        return Network(self.arch, self.obs_shape, out_dim=self.action_dim, action_dim=self.action_dim,
-                       timestep=True, n_timesteps=self.config.n_timesteps, **self.encoder_options)
+    def make_schedule(self) -> EulerTimes:
+        """Straight paths: the times of Euler steps, no noise schedule."""
+        return EulerTimes(self.config.n_timesteps)
 
     def loss(self, obs: torch.Tensor, actions: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
         T = self.config.n_timesteps
