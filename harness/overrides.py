@@ -83,7 +83,9 @@ def _typed(tp: Any, text: str) -> Any:
 
 
 def _type_name(tp: Any) -> str:
-    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+    if typing.get_origin(tp) is not None:  # tuple[float, ...], int | None
+        return str(tp).replace("typing.", "")
+    return getattr(tp, "__name__", None) or str(tp)
 
 
 def typed_value(cls: type, override: Override) -> Any:

@@ -203,7 +203,7 @@ class Suite:
     encoder: str = "auto"
     #: per budget name, budget-field changes for one architecture (the paper trains the kitchen's
     #: transformer at another learning rate and batch size); see :func:`per_arch`. A grid entry's own
-    #: "budget." overrides win over these. Recorded with every run like any budget field.
+    #: budget ``Changes`` win over these. Recorded with every run like any budget field.
     arch_budgets: tuple[tuple[str, tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]], ...] = ()
     #: the suite whose trained models this one's jobs share: a job trains as that suite's job of the same
     #: env, method, architecture, seed, budget and config would, and ``harness run`` loads that job's stored

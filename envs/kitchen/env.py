@@ -214,7 +214,7 @@ class KitchenEnv(Env):
         out = state_w_metrics(rollout_states(states), reference(data), "exact")
         return out | {"metrics/state_wasserstein_seconds": time.perf_counter() - t0}
 
-    def eval_protocol(self) -> str:
+    def eval_protocol(self, options: RunOptions = NO_OPTIONS) -> str:
         return f"state_w={state_w_protocol()}"
 
     def rescored_protocol(self) -> str:

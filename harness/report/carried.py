@@ -97,10 +97,11 @@ def collect(runs: Sequence[RunRecord], scratch: Path) -> list[Facts]:
             suite = SUITES.get(suite_name)
         except RegistryError:
             continue  # no tables, nothing they read
+        rescorable = ENVS.get(suite.env).rescorable if suite.env in ENVS else None
         fns = dict.fromkeys(fn for feed in suite.feeds
                             if (fn := getattr(REPORTS.get(feed), "dataset_facts", None)))
         for fn in fns:
-            for f in fn(one_protocol(group, ENVS.get(suite.env).rescorable), scratch):
+            for f in fn(one_protocol(group, rescorable), scratch):
                 if f.key in out:
                     out[f.key].merge(f)
                 else:

@@ -1,9 +1,13 @@
 """Every registered environment: deterministic demonstrations of the declared shapes."""
 
+import inspect
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from harness.registry import ENVS
+from harness.specs import NO_OPTIONS, RunOptions
 
 
 @pytest.mark.parametrize("name", ENVS.names())
@@ -29,3 +33,14 @@ def test_validation_demonstrations_are_held_out_and_shaped_like_the_training_one
     assert len(val) > 0 and val.fingerprint != train.fingerprint
     assert val.obs.shape[1:] == train.obs.shape[1:] and val.actions.shape[1:] == train.actions.shape[1:]
     assert env.validation().fingerprint == val.fingerprint
+
+
+@pytest.mark.parametrize("name", ENVS.names())
+def test_the_evaluation_takes_the_run_options(name):
+    """``harness run`` passes its options to every evaluation (``harness.job``): each env's ``evaluate``,
+    ``evaluate_curve`` and ``eval_protocol`` take them."""
+    cls = ENVS.get(name)
+    for fn in (cls.evaluate, cls.evaluate_curve):
+        inspect.signature(fn).bind(None, None, 1, 0, Path("."), NO_OPTIONS)
+    assert isinstance(cls().eval_protocol(NO_OPTIONS), str)
+    assert cls().eval_protocol(RunOptions(realtime=True)) == cls().eval_protocol(RunOptions(realtime=True))

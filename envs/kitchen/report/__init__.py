@@ -4,4 +4,4 @@ curves), ``cost`` (the cost-quality frontier) and ``ablation`` (the diffusion st
 dataset's facts, labels and reference rows they share. Importing the package registers them all."""
 
 from envs.kitchen.report import ablation, cost, figures, paper, tables  # noqa: F401  (registers the reports)
-from envs.kitchen.report.common import state_w_note  # noqa: F401  (harness rescore's note, and its test)
+from envs.kitchen.report.common import state_w_note  # noqa: F401  (the State W protocol note, and its test)
