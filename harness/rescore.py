@@ -104,6 +104,11 @@ def rescore_runs(tracker: Tracker, suite: str, budget: str | None = None, force:
     return out
 
 
+def rescorable_of(env: str) -> Rescorable | None:
+    """The ``Env.rescorable`` of a registered env (None for an env that is not registered here)."""
+    return ENVS.get(env).rescorable if env in ENVS else None
+
+
 def one_protocol(runs: list[RunRecord], spec: Rescorable | None) -> list[RunRecord]:
     """``runs`` (one table's) as the table shows them: where some are exact and others are not exact yet, the
     exact ones carry their values by the earlier protocol again, so that no column mixes the exact protocol

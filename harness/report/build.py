@@ -16,13 +16,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from harness.registry import ENVS, REPORTS, SUITES, RegistryError
+from harness.registry import REPORTS, SUITES, RegistryError
 from harness.report import carried
 from harness.report.claims import claims_report
 from harness.report.context import Context, Item
 from harness.report.html import write_html
 from harness.report.manifest import mixed_fields
-from harness.rescore import one_protocol
+from harness.rescore import one_protocol, rescorable_of
 from harness.tracking import IMPORTED_FROM, RunRecord, Tracker
 
 
@@ -122,7 +122,7 @@ def build_reports(tracker: Tracker, out: Path, suite: str | None = None,
             except RegistryError as e:
                 warn(f"{len(group)} runs of suite {suite_name!r} (budget {budget}) skipped: {e.args[0]}")
                 continue
-            group = one_protocol(group, _rescorable(s))  # a partly rescored table shows one protocol
+            group = one_protocol(group, rescorable_of(s.env))  # a partly rescored table shows one protocol
             mixed = mixed_fields(group)
             blocked = [m for m in mixed if m.field not in allow_mixed]
             if blocked:
@@ -167,10 +167,3 @@ def write_index(out: Path, items: list[Item], source: str, n_runs: int, refused:
     index.write_text("\n".join(lines) + "\n")
     return index
 
-
-def _rescorable(suite: Any) -> Any:
-    """The ``Env.rescorable`` of a suite's env (None where the env is not registered here)."""
-    try:
-        return ENVS.get(suite.env).rescorable
-    except RegistryError:
-        return None

@@ -88,8 +88,8 @@ def carries(facts: FactsFn) -> Callable[[R], R]:
 def collect(runs: Sequence[RunRecord], scratch: Path) -> list[Facts]:
     """The facts the reports of ``runs`` read, for the datasets on this machine: each suite's reports asked
     once per suite and budget, with the runs a report would show (``harness.report.build``)."""
-    from harness.registry import ENVS, REPORTS, SUITES, RegistryError
-    from harness.rescore import one_protocol
+    from harness.registry import REPORTS, SUITES, RegistryError
+    from harness.rescore import one_protocol, rescorable_of
 
     out: dict[str, Facts] = {}
     for (suite_name, _), group in sorted(groups(runs).items()):
@@ -97,11 +97,10 @@ def collect(runs: Sequence[RunRecord], scratch: Path) -> list[Facts]:
             suite = SUITES.get(suite_name)
         except RegistryError:
             continue  # no tables, nothing they read
-        rescorable = ENVS.get(suite.env).rescorable if suite.env in ENVS else None
         fns = dict.fromkeys(fn for feed in suite.feeds
                             if (fn := getattr(REPORTS.get(feed), "dataset_facts", None)))
         for fn in fns:
-            for f in fn(one_protocol(group, rescorable), scratch):
+            for f in fn(one_protocol(group, rescorable_of(suite.env)), scratch):
                 if f.key in out:
                     out[f.key].merge(f)
                 else:
