@@ -56,6 +56,10 @@ def check_suite(suite: Suite) -> None:
         for arch in entry.archs:
             if arch not in cls.archs:
                 raise _unknown("architecture", arch, cls.archs, where)
+        for budget, _ in entry.seeds:
+            names = [b.name for b in suite.budgets]
+            if budget not in names:
+                raise _unknown("budget", budget, names, where + ", seeds")
         encoder = entry.encoder or suite.encoder
         if encoder not in cls.encoders:
             raise _unknown("encoder", encoder, cls.encoders, where)
@@ -96,13 +100,15 @@ def _entry_jobs(suite: Suite, entry: GridEntry, b: Budget, archs: Sequence[str] 
                                          f"{where}, architecture {arch}, budget {b.name}"))
         if archs and arch not in archs:
             continue
-        # a "budget.n_seeds" override sets an entry's own seed count unless --seeds is given
+        # --seeds wins over the entry's own seed count, which wins over the budget's (its n_seeds, which a
+        # "budget.n_seeds" change sets, as part of the job ids)
+        n_seeds = seeds if seeds is not None else entry.seeds_for(b.name) or budget["n_seeds"]
         encoder = entry.encoder or suite.encoder
         # a weights file goes to the encoders that load one (another entry's CNN keeps its job id)
         weights = encoder_weights if encoder in METHODS.get(entry.method).pretrained_encoders else ""
         jobs += [JobSpec(suite.name, suite.env, entry.method, arch, sampler, seed, b.name, method_config=cfg,
                          budget_config=budget, encoder=encoder, encoder_weights=weights, options=options)
-                 for sampler in samplers for seed in range(budget["n_seeds"] if seeds is None else seeds)]
+                 for sampler in samplers for seed in range(n_seeds)]
     return jobs
 
 

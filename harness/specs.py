@@ -104,11 +104,19 @@ class GridEntry:
     budget_overrides: tuple[tuple[str, Changes], ...] = ()
     #: this entry's observation encoder ("": the suite's ``encoder``); a suite may grid over encoders
     encoder: str = ""
+    #: per budget name, this entry's own seed count where it runs more seeds than the budget's protocol
+    #: (a screen's confirmed rows); unlike a ``budget.n_seeds`` change it keeps the entry's job ids, so the
+    #: seed-0 run of a screen counts as the first of the confirmation
+    seeds: tuple[tuple[str, int], ...] = ()
 
     @staticmethod
     def of(method: str, archs: tuple[str, ...] | list[str], overrides: dict | None = None,
            samplers: list[dict] | None = None, budget_overrides: dict[str, Changes] | None = None,
-           encoder: str = "") -> GridEntry:
+           encoder: str = "", seeds: dict[str, int] | None = None) -> GridEntry:
+        for name, n in (seeds or {}).items():
+            if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+                raise ValueError(f"grid entry {method}: seeds[{name!r}] must be an int of at least 1, "
+                                 f"not {n!r}")
         for name, changes in (budget_overrides or {}).items():
             if not isinstance(changes, Changes):
                 raise TypeError(f"grid entry {method}: budget_overrides[{name!r}] must be a "
@@ -116,7 +124,8 @@ class GridEntry:
                                 f"not {type(changes).__name__}")
         return GridEntry(method, tuple(archs), _freeze(overrides),
                          tuple(_freeze(s) for s in (samplers or [{}])),
-                         tuple(sorted((budget_overrides or {}).items())), encoder)
+                         tuple(sorted((budget_overrides or {}).items())), encoder,
+                         tuple(sorted((seeds or {}).items())))
 
     def changes_for(self, budget: str) -> Changes:
         """What this entry changes under ``budget``."""
@@ -126,6 +135,10 @@ class GridEntry:
         """(method-config overrides, budget-field changes) under ``budget``."""
         changes = self.changes_for(budget)
         return _freeze({**dict(self.overrides), **dict(changes.method)}), dict(changes.budget)
+
+    def seeds_for(self, budget: str) -> int | None:
+        """This entry's own seed count under ``budget`` (None: the budget's ``n_seeds``)."""
+        return dict(self.seeds).get(budget)
 
     def samplers_for(self, budget: str) -> tuple[tuple[tuple[str, Any], ...], ...]:
         """The sampler variants under ``budget``, with its sampler changes merged in."""

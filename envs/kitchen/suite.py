@@ -213,6 +213,7 @@ ABLATION = (
     ("diffusion_bc", {"prediction": "action"}, {}),
     ("diffusion_bc", {}, {"lr": 1e-4, "lr_schedule": "constant"}),
     ("diffusion_bc", {}, {"length": 2}),  # twice the budget's steps (ablation_entries)
+    ("diffusion_bc", {"schedule": "cosine", "action_scaling": "minmax"}, {}),  # the best two together
     ("mse", {}, {}),
     ("mse", {"ema_decay": 0.999}, {}),
     ("mse", {}, {"lr": 1e-4, "lr_schedule": "constant"}),
@@ -222,6 +223,12 @@ ABLATION = (
     ("kmeans_residual", {}, {}),  # the others' lr 1e-3, cosine
     ("kmeans_residual", {}, {"lr": 1e-4, "lr_schedule": "constant", "length": 2}),
 )
+
+
+#: the rows the screen confirms at 3 seeds under ``quick``: the baseline and the two best of the first half
+#: (tasks per rollout and Tasks>=4 at 1 seed: beta_max 0.2 2.23 and 0.15, the squared cosine 2.16 and 0.24)
+CONFIRMED = (("diffusion_bc", {}), ("diffusion_bc", {"beta_max": 0.2}),
+             ("diffusion_bc", {"schedule": "cosine"}))
 
 
 #: a method's paper setting where it departs from the suite's budget (the first row of its ``ABLATION``)
@@ -239,7 +246,8 @@ def _ablate_budgets() -> tuple[Budget, ...]:
 
 
 def ablation_entries() -> tuple[GridEntry, ...]:
-    """The screen's grid entries; a "length" factor k becomes k times each budget's epochs and step cap."""
+    """The screen's grid entries; a "length" factor k becomes k times each budget's epochs and step cap; the
+    ``CONFIRMED`` rows run 3 seeds under ``quick`` (their seed 0 is the screen's run)."""
     entries = []
     for method, config, budget in ABLATION:
         per_budget = {}
@@ -251,8 +259,10 @@ def ablation_entries() -> tuple[GridEntry, ...]:
                     changes["max_steps"] = b.max_steps * budget["length"]
             if changes:
                 per_budget[b.name] = Changes.of(budget=changes)
+        confirmed = not budget and (method, config) in CONFIRMED
         entries.append(GridEntry.of(method, SIEVE, overrides=config or None,
-                                    budget_overrides=per_budget or None))
+                                    budget_overrides=per_budget or None,
+                                    seeds={"quick": 3} if confirmed else None))
     return tuple(entries)
 
 

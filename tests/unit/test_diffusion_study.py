@@ -2,6 +2,7 @@
 the schedule's shape and end, the weights' moving average, what the network predicts; the DDIM and
 flow-matching samplers; the open-loop diagnosis; the kitchen-ablate suite."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -223,9 +224,14 @@ def test_the_ablation_grid_changes_one_factor_at_a_time_from_the_papers_setting(
 
     suite = SUITES.get("kitchen-ablate")
     jobs = expand(suite, "quick")
-    assert len(jobs) == len({j.id for j in jobs}) == 19
+    assert len(jobs) == len({j.id for j in jobs}) == 26  # 20 rows, 3 of them at 3 seeds
     base = next(j for j in jobs if j.method == "diffusion_bc")
     assert DiffusionConfig(**base.method_config) == DiffusionConfig()
+    default = dataclasses.asdict(DiffusionConfig())
+    changed = [{k for k, v in j.method_config.items() if v != default[k]}
+               for j in jobs if j.method == "diffusion_bc" and j.seed == 0]
+    # one factor at a time (cosine over 100 steps is one schedule), then the best combination
+    assert max(len(c) for c in changed[:-1]) <= 2 and changed[-1] == {"schedule", "action_scaling"}
     longer = [j for j in jobs if j.method == "diffusion_bc" and j.budget_config["max_steps"] == 30_000]
     assert len(longer) == 1 and longer[0].budget_config["epochs"] == 1000
     paper = {j.budget_config["max_steps"] for j in expand(suite, "paper") if j.method == "mse"}

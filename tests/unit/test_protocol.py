@@ -1,8 +1,10 @@
+import dataclasses
+
 import pytest
 
 from harness.protocol import ProtocolError, expand
 from harness.registry import SUITES
-from harness.specs import Changes, GridEntry
+from harness.specs import Budget, Changes, GridEntry, Suite
 
 
 def test_grid_times_seeds():
@@ -165,3 +167,33 @@ def test_run_options_reach_every_job_but_not_its_id():
     env = AimEnv()
     assert "wall-clock latency" in env.eval_protocol(live[0].options)
     assert "calibrated latency" in env.eval_protocol(plain[0].options)
+
+
+def test_an_entry_s_own_seed_count_adds_seeds_and_keeps_the_screen_s_ids():
+    budgets = (Budget(name="smoke", epochs=1, batch_size=32, max_steps=2, n_eval=4, n_seeds=1),
+               Budget(name="quick", epochs=1, batch_size=32, max_steps=4, n_eval=4, n_seeds=1))
+    screen = Suite("screen", "claw-v0", "a one-seed screen", (GridEntry.of("mse", ["mlp_sieve"]),), budgets)
+    confirmed = dataclasses.replace(screen, grid=(GridEntry.of("mse", ["mlp_sieve"], seeds={"quick": 3}),))
+    one = expand(screen, "quick")
+    three = expand(confirmed, "quick")
+    assert [j.seed for j in one] == [0] and [j.seed for j in three] == [0, 1, 2]
+    assert three[0].id == one[0].id  # the screen's run is the confirmation's seed 0
+    assert [j.id for j in expand(confirmed, "smoke")] == [j.id for j in expand(screen, "smoke")]
+    assert len(expand(confirmed, "quick", seeds=2)) == 2  # --seeds wins
+    # a budget.n_seeds change, by contrast, is part of the ids
+    changed = dataclasses.replace(screen, grid=(GridEntry.of(
+        "mse", ["mlp_sieve"], budget_overrides={"quick": Changes.of(budget={"n_seeds": 3})}),))
+    assert expand(changed, "quick")[0].id != one[0].id
+    typo = dataclasses.replace(screen, grid=(GridEntry.of("mse", ["mlp_sieve"], seeds={"quik": 3}),))
+    with pytest.raises(ProtocolError, match="unknown budget 'quik'.*did you mean 'quick'"):
+        expand(typo, "quick")
+    with pytest.raises(ValueError, match=r"seeds\['quick'\] must be an int of at least 1"):
+        GridEntry.of("mse", ["mlp_sieve"], seeds={"quick": 0})
+
+
+def test_the_kitchen_screen_confirms_the_baseline_and_the_best_two_at_three_seeds():
+    jobs = expand(SUITES.get("kitchen-ablate"), "quick")
+    extra = [j for j in jobs if j.seed > 0]
+    assert len(extra) == 6 and {j.method for j in extra} == {"diffusion_bc"}
+    configs = {(j.method_config["beta_max"], j.method_config["schedule"]) for j in extra}
+    assert configs == {(0.02, "linear"), (0.2, "linear"), (0.02, "cosine")}
