@@ -225,10 +225,12 @@ ABLATION = (
 )
 
 
-#: the rows the screen confirms at 3 seeds under ``quick``: the baseline and the two best of the first half
-#: (tasks per rollout and Tasks>=4 at 1 seed: beta_max 0.2 2.23 and 0.15, the squared cosine 2.16 and 0.24)
-CONFIRMED = (("diffusion_bc", {}), ("diffusion_bc", {"beta_max": 0.2}),
-             ("diffusion_bc", {"schedule": "cosine"}))
+#: the rows the screen confirms at 3 seeds under ``quick``: the baseline, the two best of the first half
+#: (tasks per rollout and Tasks>=4 at 1 seed: beta_max 0.2 2.23 and 0.15, the squared cosine 2.16 and 0.24),
+#: and min-max scaling, the best scaling under the paper's own schedule (1.95 and 0.09), which decides the
+#: action scaling of ``paper`` (the paper does not give one)
+CONFIRMED = (("diffusion_bc", {}), ("diffusion_bc", {"action_scaling": "minmax"}),
+             ("diffusion_bc", {"beta_max": 0.2}), ("diffusion_bc", {"schedule": "cosine"}))
 
 
 #: a method's paper setting where it departs from the suite's budget (the first row of its ``ABLATION``)

@@ -224,7 +224,7 @@ def test_the_ablation_grid_changes_one_factor_at_a_time_from_the_papers_setting(
 
     suite = SUITES.get("kitchen-ablate")
     jobs = expand(suite, "quick")
-    assert len(jobs) == len({j.id for j in jobs}) == 26  # 20 rows, 3 of them at 3 seeds
+    assert len(jobs) == len({j.id for j in jobs}) == 28  # 20 rows, 4 of them at 3 seeds
     base = next(j for j in jobs if j.method == "diffusion_bc")
     assert DiffusionConfig(**base.method_config) == DiffusionConfig()
     default = dataclasses.asdict(DiffusionConfig())

@@ -191,9 +191,11 @@ def test_an_entry_s_own_seed_count_adds_seeds_and_keeps_the_screen_s_ids():
         GridEntry.of("mse", ["mlp_sieve"], seeds={"quick": 0})
 
 
-def test_the_kitchen_screen_confirms_the_baseline_and_the_best_two_at_three_seeds():
+def test_the_kitchen_screen_confirms_the_baseline_the_best_two_and_min_max_scaling_at_three_seeds():
     jobs = expand(SUITES.get("kitchen-ablate"), "quick")
     extra = [j for j in jobs if j.seed > 0]
-    assert len(extra) == 6 and {j.method for j in extra} == {"diffusion_bc"}
-    configs = {(j.method_config["beta_max"], j.method_config["schedule"]) for j in extra}
-    assert configs == {(0.02, "linear"), (0.2, "linear"), (0.02, "cosine")}
+    assert len(extra) == 8 and {j.method for j in extra} == {"diffusion_bc"}
+    configs = {(j.method_config["action_scaling"], j.method_config["beta_max"], j.method_config["schedule"])
+               for j in extra}
+    assert configs == {("zscore", 0.02, "linear"), ("minmax", 0.02, "linear"), ("zscore", 0.2, "linear"),
+                       ("zscore", 0.02, "cosine")}
