@@ -15,6 +15,7 @@ from harness.metrics import bootstrap_means, percentile_interval
 from harness.registry import METHODS
 from harness.report.context import Context
 from harness.report.table import Cell
+from harness.specs import Budget
 from harness.tracking import RunRecord
 
 #: a grid cell: method, architecture, sampler options as JSON (the run's tags)
@@ -94,6 +95,17 @@ def run_samples(runs: Sequence[RunRecord], key: str, ctx: Context | None) -> tup
     return [np.array([r.metrics[key]], dtype=np.float64) for r in runs], False
 
 
+def departures(params: dict[str, str], budget: Budget, method: str) -> str:
+    """``k=v`` for each field a run's recorded ``params`` set otherwise than ``budget`` and ``method``'s
+    config defaults, sorted ("" for none)."""
+    base = {f"budget.{k}": str(v) for k, v in to_dict(budget).items()}
+    defaults = {f"method_config.{f.name}": str(f.default)
+                for f in dataclasses.fields(METHODS.get(method).Config)}
+    diff = {k: v for k, v in params.items()
+            if (k in base and base[k] != v) or (k in defaults and defaults[k] != v)}
+    return ", ".join(f"{k.split('.', 1)[1]}={v}" for k, v in sorted(diff.items()))
+
+
 def overrides_note(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:
     """What some cells ran with beyond the suite's budget and the method's defaults."""
     budget = ctx.suite.budget(ctx.budget)
@@ -102,13 +114,8 @@ def overrides_note(ctx: Context, runs: Sequence[RunRecord]) -> list[str]:
     for key, rs in sorted(cells(runs).items(), key=lambda kv: cell_order(ctx, kv[0])):
         # the suite's budget for the cell's architecture (Suite.arch_budgets) is no override
         arch_budget = dataclasses.replace(budget, **ctx.suite.arch_changes(ctx.budget, key[1]))
-        base = {f"budget.{k}": str(v) for k, v in to_dict(arch_budget).items()}
-        defaults = {f"method_config.{f.name}": str(f.default)
-                    for f in dataclasses.fields(METHODS.get(key[0]).Config)}
-        diff = {k: v for k, v in rs[0].params.items() if (k in base and base[k] != v)
-                or (k in defaults and defaults[k] != v)}
-        text = ", ".join(f"{k.split('.', 1)[1]}={v}" for k, v in sorted(diff.items()))
-        if diff and (key[0], text) not in seen:
+        text = departures(rs[0].params, arch_budget, key[0])
+        if text and (key[0], text) not in seen:
             seen.add((key[0], text))
             notes.append(f"{key[0]} ran with {text}.")
     return notes

@@ -14,15 +14,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import defaultdict
-from collections.abc import Sequence
 
 import numpy as np
 
-from harness.config import to_dict
+from envs.kitchen.report.figures import aligned_curves
 from harness.registry import METHODS, REPORTS
 from harness.report.context import Context, Item, figure_item, write_table
 from harness.report.figures import pyplot, save_figure
-from harness.report.grid import metric_cell
+from harness.report.grid import departures, metric_cell
 from harness.report.table import Cell, Column, Row, Table
 from harness.tracking import RunRecord
 
@@ -55,12 +54,7 @@ def setting(ctx: Context, run: RunRecord) -> str:
     from envs.kitchen.suite import ABLATION_PAPER  # here: registering the suites loads this module
 
     paper = dataclasses.replace(ctx.suite.budget(ctx.budget), **ABLATION_PAPER.get(run.tags["method"], {}))
-    budget = {f"budget.{k}": str(v) for k, v in to_dict(paper).items()}
-    cls = METHODS.get(run.tags["method"])
-    defaults = {f"method_config.{f.name}": str(f.default) for f in dataclasses.fields(cls.Config)}
-    diff = {k: v for k, v in run.params.items() if (k in budget and budget[k] != v)
-            or (k in defaults and defaults[k] != v)}
-    return ", ".join(f"{k.split('.', 1)[1]}={v}" for k, v in sorted(diff.items())) or "paper"
+    return departures(run.params, paper, run.tags["method"]) or "paper"
 
 
 def rows(ctx: Context) -> list[tuple[tuple[str, str], list[RunRecord]]]:
@@ -107,19 +101,6 @@ def kitchen_ablation(ctx: Context) -> list[Item]:
     return [write_table(ctx, table, [r for _, rs in groups for r in rs])]
 
 
-def _curve(ctx: Context, rs: Sequence[RunRecord], metric: str) -> tuple[list[int], np.ndarray] | None:
-    """The runs' stepped ``metric`` with each final value appended, on the points every run has."""
-    curves = []
-    for r in rs:
-        pts = dict(ctx.tracker.curve(r.run_id, metric))
-        if metric in r.metrics and "train/samples" in r.metrics:
-            pts[int(r.metrics["train/samples"])] = r.metrics[metric]
-        if pts:
-            curves.append(pts)
-    xs = sorted(set.intersection(*(set(c) for c in curves))) if curves else []
-    return (xs, np.array([[c[x] for x in xs] for c in curves])) if xs else None
-
-
 @REPORTS.register("kitchen_ablation_curves")
 def kitchen_ablation_curves(ctx: Context) -> list[Item]:
     """Figure: tasks per rollout and Tasks>=4 against training samples, one line per setting
@@ -132,7 +113,8 @@ def kitchen_ablation_curves(ctx: Context) -> list[Item]:
     colors = plt.cm.tab20(np.linspace(0, 1, max(len(groups), 2)))
     for ((method, label), rs), color in zip(groups, colors, strict=False):
         for ax, (metric, _) in zip(axes, metrics, strict=True):
-            curve = _curve(ctx, rs, metric)
+            curve = aligned_curves(rs, metric, {r.run_id: dict(ctx.tracker.curve(r.run_id, metric))
+                                                for r in rs})
             if curve is None:
                 continue
             xs, ys = curve

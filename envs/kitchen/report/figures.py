@@ -121,6 +121,21 @@ def kitchen_actions_figure(ctx: Context) -> list[Item]:
     return [figure_item(ctx, "Kitchen: diffusion_bc action samples along a rollout", files, [run])]
 
 
+def aligned_curves(rs: Sequence[RunRecord], metric: str,
+                   stepped: dict[str, dict[int, float]]) -> tuple[list[int], np.ndarray] | None:
+    """The runs' ``metric`` curves (``stepped``: run id to {samples: value}), each closed by the run's final
+    value, on the points every run with a curve has: (xs, one row per run); None where none has one."""
+    curves = []
+    for r in rs:  # a run logged without a curve is left out of the line
+        pts = dict(stepped[r.run_id])
+        if pts and metric in r.metrics and "train/samples" in r.metrics:
+            pts[int(r.metrics["train/samples"])] = r.metrics[metric]
+        if pts:
+            curves.append(pts)
+    xs = sorted(set.intersection(*(set(c) for c in curves))) if curves else []
+    return (xs, np.array([[c[x] for x in xs] for c in curves])) if xs else None
+
+
 CURVE_METRICS = (("tasks_mean", "tasks per rollout"), ("tasks_ge_4", "Tasks>=4"),
                  ("train/loss", "training loss"), ("val_loss", "validation loss (held-out demonstrations)"))
 
@@ -144,18 +159,10 @@ def kitchen_learning_curves(ctx: Context) -> list[Item]:
     for (key, rs), color in zip(groups.items(), plt.cm.tab20(np.linspace(0, 1, max(len(groups), 2))),
                                 strict=False):
         for ax, (metric, _) in zip(axes, CURVE_METRICS, strict=True):
-            curves = []
-            for r in rs:  # the runs with a curve (a run logged without one is left out of the line)
-                pts = dict(stepped[r.run_id][metric])
-                # the final evaluation closes it
-                if pts and metric in r.metrics and "train/samples" in r.metrics:
-                    pts[int(r.metrics["train/samples"])] = r.metrics[metric]
-                if pts:
-                    curves.append(pts)
-            xs = sorted(set.intersection(*(set(c) for c in curves))) if curves else []
-            if not xs:
+            curve = aligned_curves(rs, metric, {r.run_id: stepped[r.run_id][metric] for r in rs})
+            if curve is None:
                 continue
-            ys = np.array([[c[x] for x in xs] for c in curves])
+            xs, ys = curve
             ax.plot(xs, ys.mean(0), color=color, lw=1.4, marker=None if metric in LOSSES else "o", ms=3,
                     label=" ".join(cell_label(key)))
             ax.fill_between(xs, ys.min(0), ys.max(0), color=color, alpha=0.2, lw=0)
