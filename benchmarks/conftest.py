@@ -31,6 +31,9 @@ def pytest_terminal_summary(terminalreporter, config):
     metrics = [b for b in session.benchmarks if b.fullname.startswith("benchmarks/test_kitchen_metrics")]
     if metrics:
         _metrics_summary(terminalreporter, metrics)
+    steps = [b for b in session.benchmarks if b.name.startswith("test_training_samples_per_second")]
+    if steps:
+        _transformer_summary(terminalreporter, steps)
     walls = {b.extra_info["case"]: b.extra_info["wall_s"] for b in session.benchmarks
              if b.name.startswith("test_grid_wall_time") and "wall_s" in b.extra_info}
     if walls:
@@ -134,3 +137,22 @@ def _metrics_summary(terminalreporter, benches):
         terminalreporter.write_line(
             f"state W at {x['size']} x {x['size']}: exact {x['exact']:.4f} ({e.stats.mean:.0f} s), protocol "
             f"{x['protocol']:.4f} +- {x['protocol_sd']:.4f} (relative error {x['relative_error']:+.1%})")
+
+
+def _transformer_summary(terminalreporter, benchmarks) -> None:
+    """Each transformer case's training time per sample (batch 1024) against the MLP sieve's (batch 512), same
+    method, precision and optimiser, measured in this run."""
+    info = [b.extra_info for b in benchmarks if "us_per_sample" in b.extra_info]
+    sieve = {(i["method"], i["precision"], i["optimizer"]): i["us_per_sample"] for i in info
+             if i["arch"] == "mlp_sieve"}
+    rows = [(i, sieve.get((i["method"], i["precision"], i["optimizer"]))) for i in info
+            if i["arch"] == "transformer"]
+    if not any(base for _, base in rows):
+        return
+    terminalreporter.write_sep("-", "transformer training time per sample against the MLP sieve's (this run)")
+    for i, base in rows:
+        if base:
+            terminalreporter.write_line(
+                f"{i['method']:<13} {i['precision']:<9} optimizer={i['optimizer']:<6} "
+                f"attention={i['attention']:<9} {i['us_per_sample']:8.1f} us/sample  sieve {base:8.1f}  "
+                f"x{i['us_per_sample'] / base:.2f}")

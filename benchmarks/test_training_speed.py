@@ -10,8 +10,11 @@ optimiser steps (``train/seconds`` times the loop only: batches, forward, loss, 
 on a CPU that only emulates it (about 20x slower) times ``EMULATED_STEPS`` after a one-step warm-up.
 float32 is the training loop as it was before the precision option (the same code path);
 ``optimizer=loop`` is the previous commit's Adam (one kernel per parameter), ``fused`` today's;
-``attention=sdpa`` is the previous commit's attention (PyTorch's fused CPU kernel), ``math`` today's
-(softmax(q k^T / sqrt(d)) v in three operations; transformer only).
+``attention`` (transformer only): ``pairwise`` today's (one elementwise product over every pair of tokens,
+summed per head by a matrix product: methods.nets.EncoderBlock.attend), ``math`` the previous commit's
+(softmax(q k^T / sqrt(d)) v in three batched operations), ``sdpa`` PyTorch's fused CPU kernel. The summary
+gives each transformer case's time per training sample against the MLP sieve's, measured in the same run
+(issue: within 1.5x).
 
     .venv/bin/python -m pytest benchmarks/test_training_speed.py --benchmark-only -m ''
 """
@@ -44,15 +47,25 @@ def data():
     return Dataset("random", obs, acts, "random")
 
 
+def _math_attend(self, x: torch.Tensor) -> torch.Tensor:
+    """The previous commit's EncoderBlock.attend: three batched operations per block."""
+    b, n, _ = x.shape
+    q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
+    y = ((q @ k.transpose(-1, -2)) * self.head_dim ** -0.5).softmax(-1) @ v
+    return self.proj(y.transpose(1, 2).reshape(b, n, self.heads * self.head_dim))
+
+
 def _sdpa_attend(self, x: torch.Tensor) -> torch.Tensor:
-    """The previous commit's EncoderBlock.attend: PyTorch's fused attention kernel."""
+    """EncoderBlock.attend by PyTorch's fused attention kernel."""
     b, n, _ = x.shape
     q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
     y = torch.nn.functional.scaled_dot_product_attention(q, k, v)
     return self.proj(y.transpose(1, 2).reshape(b, n, self.heads * self.head_dim))
 
 
-CASES = [(a, o, "math") for a in PAPER_BATCH for o in ("fused", "loop")] + [("transformer", "fused", "sdpa")]
+CASES = ([(a, o, "pairwise") for a in PAPER_BATCH for o in ("fused", "loop")]
+         + [("transformer", "fused", "math"), ("transformer", "fused", "sdpa")])
+ATTENDS = {"math": _math_attend, "sdpa": _sdpa_attend}
 
 
 @pytest.mark.parametrize(("arch", "optimizer", "attention"), CASES)
@@ -60,10 +73,10 @@ CASES = [(a, o, "math") for a in PAPER_BATCH for o in ("fused", "loop")] + [("tr
 @pytest.mark.parametrize("method", ["mse", "diffusion_bc"])
 def test_training_samples_per_second(benchmark, monkeypatch, data, method, arch, precision, optimizer,
                                      attention):
-    if attention == "sdpa":
+    if attention in ATTENDS:
         from methods.nets import EncoderBlock
 
-        monkeypatch.setattr(EncoderBlock, "attend", _sdpa_attend)
+        monkeypatch.setattr(EncoderBlock, "attend", ATTENDS[attention])
     if optimizer == "loop":
         adam = torch.optim.Adam
         monkeypatch.setattr(torch.optim, "Adam", lambda params, **kw: adam(params, **{**kw, "fused": False}))
@@ -81,6 +94,8 @@ def test_training_samples_per_second(benchmark, monkeypatch, data, method, arch,
     out = benchmark.pedantic(fit, args=(EMULATED_STEPS if emulated else STEPS,), rounds=1, iterations=1)
     per_step = out["train/seconds"] / out["train/steps"]
     benchmark.extra_info.update({"ms_per_step": per_step * 1e3, "samples_per_second": bs / per_step,
+                                 "us_per_sample": per_step / bs * 1e6, "arch": arch, "method": method,
+                                 "attention": attention, "optimizer": optimizer,
                                  "batch": bs, "steps": out["train/steps"], "precision": precision,
                                  "cpu_model": cpu_model(), "cpu_native_bfloat16": native})
     assert np.isfinite(out["train/final_loss"])

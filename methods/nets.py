@@ -313,18 +313,26 @@ class EncoderBlock(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(), nn.Linear(4 * dim, dim))
         make = (lambda: nn.LayerNorm(dim)) if self.pre else (lambda: nn.BatchNorm1d(dim))
         self.norm1, self.norm2 = make(), make()
+        # (inner, heads) of 0 and 1: a product of q and k features times it sums each head's (a constant:
+        # not in the state dict)
+        self.register_buffer("head_sum", torch.repeat_interleave(torch.eye(heads), head_dim, dim=0),
+                             persistent=False)
 
     def _norm(self, norm: nn.Module, x: torch.Tensor) -> torch.Tensor:
         return norm(x) if self.pre else norm(x.reshape(-1, x.shape[-1])).reshape(x.shape)
 
     def attend(self, x: torch.Tensor) -> torch.Tensor:
-        b, n, _ = x.shape
-        q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
-        # softmax(q k^T / sqrt(d)) v written out: with a few tokens and heads of 4, PyTorch's fused CPU
-        # kernel (scaled_dot_product_attention) is slower than the three plain operations; the same function
-        scores = (q @ k.transpose(-1, -2)) * self.head_dim ** -0.5
-        y = scores.softmax(-1) @ v  # (b, heads, n, head_dim)
-        return self.proj(y.transpose(1, 2).reshape(b, n, self.heads * self.head_dim))
+        """softmax(q k^T / sqrt(d)) v per head, over every pair of tokens at once: with a few tokens and
+        heads of 4 features, many tiny batched matrix products (and PyTorch's fused kernel) cost more than
+        one elementwise product over (batch, query, key, feature) whose per-head sums are one matrix
+        product with ``head_sum``; the same function."""
+        inner = self.heads * self.head_dim
+        # contiguous (b, n, inner) each: the products below run faster on them than on views of qkv
+        q, k, v = (t.contiguous() for t in self.qkv(x).split(inner, dim=-1))
+        head_sum = self.head_sum.to(x.dtype)
+        scores = (q.unsqueeze(2) * (k * self.head_dim ** -0.5).unsqueeze(1)) @ head_sum  # (b, query, key, h)
+        weights = scores.softmax(2) @ head_sum.T  # each head's weight on each of its features
+        return self.proj((weights * v.unsqueeze(1)).sum(2))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.pre:

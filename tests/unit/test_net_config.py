@@ -129,3 +129,37 @@ def test_the_sampling_variance_is_a_sampler_option_of_one_trained_model():
     np.testing.assert_array_equal(beta, m.sample(obs[:8], n=16, seed=3))  # the default is beta
     with pytest.raises(ValueError, match="variance must be beta or posterior"):
         m.sample(obs[:1], sampler={"variance": "ddim"})
+
+
+def _written_out_attend(self, x: torch.Tensor) -> torch.Tensor:
+    """softmax(q k^T / sqrt(d)) v per head in three plain operations (the reference)."""
+    b, n, _ = x.shape
+    q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
+    y = ((q @ k.transpose(-1, -2)) * self.head_dim ** -0.5).softmax(-1) @ v
+    return self.proj(y.transpose(1, 2).reshape(b, n, self.heads * self.head_dim))
+
+
+def test_the_transformer_trains_along_the_same_loss_curve_as_written_out_attention(monkeypatch):
+    """The attention's pairwise form is the same function as softmax(q k^T / sqrt(d)) v, in value and
+    gradient: the same seed trains along the same losses."""
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(512, *OBS)).astype(np.float32)
+    data = Dataset("toy", obs, np.tanh(obs[:, -1, :3]).astype(np.float32), "fp")
+    cls = METHODS.get("diffusion_bc")
+    budget = Budget(name="smoke", epochs=100, batch_size=64, lr=1e-3, max_steps=40)
+
+    def losses() -> np.ndarray:
+        curve = []
+        m = cls(cls.Config(), OBS, 3, "transformer", seed=0)
+        m.fit(data, budget, progress=lambda step, total, loss: curve.append(loss))
+        return np.array(curve)
+
+    ours = losses()
+    monkeypatch.setattr(EncoderBlock, "attend", _written_out_attend)
+    reference = losses()
+    assert len(ours) == 40 and ours[-1] < ours[0]
+    np.testing.assert_allclose(ours, reference, rtol=1e-4, atol=1e-6)
+    for head_dim in (4, 64):  # the function itself, at the standard and the official code's head size
+        block = EncoderBlock(TF_DIM, TF_HEADS, head_dim, "layer_pre")
+        x = torch.randn(7, 4, TF_DIM, requires_grad=True)
+        torch.testing.assert_close(EncoderBlock.attend(block, x), _written_out_attend(block, x))
