@@ -1,4 +1,4 @@
-"""The ``harness`` command: list, run, report, data, export, import, rescore.
+"""The ``harness`` command: list, run, plan, report, data, export, import, rescore.
 
 Each subcommand's options are a frozen config dataclass; its field help texts are
 the ``--help``. Bad input exits with status 2 and one line, before any training.
@@ -103,6 +103,24 @@ class ReportArgs(StoreOptions):
 
 
 @dataclass(frozen=True)
+class PlanArgs:
+    """Measure what a suite's grid will cost on this machine (a few training steps and rollouts of each
+    cell, on one thread) and print the plan: each cell's core-hours and the wall time on the cores."""
+
+    suite: str = option("", "suite to plan (see `harness list suites`)")
+    budget: str = option("quick", "training budget: smoke, quick or paper")
+    methods: str = option("", "comma-separated subset of the suite's methods (default: all)")
+    archs: str = option("", "comma-separated subset of the suite's architectures (default: all)")
+    seeds: int | None = option(None, "number of training seeds (default: the budget's protocol)")
+    steps: int = option(20, "optimiser steps timed per cell, beyond a few warm-up ones")
+    rollouts: int = option(2, "evaluation rollouts timed per cell, beyond one")
+    workers: int | None = option(None, "cores the grid will run on, for the wall time (default: this "
+                                       "machine's)")
+    out: str = option("", "also write the plan (Markdown) to this file")
+    set: tuple[str, ...] = option((), "SCOPE.FIELD=VALUE, repeatable: as `harness run --set`")
+
+
+@dataclass(frozen=True)
 class ExportArgs(StoreOptions):
     """Write finished runs (params, tags, metric histories, small artifacts) to a folder that can be
     committed or copied, and read back with `harness import` or `harness report --from`."""
@@ -182,7 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p.add_argument("--version", action="version", version=f"harness (bc-harness) {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    for name, cls, pos in (("list", ListArgs, ("what",)), ("run", RunArgs, ()), ("report", ReportArgs, ()),
+    for name, cls, pos in (("list", ListArgs, ("what",)), ("run", RunArgs, ()), ("plan", PlanArgs, ()),
+                           ("report", ReportArgs, ()),
                            ("data", DataArgs, ()), ("export", ExportArgs, ()),
                            ("import", ImportArgs, ("src",)), ("rescore", RescoreArgs, ())):
         sp = sub.add_parser(name, help=cls.__doc__.splitlines()[0], description=cls.__doc__)
@@ -394,6 +413,40 @@ def _dry_run(jobs: list[Any], as_json: bool) -> int:
         precisions = ", ".join(sorted({j.budget_config["precision"] for j in jobs}))
         print(f"{len(jobs)} jobs, {trainings} trainings in {precisions} (dry run: nothing trained, "
               "nothing logged)")
+    return 0
+
+
+def cmd_plan(args: PlanArgs) -> int:
+    from harness.device import available_cores, cpu_model
+    from harness.overrides import parse_overrides
+    from harness.plan import measure, table
+    from harness.protocol import expand
+    from harness.registry import SUITES
+
+    if not args.suite:
+        raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
+    if args.steps < 1 or args.rollouts < 1:
+        raise CLIError(f"--steps and --rollouts must be at least 1, not {args.steps} and {args.rollouts}")
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers must be at least 1, not {args.workers}")
+    out = Path(args.out) if args.out else None
+    if out is not None and not out.parent.is_dir():
+        raise CLIError(f"--out: no such directory: {out.parent}")
+    suite = SUITES.get(args.suite)
+    jobs = expand(suite, args.budget, methods=_csv(args.methods) or None, archs=_csv(args.archs) or None,
+                  seeds=args.seeds, sets=parse_overrides(args.set))
+    _prepare_envs(sorted({job.env for job in jobs}))
+    print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} jobs; timing each cell on one thread of "
+          f"{cpu_model()}", file=sys.stderr)
+    costs = measure(jobs, steps=args.steps, rollouts=args.rollouts,
+                    report=lambda c: print(f"  {c.method} {c.arch} {c.sampler}: {c.step_s * 1e3:.1f} ms per "
+                                           f"step, {c.rollout_s:.3g} s per rollout", file=sys.stderr))
+    text = (f"Plan for suite `{suite.name}`, budget `{args.budget}`, measured on {cpu_model()} "
+            f"(one thread per job, float32 unless the budget says otherwise):\n\n"
+            + table(costs, args.workers or available_cores()))
+    print(text)
+    if out is not None:
+        out.write_text(text + "\n")
     return 0
 
 
@@ -631,7 +684,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if argv[:1] == ["data"]:
             return cmd_data(argv[1:])
         ns = build_parser().parse_args(argv)
-        handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run),
+        handlers = {"list": (ListArgs, cmd_list), "run": (RunArgs, cmd_run), "plan": (PlanArgs, cmd_plan),
                     "report": (ReportArgs, cmd_report), "export": (ExportArgs, cmd_export),
                     "import": (ImportArgs, cmd_import), "rescore": (RescoreArgs, cmd_rescore)}
         cls, handler = handlers[ns.command]

@@ -184,12 +184,7 @@ def _train_or_load(jobs: list[JobSpec], staging_root: Path, tags: dict[str, str]
         tags.update({"trained_with": trained.job_id, "model_from_run": trained.run_id})
         fit_metrics = {"train/task_seconds": time.perf_counter() - t0, "train/reused_model": 1.0}
         return _Task(model, env, data, validation, fit_metrics, None)
-    trainer = METHODS.get(trainer_name(first))
-    cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v
-                            for k, v in first.method_config.items()})
-    model = trainer(cfg, env.obs_shape, env.action_dim, first.arch, seed=first.seed, encoder=first.encoder,
-                    encoder_weights=first.encoder_weights, device=device, action_kinds=env.action_kinds,
-                    action_box=(env.action_low, env.action_high))
+    model = build_model(first, env, device)
     curves = _Curves(jobs, model, env, series, min(budget.batch_size, len(train)), progress)
     resume = ResumeFile(resume_path(staging_root, first), extra=series)
     fit = model.fit(train, budget, curves.progress, curves.evaluate, validation, curves.validation, resume)
@@ -197,6 +192,15 @@ def _train_or_load(jobs: list[JobSpec], staging_root: Path, tags: dict[str, str]
     if resume.resumed_step:
         fit_metrics["train/resumed_at_step"] = float(resume.resumed_step)
     return _Task(model, env, data, validation, fit_metrics, resume)
+
+
+def build_model(job: JobSpec, env: Env, device: str = "cpu") -> Any:
+    """The untrained model of ``job``'s task: its trainer with the job's config, architecture and seed."""
+    trainer = METHODS.get(trainer_name(job))
+    cfg = trainer.Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in job.method_config.items()})
+    return trainer(cfg, env.obs_shape, env.action_dim, job.arch, seed=job.seed, encoder=job.encoder,
+                   encoder_weights=job.encoder_weights, device=device, action_kinds=env.action_kinds,
+                   action_box=(env.action_low, env.action_high))
 
 
 def _evaluate(job: JobSpec, task: _Task, stage: Path, done: JobRecord | None, tags: dict[str, str],

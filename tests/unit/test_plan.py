@@ -1,0 +1,45 @@
+"""``harness plan``: each cell's measured costs scaled to its budget, sampler variants sharing a training."""
+
+import pytest
+
+from harness.cli import main
+from harness.plan import CellCost, _two_point, measure, table
+from harness.protocol import expand
+from harness.registry import SUITES
+
+
+def test_two_timed_sizes_separate_the_fixed_cost_from_the_cost_per_unit():
+    assert _two_point(lambda n: 5.0 + 2.0 * n, 1, 3) == pytest.approx((5.0, 2.0))
+    assert _two_point(lambda n: 4.0, 1, 3) == (4.0, 0.0)  # no growth: all of it fixed
+    assert _two_point(lambda n: 10.0 - n, 1, 3)[1] == 0.0  # noise that shrinks it: never negative
+
+
+def test_a_cell_s_costs_scale_to_its_budget_and_its_seeds():
+    c = CellCost("mse", "mlp_sieve", "default", seeds=3, steps=1000, step_s=0.01, setup_s=2.0, evaluations=3,
+                 n_eval=100, rollout_s=0.5, eval_fixed_s=4.0)
+    assert c.train_s == pytest.approx(3 * (2.0 + 10.0))
+    assert c.eval_s == pytest.approx(3 * 3 * (4.0 + 50.0))
+    text = table([c], workers=2)
+    assert "| mse | mlp_sieve | default | 3 | 1000 | 10.0 |" in text
+    assert f"**{c.total_s / 3600:.2f}**" in text and "on 2 cores" in text
+
+
+def test_the_claw_smoke_plan_times_each_training_once_and_each_sampler_variant():
+    jobs = expand(SUITES.get("claw"), "smoke", methods=["mse", "diffusion_bc"], archs=["mlp_sieve"])
+    costs = measure(jobs, steps=2, rollouts=1)
+    assert [(c.method, c.sampler) for c in costs] == [("mse", "default"), ("diffusion_bc", "default"),
+                                                       ("diffusion_bc", "scheme=ddim, steps=10")]
+    mse, ddpm, ddim = costs
+    assert mse.steps == ddpm.steps == 8 and mse.seeds == 2  # the smoke budget's 8 steps, its 2 seeds
+    assert mse.step_s > 0 and ddpm.step_s > 0
+    assert ddim.steps == 0 and ddim.train_s == 0  # trained with the row above
+    assert all(c.evaluations == 1 and c.n_eval == 64 for c in costs)
+
+
+def test_bad_plan_options_exit_with_one_line(capsys):
+    assert main(["plan", "--suite", "claw", "--steps", "0"]) == 2
+    assert "--steps and --rollouts must be at least 1" in capsys.readouterr().err
+    assert main(["plan"]) == 2
+    assert "--suite is required; valid suites:" in capsys.readouterr().err
+    assert main(["plan", "--suite", "claw", "--out", "/nonexistent/dir/plan.md"]) == 2
+    assert "--out: no such directory: /nonexistent/dir" in capsys.readouterr().err
