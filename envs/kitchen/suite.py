@@ -185,6 +185,33 @@ KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
     claims=_cfg_claims(),
 ))
 
+#: ``kitchen-tuned``: the diffusion study's departure from what the paper states (its schedule, "beta linearly
+#: decaying in [1e-4, 0.02]" over T = 50), a named variant beside ``paper``, never a change of it. The screen
+#: (docs/suites/kitchen.md, kitchen-ablate at quick, 1 seed) gave the squared cosine to alpha_bar_T near 0
+#: over the same 50 steps 2.16 tasks per rollout and 0.24 Tasks>=4 against the paper schedule's 0.56 and 0.00;
+#: its 3-seed confirmation decides whether it stays
+TUNED = {"schedule": "cosine"}
+
+
+def _tuned(entry: GridEntry) -> GridEntry:
+    """A kitchen diffusion entry on the MLP sieve with the ``TUNED`` changes over its own overrides."""
+    return GridEntry.of(entry.method, SIEVE, overrides={**dict(entry.overrides), **TUNED},
+                        samplers=[dict(s) for s in entry.samplers],
+                        budget_overrides=dict(entry.budget_overrides), encoder=entry.encoder)
+
+
+KITCHEN_TUNED = SUITES.add("kitchen-tuned", Suite(
+    name="kitchen-tuned",
+    env="kitchen-v0",
+    description="Franka kitchen: the diffusion methods (MLP sieve) with the diffusion study's schedule "
+                "(squared cosine over T = 50), a named variant to set beside the paper's setting in "
+                "`kitchen`",
+    grid=tuple(_tuned(e) for e in KITCHEN.grid if e.method in DIFFUSION),
+    budgets=_budgets(),
+    feeds=("kitchen_main", "kitchen_tasks", "kitchen_learning_curves"),
+))
+
+
 KITCHEN_DART = SUITES.add("kitchen-dart", Suite(
     name="kitchen-dart",
     env="kitchen-dart-v0",

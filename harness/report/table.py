@@ -60,6 +60,8 @@ class Table:
     columns: tuple[Column, ...]
     rows: list[Row] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    #: the Markdown and LaTeX cells also give each cell's interval, where it has one (the page always does)
+    intervals: bool = False
 
     def best(self, key: str) -> set[int]:
         """Indices of the rows holding the best mean of a ranked column."""
@@ -73,6 +75,14 @@ class Table:
         pick = max if col.better == "higher" else min
         target = round(pick(v for _, v in vals), col.digits)
         return {i for i, v in vals if round(v, col.digits) == target}
+
+    def with_interval(self, i: int, col: Column) -> str:
+        """``formatted`` and, for a table of ``intervals``, the cell's interval after it."""
+        text = self.formatted(i, col)
+        c = self.rows[i].cells.get(col.key, Cell())
+        if self.intervals and text and c.text is None and c.ci is not None:
+            return f"{text} [{c.ci[0]:.{col.digits}f}, {c.ci[1]:.{col.digits}f}]"
+        return text
 
     def formatted(self, i: int, col: Column) -> str:
         c = self.rows[i].cells.get(col.key, Cell())

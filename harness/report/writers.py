@@ -16,7 +16,7 @@ def markdown(t: Table) -> str:
              "|" + "|".join([":--"] * len(t.label_columns) + ["--:"] * len(t.columns)) + "|"]
     best = {c.key: t.best(c.key) for c in t.columns}
     for i, row in enumerate(t.rows):
-        cells = [t.formatted(i, c) for c in t.columns]
+        cells = [t.with_interval(i, c) for c in t.columns]
         cells = [f"**{s}**" if i in best[c.key] and s else s for s, c in zip(cells, t.columns)]
         lines.append("| " + " | ".join(list(row.label) + cells) + " |")
     if t.notes:
@@ -46,7 +46,7 @@ def latex(t: Table) -> str:
     for i, row in enumerate(t.rows):
         cells = []
         for c in t.columns:
-            s = _tex(t.formatted(i, c))
+            s = _tex(t.with_interval(i, c))
             cells.append(rf"\textbf{{{s}}}" if i in best[c.key] and s else s)
         body.append(" & ".join([_tex(x) for x in row.label] + cells) + r" \\")
     caption = _tex(t.title + (". " + " ".join(t.notes) if t.notes else ""))

@@ -236,3 +236,20 @@ def test_the_ablation_grid_changes_one_factor_at_a_time_from_the_papers_setting(
     assert len(longer) == 1 and longer[0].budget_config["epochs"] == 1000
     paper = {j.budget_config["max_steps"] for j in expand(suite, "paper") if j.method == "mse"}
     assert paper == {0}  # the paper budget has no step cap: twice as long is twice the epochs
+
+
+def test_the_tuned_variant_is_the_kitchen_s_diffusion_cells_with_the_study_s_schedule_alone():
+    from envs.kitchen.suite import TUNED
+    from harness.protocol import expand
+
+    for budget in ("smoke", "quick", "paper"):
+        tuned = expand(SUITES.get("kitchen-tuned"), budget)
+        paper = {(j.method, j.sampler, j.seed): j
+                 for j in expand(SUITES.get("kitchen"), budget, archs=["mlp_sieve"])
+                 if j.method in ("diffusion_bc", "diffusion_x", "diffusion_kde")}
+        assert len(tuned) == len(paper) > 0
+        for j in tuned:
+            p = paper[(j.method, j.sampler, j.seed)]
+            changed = {k for k, v in j.method_config.items() if v != p.method_config[k]}
+            assert changed == set(TUNED) and j.budget_config == p.budget_config
+    assert DiffusionConfig().schedule == "linear"  # paper keeps the paper's schedule

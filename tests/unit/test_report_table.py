@@ -48,3 +48,16 @@ def test_latex_escapes_every_special_character_once():
     assert r"Tasks$\geq$4 $\uparrow$" in tex and r"diffusion\_x (M=8)" in tex
     body = tex.split(r"\midrule")[1].split(r"\bottomrule")[0]
     assert body.count("$") % 2 == 0  # every math span is closed
+
+
+def test_a_table_of_intervals_gives_them_in_markdown_and_latex_too():
+    from harness.report.table import Cell, Column, Row, Table
+    from harness.report.writers import latex, markdown
+
+    col = Column("m", "M", "higher", 2)
+    cells = {"m": Cell(mean=1.5, se=0.1, n=3, ci=(1.25, 1.75))}
+    plain = Table("t", "T", ("a",), (col,), rows=[Row(("x",), cells)])
+    with_ci = Table("t", "T", ("a",), (col,), rows=[Row(("x",), cells)], intervals=True)
+    assert "**1.50 ± 0.10** |" in markdown(plain) and "[1.25" not in markdown(plain)
+    assert "1.50 ± 0.10 [1.25, 1.75]" in markdown(with_ci)
+    assert r"1.50 $\pm$ 0.10 [1.25, 1.75]" in latex(with_ci)

@@ -90,7 +90,7 @@ def kitchen_ablation(ctx: Context) -> list[Item]:
         return []
     demo = [r.metrics["openloop/demo_mean_abs"] for r in ctx.runs if "openloop/demo_mean_abs" in r.metrics]
     table = Table(name="kitchen_ablation", title=f"Kitchen: the diffusion study (budget {ctx.budget})",
-                  label_columns=("Method", "Setting"), columns=COLUMNS,
+                  label_columns=("Method", "Setting"), columns=COLUMNS, intervals=True,
                   notes=[NOTE.format(demo=f"{np.mean(demo):.3f}" if demo else "(not logged)")])
     for (method, label), rs in groups:
         cells = {c.key: metric_cell(rs, c.key, ctx) for c in COLUMNS[:-2]}
