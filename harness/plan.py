@@ -3,10 +3,10 @@
 For each grid cell (a method on an architecture with its sampler options; its seeds cost the same) the plan
 times a few optimiser steps of the cell's model at its budget's batch, precision and architecture, and a few
 evaluation rollouts of it, on one thread (a job's share of the cores in a grid), then scales them to the
-budget: the steps its training plans (``methods.training.Plan``) and, per seed, one evaluation at the end
-and one per learning-curve point, each of the budget's ``n_eval`` rollouts. Two short runs of each separate
-a fixed cost (normalisation, clustering; an evaluation's once-per-evaluation metrics) from the cost per step
-and per rollout. The figures are estimates: a model's later steps cost what its first do, but an
+budget: the steps its training plans (``harness.specs.planned_steps``) and, per seed, one evaluation at the
+end and one per learning-curve point, each of the budget's ``n_eval`` rollouts. Two short runs of each
+separate a fixed cost (normalisation, clustering; an evaluation's once-per-evaluation metrics) from the cost
+per step and per rollout. The figures are estimates: a model's later steps cost what its first do, but an
 evaluation's rollouts of a trained model may run longer or shorter than an untrained one's.
 """
 
@@ -24,7 +24,7 @@ import torch
 
 from harness.job import EVAL_SEED, BoundPolicy, budget_subset, build_model, env_and_data, train_key
 from harness.registry import METHODS
-from harness.specs import JobSpec, budget_of
+from harness.specs import JobSpec, budget_of, planned_steps
 
 #: optimiser steps before the timed ones (and the size of the shorter of the two timed fits)
 WARM = 3
@@ -108,9 +108,7 @@ def _measure_task(variants: list[list[JobSpec]], steps: int, rollouts: int, devi
     env, data, _ = env_and_data(job.env)
     budget = budget_of(job.budget_config)
     train = budget_subset(data, budget)
-    from methods.training import Plan
-
-    planned = Plan.of(len(train), budget).total
+    planned = planned_steps(len(train), budget)
     trained = {}
 
     def fit(n: int) -> float:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -89,6 +90,13 @@ class Changes:
 
 #: an entry's changes under a budget it does not name
 NO_CHANGES = Changes()
+
+
+def planned_steps(n: int, budget: Budget) -> int:
+    """The optimiser steps a training on ``n`` examples takes under ``budget``: its epochs of batches (the
+    last one short), capped at ``max_steps`` where it has one."""
+    total = budget.epochs * math.ceil(n / min(budget.batch_size, n))
+    return min(total, budget.max_steps) if budget.max_steps else total
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from harness.api import Dataset
 from harness.config import stable_hash, to_dict
 from harness.resume import ResumeFile
-from harness.specs import Budget
+from harness.specs import Budget, planned_steps
 from methods.nets import net_config
 
 if TYPE_CHECKING:
@@ -63,9 +63,7 @@ class Plan:
     @staticmethod
     def of(n: int, budget: Budget) -> Plan:
         batch = min(budget.batch_size, n)
-        steps_per_epoch = math.ceil(n / batch)
-        total = budget.epochs * steps_per_epoch
-        return Plan(n, batch, steps_per_epoch, min(total, budget.max_steps) if budget.max_steps else total)
+        return Plan(n, batch, math.ceil(n / batch), planned_steps(n, budget))
 
 
 class Optimiser:

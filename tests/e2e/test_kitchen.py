@@ -254,7 +254,7 @@ def test_the_diffusion_study_runs_and_reports_one_row_per_setting(tmp_path):
     run = harness("run", "--suite", "kitchen-ablate", "--budget", "smoke", "--workers", "2", cwd=tmp_path,
                   HARNESS_KITCHEN_DEMOS="3")
     assert run.returncode == 0, run.stderr[-3000:]
-    assert "19 finished, 0 failed" in run.stdout
+    assert "20 finished, 0 failed" in run.stdout  # the 3-seed rows run one seed at smoke
     rep = harness("report", "--suite", "kitchen-ablate", cwd=tmp_path)
     assert rep.returncode == 0, rep.stderr[-3000:]
     out = tmp_path / "reports" / "kitchen-ablate" / "smoke"
@@ -262,10 +262,11 @@ def test_the_diffusion_study_runs_and_reports_one_row_per_setting(tmp_path):
     for text in ("| diffusion_bc | paper |", "| diffusion_bc | action_scaling=none |",
                  "| diffusion_bc | beta_max=0.2 |", "| diffusion_bc | n_timesteps=100, schedule=cosine |",
                  "| diffusion_bc | ema_decay=0.999 |", "| diffusion_bc | epochs=2, max_steps=16 |",
+                 "| diffusion_bc | action_scaling=minmax, schedule=cosine |",
                  "| mse | paper |", "| kmeans_residual | lr=0.001, lr_schedule=cosine |",
                  "open-loop mean abs(a)", "0.603"):
         assert text in table, text
-    assert table.count("| diffusion_bc |") == 11 and table.count("| kmeans_residual |") == 4
+    assert table.count("| diffusion_bc |") == 12 and table.count("| kmeans_residual |") == 4
     assert (out / "kitchen_ablation_curves.png").stat().st_size > 10_000
 
 
