@@ -419,14 +419,13 @@ def _dry_run(jobs: list[Any], as_json: bool) -> int:
 def cmd_plan(args: PlanArgs) -> int:
     from harness.device import available_cores, cpu_model
     from harness.overrides import parse_overrides
-    from harness.plan import measure, table
+    from harness.plan import check_sizes, measure, table
     from harness.protocol import expand
     from harness.registry import SUITES
 
     if not args.suite:
         raise CLIError(f"--suite is required; valid suites: {', '.join(SUITES.names())}")
-    if args.steps < 1 or args.rollouts < 1:
-        raise CLIError(f"--steps and --rollouts must be at least 1, not {args.steps} and {args.rollouts}")
+    check_sizes(args.steps, args.rollouts)  # before the envs prepare their data
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be at least 1, not {args.workers}")
     out = Path(args.out) if args.out else None
@@ -436,12 +435,13 @@ def cmd_plan(args: PlanArgs) -> int:
     jobs = expand(suite, args.budget, methods=_csv(args.methods) or None, archs=_csv(args.archs) or None,
                   seeds=args.seeds, sets=parse_overrides(args.set))
     _prepare_envs(sorted({job.env for job in jobs}))
+    cpu = cpu_model()
     print(f"suite {suite.name}, budget {args.budget}: {len(jobs)} jobs; timing each cell on one thread of "
-          f"{cpu_model()}", file=sys.stderr)
+          f"{cpu}", file=sys.stderr)
     costs = measure(jobs, steps=args.steps, rollouts=args.rollouts,
                     report=lambda c: print(f"  {c.method} {c.arch} {c.sampler}: {c.step_s * 1e3:.1f} ms per "
                                            f"step, {c.rollout_s:.3g} s per rollout", file=sys.stderr))
-    text = (f"Plan for suite `{suite.name}`, budget `{args.budget}`, measured on {cpu_model()} "
+    text = (f"Plan for suite `{suite.name}`, budget `{args.budget}`, measured on {cpu} "
             f"(one thread per job, float32 unless the budget says otherwise):\n\n"
             + table(costs, args.workers or available_cores()))
     print(text)

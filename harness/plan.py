@@ -13,7 +13,6 @@ evaluation's rollouts of a trained model may run longer or shorter than an untra
 from __future__ import annotations
 
 import dataclasses
-import json
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -72,10 +71,10 @@ def _two_point(cost: Callable[[int], float], small: int, large: int) -> tuple[fl
     return max(a - small * per, 0.0), per
 
 
-def _training(job: JobSpec) -> tuple:
-    """A task's training key without its seed: a cell's seeds and sampler variants share its training."""
-    key = train_key(job)
-    return (*key[:4], *key[5:])
+def check_sizes(steps: int, rollouts: int) -> None:
+    """What ``measure`` times must be at least one step and one rollout beyond the shorter run."""
+    if steps < 1 or rollouts < 1:
+        raise ValueError(f"--steps and --rollouts must be at least 1, not {steps} and {rollouts}")
 
 
 def measure(jobs: Sequence[JobSpec], steps: int = 20, rollouts: int = 2, device: str = "cpu",
@@ -83,11 +82,12 @@ def measure(jobs: Sequence[JobSpec], steps: int = 20, rollouts: int = 2, device:
     """Each cell of ``jobs`` timed (``steps`` optimiser steps beyond a few warm-up ones, ``rollouts``
     rollouts beyond one), in the grid's order; ``report`` is called with each as it is measured. A task's
     sampler variants share its training: the first carries its cost."""
-    if steps < 1 or rollouts < 1:
-        raise ValueError(f"--steps and --rollouts must be at least 1, not {steps} and {rollouts}")
-    tasks: dict[tuple, dict[str, list[JobSpec]]] = {}
+    check_sizes(steps, rollouts)
+    # a task's training key as seed 0's: a cell's seeds and sampler variants share its training
+    tasks: dict[tuple, dict[tuple, list[JobSpec]]] = {}
     for job in jobs:
-        tasks.setdefault(_training(job), {}).setdefault(json.dumps(dict(job.sampler)), []).append(job)
+        training = train_key(dataclasses.replace(job, seed=0))
+        tasks.setdefault(training, {}).setdefault(job.sampler, []).append(job)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
