@@ -56,6 +56,22 @@ TRANSFORMER_PAPER = per_arch({"paper": {"transformer": {"lr": 5e-4, "batch_size"
 DIFFUSION = ("diffusion_bc", "diffusion_x", "diffusion_kde")
 BASELINES = ("mse", "discretised", "kmeans", "kmeans_residual")
 
+#: where the paper is silent, the action scaling of the kitchen's diffusion methods (and of flow matching,
+#: whose samples also start from noise): the diffusion study's choice. kitchen-ablate at quick, 3 seeds:
+#: min-max into [-1, 1] gave 2.12 tasks per rollout and 0.13 Tasks>=4 against z-scored actions' 0.60 and
+#: 0.00, its first task at step 74 against 184 (docs/suites/kitchen.md). The other methods keep the
+#: harness's z-score (not measured against it); the KDE width (0.4) is in these units
+SCALED = (*DIFFUSION, "diffusion_cfg", "flow_matching")
+PAPER_SCALING = {"action_scaling": "minmax"}
+
+
+def scaled(entry: GridEntry) -> GridEntry:
+    """``entry`` with ``PAPER_SCALING`` under its own overrides where its method is one of ``SCALED``."""
+    if entry.method not in SCALED:
+        return entry
+    return dataclasses.replace(entry, overrides=GridEntry.of(
+        entry.method, entry.archs, overrides={**PAPER_SCALING, **dict(entry.overrides)}).overrides)
+
 
 def _claims() -> tuple[Claim, ...]:
     """The paper's kitchen claims (Table 1 and its text), as comparisons of cells."""
@@ -109,7 +125,7 @@ KITCHEN = SUITES.add("kitchen", Suite(
     env="kitchen-v0",
     description="Franka kitchen (MuJoCo, gymnasium-robotics): 7 tasks, 566 scripted demonstrations, 100 "
                 "rollouts",
-    grid=(
+    grid=tuple(scaled(e) for e in (
         # at smoke, mse (the cheapest to sample) also evaluates half-way, so that CI draws the learning curves
         GridEntry.of("mse", SIEVE_TF,
                      budget_overrides={"smoke": Changes.of(budget={"eval_fractions": (0.5,)})}),
@@ -133,7 +149,7 @@ KITCHEN = SUITES.add("kitchen", Suite(
             "smoke": Changes.of(sampler={"kde_samples": 2}),
             "quick": Changes.of(sampler={"kde_samples": 4}),
             "paper": Changes.of(budget={"eval_fractions": ()})}),
-    ),
+    )),
     budgets=_budgets(),
     arch_budgets=TRANSFORMER_PAPER,
     feeds=("kitchen_main", "kitchen_tasks", "kitchen_time", "kitchen_time_figure", "kitchen_actions_figure",
@@ -164,8 +180,9 @@ KITCHEN_COST = SUITES.add("kitchen-cost", Suite(
     env="kitchen-v0",
     description="Franka kitchen: what each sampler of one trained diffusion model (MLP sieve) costs per "
                 "action and buys; the kitchen suite's stored models are loaded, not trained again",
-    grid=(GridEntry.of("mse", SIEVE),
-          *(GridEntry.of(method, SIEVE, samplers=list(samplers)) for method, samplers in COST_SAMPLERS)),
+    grid=tuple(scaled(e) for e in (GridEntry.of("mse", SIEVE),
+                                   *(GridEntry.of(method, SIEVE, samplers=list(samplers))
+                                     for method, samplers in COST_SAMPLERS))),
     budgets=_cost_budgets(),
     trains_with="kitchen",
     time_actions=100,
@@ -177,8 +194,8 @@ KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
     env="kitchen-v0",
     description="Franka kitchen: diffusion (MLP sieve) trained with observation dropout 0.1, guidance w = "
                 "0, 1, 4, 8",
-    grid=(GridEntry.of("diffusion_cfg", SIEVE, overrides={"obs_dropout": 0.1},
-                       samplers=[{"w": w} for w in CFG_WEIGHTS]),),
+    grid=(scaled(GridEntry.of("diffusion_cfg", SIEVE, overrides={"obs_dropout": 0.1},
+                              samplers=[{"w": w} for w in CFG_WEIGHTS])),),
     budgets=_budgets(),
     arch_budgets=TRANSFORMER_PAPER,
     feeds=("kitchen_cfg", "kitchen_learning_curves"),
@@ -217,10 +234,10 @@ KITCHEN_DART = SUITES.add("kitchen-dart", Suite(
     env="kitchen-dart-v0",
     description="Franka kitchen on DART demonstrations (noise on the executed actions, clean labels): "
                 "mse and diffusion on the MLP sieve, to set beside the same cells of `kitchen`",
-    grid=(GridEntry.of("mse", SIEVE,
-                       budget_overrides={"smoke": Changes.of(budget={"eval_fractions": (0.5,)})}),
-          GridEntry.of("diffusion_bc", SIEVE),
-          GridEntry.of("diffusion_x", SIEVE)),
+    grid=tuple(scaled(e) for e in (
+        GridEntry.of("mse", SIEVE, budget_overrides={"smoke": Changes.of(budget={"eval_fractions": (0.5,)})}),
+        GridEntry.of("diffusion_bc", SIEVE),
+        GridEntry.of("diffusion_x", SIEVE))),
     budgets=_budgets(),
     feeds=("kitchen_main", "kitchen_tasks", "kitchen_learning_curves"),
 ))

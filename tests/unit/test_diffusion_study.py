@@ -253,3 +253,29 @@ def test_the_tuned_variant_is_the_kitchen_s_diffusion_cells_with_the_study_s_sch
             changed = {k for k, v in j.method_config.items() if v != p.method_config[k]}
             assert changed == set(TUNED) and j.budget_config == p.budget_config
     assert DiffusionConfig().schedule == "linear"  # paper keeps the paper's schedule
+
+
+def test_the_kitchens_diffusion_cells_scale_actions_as_the_study_chose_and_the_baselines_keep_the_z_score():
+    from envs.kitchen.suite import PAPER_SCALING, SCALED
+    from harness.protocol import expand
+
+    suites = ("kitchen", "kitchen-cfg", "kitchen-dart", "kitchen-cost", "kitchen-tuned", "timing")
+    for name in suites:
+        jobs = expand(SUITES.get(name), "paper")
+        for j in jobs:
+            want = PAPER_SCALING["action_scaling"] if j.method in SCALED else "zscore"
+            assert j.method_config["action_scaling"] == want, (name, j.method)
+        assert {j.method for j in jobs} & set(SCALED), name
+    # the study itself starts from the harness's default, so its screen's runs keep their ids
+    ablate = expand(SUITES.get("kitchen-ablate"), "quick")
+    assert ablate[0].method_config["action_scaling"] == "zscore"
+    assert ablate[0].id == "kitchen-ablate__kitchen-v0__diffusion_bc__mlp_sieve__default__s0__quick__8cedeea4"
+
+
+def test_the_cost_suite_trains_exactly_as_the_kitchen_so_it_reuses_its_models():
+    from harness.protocol import expand
+
+    kitchen = {(j.method, j.arch, j.seed): j for j in expand(SUITES.get("kitchen"), "paper")}
+    for j in expand(SUITES.get("kitchen-cost"), "paper"):
+        if (j.method, j.arch, j.seed) in kitchen:
+            assert j.method_config == kitchen[(j.method, j.arch, j.seed)].method_config, j.method
