@@ -203,10 +203,10 @@ KITCHEN_CFG = SUITES.add("kitchen-cfg", Suite(
 ))
 
 #: ``kitchen-tuned``: the diffusion study's departure from what the paper states (its schedule, "beta linearly
-#: decaying in [1e-4, 0.02]" over T = 50), a named variant beside ``paper``, never a change of it. The screen
-#: (docs/suites/kitchen.md, kitchen-ablate at quick, 1 seed) gave the squared cosine to alpha_bar_T near 0
-#: over the same 50 steps 2.16 tasks per rollout and 0.24 Tasks>=4 against the paper schedule's 0.56 and 0.00;
-#: its 3-seed confirmation decides whether it stays
+#: decaying in [1e-4, 0.02]" over T = 50), a named variant beside ``paper``, never a change of it. The study
+#: (docs/suites/kitchen.md, kitchen-ablate at quick, 3 seeds) gave the squared cosine to alpha_bar_T near 0
+#: over the same 50 steps 2.43 tasks per rollout and 0.25 Tasks>=4 against the paper schedule's 0.60 and 0.00,
+#: the best of its confirmed rows
 TUNED = {"schedule": "cosine"}
 
 
