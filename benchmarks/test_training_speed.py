@@ -12,7 +12,9 @@ float32 is the training loop as it was before the precision option (the same cod
 ``optimizer=loop`` is the previous commit's Adam (one kernel per parameter), ``fused`` today's;
 ``attention`` (transformer only): ``pairwise`` today's (one elementwise product over every pair of tokens,
 summed per head by a matrix product: methods.nets.EncoderBlock.attend), ``math`` the previous commit's
-(softmax(q k^T / sqrt(d)) v in three batched operations), ``sdpa`` PyTorch's fused CPU kernel. The summary
+(softmax(q k^T / sqrt(d)) v in three batched operations), ``sdpa`` PyTorch's fused CPU kernel, ``compiled``
+the same function written out per feature and compiled (``torch.compile``), ``none`` no attention at all (each
+token's own values: the floor of the block's other operators, not the same function). The summary
 gives each transformer case's time per training sample against the MLP sieve's, measured in the same run
 (issue: within 1.5x).
 
@@ -63,9 +65,40 @@ def _sdpa_attend(self, x: torch.Tensor) -> torch.Tensor:
     return self.proj(y.transpose(1, 2).reshape(b, n, self.heads * self.head_dim))
 
 
+def _unrolled_core(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, heads: int,
+                   head_dim: int) -> torch.Tensor:
+    """softmax(q k^T / sqrt(d)) v per head with each head's dot product written out over its features: only
+    elementwise operations and small reductions, which ``torch.compile`` fuses into a few loops."""
+    b, n, _ = q.shape
+    q = q.reshape(b, n, 1, heads, head_dim) * head_dim ** -0.5
+    k = k.reshape(b, 1, n, heads, head_dim)
+    scores = sum(q[..., i] * k[..., i] for i in range(head_dim))  # (b, query, key, head)
+    v = v.reshape(b, 1, n, heads, head_dim)
+    return (scores.softmax(2).unsqueeze(-1) * v).sum(2).reshape(b, n, heads * head_dim)
+
+
+_compiled_core = None
+
+
+def _compiled_attend(self, x: torch.Tensor) -> torch.Tensor:
+    """EncoderBlock.attend with its core compiled (``torch.compile``, Inductor's C++ on the CPU); the first
+    call compiles (the warm-up fit)."""
+    global _compiled_core
+    if _compiled_core is None:
+        _compiled_core = torch.compile(_unrolled_core, dynamic=False)
+    q, k, v = self.qkv(x).split(self.heads * self.head_dim, dim=-1)
+    return self.proj(_compiled_core(q, k, v, self.heads, self.head_dim))
+
+
+def _no_attend(self, x: torch.Tensor) -> torch.Tensor:
+    """Not attention: each token's own value projection, so the block costs its projections, MLP and norms
+    alone (the floor that no attention kernel gets below)."""
+    return self.proj(self.qkv(x).split(self.heads * self.head_dim, dim=-1)[2])
+
+
 CASES = ([(a, o, "pairwise") for a in PAPER_BATCH for o in ("fused", "loop")]
-         + [("transformer", "fused", "math"), ("transformer", "fused", "sdpa")])
-ATTENDS = {"math": _math_attend, "sdpa": _sdpa_attend}
+         + [("transformer", "fused", a) for a in ("math", "sdpa", "compiled", "none")])
+ATTENDS = {"math": _math_attend, "sdpa": _sdpa_attend, "compiled": _compiled_attend, "none": _no_attend}
 
 
 @pytest.mark.parametrize(("arch", "optimizer", "attention"), CASES)
