@@ -125,7 +125,10 @@ def test_training_samples_per_second(benchmark, monkeypatch, data, method, arch,
     emulated = precision == "bfloat16" and not native
     # warm-up: allocator, kernels; a compiled attention also meets the epoch's short last batch (a second
     # shape, compiled once) before the timed steps
-    fit(1 if emulated else len(data.actions) // bs + 1 if attention == "compiled" else 5)
+    if emulated:
+        fit(1)
+    else:
+        fit(len(data.actions) // bs + 1 if attention == "compiled" else 5)
     out = benchmark.pedantic(fit, args=(EMULATED_STEPS if emulated else STEPS,), rounds=1, iterations=1)
     per_step = out["train/seconds"] / out["train/steps"]
     benchmark.extra_info.update({"ms_per_step": per_step * 1e3, "samples_per_second": bs / per_step,

@@ -135,6 +135,11 @@ class GridEntry:
                          tuple(sorted((budget_overrides or {}).items())), encoder,
                          tuple(sorted((seeds or {}).items())))
 
+    def with_overrides(self, overrides: dict[str, Any]) -> GridEntry:
+        """This entry with ``overrides`` as its method-config overrides, every other field kept (a suite
+        derived from another's grid)."""
+        return dataclasses.replace(self, overrides=_freeze(overrides))
+
     def changes_for(self, budget: str) -> Changes:
         """What this entry changes under ``budget``."""
         return dict(self.budget_overrides).get(budget, NO_CHANGES)

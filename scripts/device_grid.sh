@@ -10,7 +10,7 @@
 #
 # Options (defaults in brackets):
 #   --suite S, --budget B [paper]    the grid, as `harness run` takes them
-#   --methods M, --archs A, --seed-ids I, --set F=V (repeatable)    passed to `harness run`
+#   --methods M, --archs A, --seed-ids I, --precision P, --set F=V (repeatable): passed to `harness run`
 #   --minutes N [8]                  stop training after N minutes (--seconds for shorter), then export
 #   --workers W [cores / 2]            processes sharing the GPU, cores / W threads each
 #   --device D [auto]                cuda, cpu or auto (the test runs it on the CPU)

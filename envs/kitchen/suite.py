@@ -69,8 +69,7 @@ def scaled(entry: GridEntry) -> GridEntry:
     """``entry`` with ``PAPER_SCALING`` under its own overrides where its method is one of ``SCALED``."""
     if entry.method not in SCALED:
         return entry
-    return dataclasses.replace(entry, overrides=GridEntry.of(
-        entry.method, entry.archs, overrides={**PAPER_SCALING, **dict(entry.overrides)}).overrides)
+    return entry.with_overrides({**PAPER_SCALING, **dict(entry.overrides)})
 
 
 def _claims() -> tuple[Claim, ...]:
@@ -212,9 +211,7 @@ TUNED = {"schedule": "cosine"}
 
 def _tuned(entry: GridEntry) -> GridEntry:
     """A kitchen diffusion entry on the MLP sieve with the ``TUNED`` changes over its own overrides."""
-    return GridEntry.of(entry.method, SIEVE, overrides={**dict(entry.overrides), **TUNED},
-                        samplers=[dict(s) for s in entry.samplers],
-                        budget_overrides=dict(entry.budget_overrides), encoder=entry.encoder)
+    return dataclasses.replace(entry, archs=SIEVE).with_overrides({**dict(entry.overrides), **TUNED})
 
 
 KITCHEN_TUNED = SUITES.add("kitchen-tuned", Suite(
