@@ -32,9 +32,13 @@ def curve(method: str, arch: str, precision: str) -> list[float]:
     return losses
 
 
+#: bfloat16 is emulated (about 20x slower) on a CPU without native support, so these run with CI's slow tests
+CI_ONLY = (pytest.mark.slow, pytest.mark.ci)
+
+
 @pytest.mark.parametrize(("method", "arch"), [
-    ("mse", "mlp_sieve"), ("diffusion_bc", "mlp_sieve"),
-    pytest.param("mse", "transformer", marks=pytest.mark.slow),  # 34 s
+    pytest.param("mse", "mlp_sieve", marks=CI_ONLY), pytest.param("diffusion_bc", "mlp_sieve", marks=CI_ONLY),
+    pytest.param("mse", "transformer", marks=pytest.mark.slow),
 ])
 def test_bfloat16_trains_to_the_float32_loss(method, arch):
     torch.set_num_threads(1)
