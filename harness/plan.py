@@ -130,6 +130,8 @@ def _measure_task(variants: list[list[JobSpec]], steps: int, rollouts: int, devi
             with tempfile.TemporaryDirectory(prefix="harness-plan-") as tmp:
                 return _timed(lambda: env.evaluate(policy, n, EVAL_SEED, Path(tmp), first.options))
 
+        if i == 0:
+            evaluate(1)  # the env's first rollout (loading its model, starting its workers) is not the cell's
         eval_fixed_s, rollout_s = _two_point(evaluate, 1, 1 + rollouts)
         seeds = len({j.seed for j in group})
         costs.append(CellCost(first.method, first.arch,

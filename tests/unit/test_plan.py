@@ -43,3 +43,19 @@ def test_bad_plan_options_exit_with_one_line(capsys):
     assert "--suite is required; valid suites:" in capsys.readouterr().err
     assert main(["plan", "--suite", "claw", "--out", "/nonexistent/dir/plan.md"]) == 2
     assert "--out: no such directory: /nonexistent/dir" in capsys.readouterr().err
+
+
+def test_each_task_warms_its_env_up_before_the_timed_rollouts(monkeypatch):
+    """An env's first evaluation costs more than its later ones: timed, it read as 0 s per rollout."""
+    from envs.claw.env import ClawEnv
+    calls = []
+    real = ClawEnv.evaluate
+
+    def counted(self, policy, n_eval, *args, **kwargs):
+        calls.append(n_eval)
+        return real(self, policy, n_eval, *args, **kwargs)
+
+    monkeypatch.setattr(ClawEnv, "evaluate", counted)
+    jobs = expand(SUITES.get("claw"), "smoke", methods=["diffusion_bc"], archs=["mlp_sieve"])
+    measure(jobs, steps=1, rollouts=2)
+    assert calls == [1, 1, 3, 1, 3]  # warm-up, then the two timed sizes; the DDIM variant shares the warm env
