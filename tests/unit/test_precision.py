@@ -32,7 +32,7 @@ def curve(method: str, arch: str, precision: str) -> list[float]:
     return losses
 
 
-#: bfloat16 is emulated (about 20x slower) on a CPU without native support, so these run with CI's slow tests
+#: bfloat16 is emulated, and slow, on a CPU without native support: these run with CI's slow tests
 CI_ONLY = (pytest.mark.slow, pytest.mark.ci)
 
 
