@@ -12,6 +12,11 @@ from harness.specs import AnyOf, Budget, CellRef, Changes, Claim, Compare, GridE
 BOTH = ("basic_mlp", "mlp_sieve")
 SIEVE = ("mlp_sieve",)
 CFG_WEIGHTS = (0.0, 1.0, 2.0, 4.0, 8.0)
+#: the one-step baselines fit the claw in a quarter of the diffusion methods' epochs at `quick`
+SHORT = {"quick": Changes.of(budget={"epochs": 5})}
+#: the diffusion methods (and flow matching) train at a lower lr at `quick`: at its 20 epochs diffusion_bc
+#: grabs a toy more often at 1e-3 than at the budget's 3e-3 (docs/suites/claw.md)
+LOWER_LR = Changes.of(budget={"lr": 1e-3})
 #: the claw's methods that are not diffusion
 BASELINES = ("mse", "mean_var", "discretised", "kmeans", "kmeans_residual", "ebm_dfo", "ebm_langevin")
 
@@ -39,34 +44,39 @@ CLAW = SUITES.add("claw", Suite(
     env="claw-v0",
     description="single-step claw game: 7 toy images, 2-D grab action, 20000 synthetic demonstrations",
     grid=(
-        GridEntry.of("mse", BOTH),
-        GridEntry.of("mean_var", SIEVE),
-        GridEntry.of("discretised", SIEVE),
-        GridEntry.of("kmeans", SIEVE, overrides={"n_clusters": 10}),
-        GridEntry.of("kmeans_residual", SIEVE, overrides={"n_clusters": 10}),
+        GridEntry.of("mse", BOTH, budget_overrides=SHORT),
+        GridEntry.of("mean_var", SIEVE, budget_overrides=SHORT),
+        GridEntry.of("discretised", SIEVE, budget_overrides=SHORT),
+        GridEntry.of("kmeans", SIEVE, overrides={"n_clusters": 10}, budget_overrides=SHORT),
+        GridEntry.of("kmeans_residual", SIEVE, overrides={"n_clusters": 10}, budget_overrides=SHORT),
         GridEntry.of("ebm_dfo", SIEVE, budget_overrides={
             "smoke": Changes.of(method={"counter_examples": 16, "inference_samples": 1000}),
             "quick": Changes.of(method={"counter_examples": 16, "inference_samples": 4096},
-                                budget={"max_steps": 600})}),
+                                budget={"max_steps": 300})}),
         GridEntry.of("ebm_langevin", SIEVE, budget_overrides={
             "smoke": Changes.of(method={"counter_examples": 4, "mcmc_steps": 5, "extra_sampling_steps": 5}),
             "quick": Changes.of(method={"counter_examples": 8, "mcmc_steps": 10, "extra_sampling_steps": 40},
-                                budget={"max_steps": 150})}),
+                                budget={"max_steps": 60})}),
         # beside the paper's sampler, the deterministic DDIM sampler of the same model (Song et al. 2021)
-        GridEntry.of("diffusion_bc", BOTH, samplers=[{}, {"scheme": "ddim", "steps": 10}]),
-        GridEntry.of("diffusion_x", SIEVE, samplers=[{"M": 8}, {"M": 32}]),
+        GridEntry.of("diffusion_bc", BOTH, samplers=[{}, {"scheme": "ddim", "steps": 10}],
+                     budget_overrides={"quick": LOWER_LR}),
+        GridEntry.of("diffusion_x", SIEVE, samplers=[{"M": 8}, {"M": 32}],
+                     budget_overrides={"quick": LOWER_LR}),
         # 100 diffusion samples per returned action: fewer returned actions per image keep it cheap
-        GridEntry.of("diffusion_kde", SIEVE, budget_overrides={"quick": Changes.of(budget={"n_eval": 50}),
-                                                                "smoke": Changes.of(budget={"n_eval": 16})}),
-        GridEntry.of("diffusion_cfg", SIEVE, samplers=[{"w": w} for w in CFG_WEIGHTS]),
+        GridEntry.of("diffusion_kde", SIEVE, budget_overrides={
+            "quick": Changes.of(budget={"n_eval": 30, "lr": 1e-3}),
+            "smoke": Changes.of(budget={"n_eval": 16})}),
+        GridEntry.of("diffusion_cfg", SIEVE, samplers=[{"w": w} for w in CFG_WEIGHTS],
+                     budget_overrides={"quick": LOWER_LR}),
         # beyond the paper: flow matching, Euler sampling with few steps
-        GridEntry.of("flow_matching", SIEVE, samplers=[{"steps": 2}, {"steps": 10}]),
+        GridEntry.of("flow_matching", SIEVE, samplers=[{"steps": 2}, {"steps": 10}],
+                     budget_overrides={"quick": LOWER_LR}),
     ),
     budgets=(
         Budget(name="smoke", epochs=1, batch_size=64, lr=1e-3, max_steps=8, max_train_examples=512,
                n_eval=64, n_seeds=2),
-        # A laptop's budget: the whole grid in under an hour on 2 cores (docs/suites/claw.md)
-        Budget(name="quick", epochs=40, batch_size=256, lr=3e-3, n_eval=500, n_seeds=3),
+        # A coffee break's budget: `make run` in under 20 minutes on 2 cores (docs/suites/claw.md)
+        Budget(name="quick", epochs=20, batch_size=256, lr=3e-3, n_eval=500, n_seeds=3),
         # The paper's appendix: 100 epochs, batch 32, Adam, decaying lr from 1e-4.
         Budget(name="paper", epochs=100, batch_size=32, lr=1e-4, n_eval=1000, n_seeds=3),
     ),

@@ -20,13 +20,20 @@ def tiny_data(kind: str, n: int = 64, act_dim: int = 2) -> Dataset:
 
 
 CASES = [(m, a, k) for m in METHODS.names() for a in ARCHS for k in OBS]
+#: a smaller inference population than the kitchen's 16,000 keeps the contract (shapes, seeds, save/load) the same
+SMALL = {"ebm_dfo": {"inference_samples": 256}}
+
+
+def config(name: str):
+    cls = METHODS.get(name)
+    return cls.Config(**SMALL.get(name, {}))
 
 
 @pytest.mark.parametrize(("name", "arch", "kind"), CASES)
 def test_fit_sample_save_load(name, arch, kind, tmp_path):
     data = tiny_data(kind, act_dim=3)
     cls = METHODS.get(name)
-    m = cls(cls.Config(), OBS[kind], 3, arch, seed=0)
+    m = cls(config(name), OBS[kind], 3, arch, seed=0)
     summary = m.fit(data, Budget(name="smoke", epochs=1, batch_size=16, lr=1e-3, max_steps=2))
     assert summary["train/steps"] == 2 and np.isfinite(summary["train/final_loss"])
     out = m.sample(data.obs[:4], n=5, seed=7)
@@ -42,7 +49,7 @@ def test_same_seed_same_numbers(name):
     cls = METHODS.get(name)
     runs = []
     for _ in range(2):
-        m = cls(cls.Config(), OBS["vector"], 2, "mlp_sieve", seed=3)
+        m = cls(config(name), OBS["vector"], 2, "mlp_sieve", seed=3)
         m.fit(data, Budget(name="smoke", epochs=1, batch_size=16, lr=1e-3, max_steps=3))
         runs.append(m.sample(data.obs[:2], n=4, seed=1))
     np.testing.assert_array_equal(runs[0], runs[1])
