@@ -130,6 +130,8 @@ class ExportArgs(StoreOptions):
     budget: str = option("", "only runs of this budget (default: every budget)")
     max_artifact_kb: int = option(512, "leave out artifacts larger than this many KiB (checkpoints, raw "
                                        "rollout states); each is listed in runs.jsonl")
+    update: bool = option(False, "replace only --suite's runs (of --budget, if given) in the export at --to, "
+                                 "keeping every other run, its artifacts and dataset facts as they are")
 
 
 @dataclass(frozen=True)
@@ -624,8 +626,9 @@ def cmd_export(args: ExportArgs) -> int:
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
     s = export_runs(tracker, dest, suite=args.suite or None, budget=args.budget or None,
-                    max_artifact_bytes=args.max_artifact_kb * 1024)
-    print(f"{s.runs} runs exported to {s.path} ({s.artifacts} artifacts; {s.left_out} larger than "
+                    max_artifact_bytes=args.max_artifact_kb * 1024, update=args.update)
+    done = "in the updated export" if args.update else "exported to"
+    print(f"{s.runs} runs {done} {s.path} ({s.artifacts} artifacts; {s.left_out} larger than "
           f"{args.max_artifact_kb} KiB left out)")
     return 0
 

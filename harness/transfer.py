@@ -25,7 +25,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from harness.tracking import IMPORTED_FROM, Tracker
+from harness.tracking import IMPORTED_FROM, RunRecord, Tracker
 
 FORMAT = 1
 RUNS_FILE = "runs.jsonl"
@@ -106,9 +106,13 @@ def _remove_dirs(made: list[Path]) -> None:
 
 
 def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: str | None = None,
-                max_artifact_bytes: int = MAX_ARTIFACT_BYTES) -> ExportSummary:
+                max_artifact_bytes: int = MAX_ARTIFACT_BYTES, update: bool = False) -> ExportSummary:
     """Write the FINISHED runs of ``tracker`` (of one suite, one budget, or all) to ``dest``: each job's
     latest (``Tracker.runs``), as the reports read them.
+
+    With ``update``, ``dest`` is an earlier export and only its runs of ``suite`` (and ``budget``) are
+    replaced by the store's: every other run keeps its line, its artifacts and its dataset's facts as they
+    were, so a table retrained in one store joins an export made from others.
 
     The folder is written beside ``dest`` and moved into place at the end, so an interrupted export
     leaves the previous one untouched; a folder that cannot be written (``check_destination``, or what the
@@ -119,6 +123,7 @@ def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: 
 
     dest = Path(dest)
     check_destination(dest)
+    kept = _kept(dest, suite, budget) if update else None
     runs = [r for r in tracker.runs(suite) if budget is None or r.tags.get("budget") == budget]
     previous = carried.read(dest) if (dest / MANIFEST).is_file() else {}  # an earlier export's dataset facts
     tmp = _partial(dest)
@@ -131,7 +136,7 @@ def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: 
             tmp.mkdir()
         except OSError as e:
             raise TransferError(f"cannot export to {dest}: {e.strerror or e} ({e.filename or tmp})") from None
-        n = _write_export(tracker, runs, tmp, suite, budget, max_artifact_bytes, previous)
+        n = _write_export(tracker, runs, tmp, suite, budget, max_artifact_bytes, previous, kept, dest)
         try:  # the previous export goes only once the new one is in place
             shutil.rmtree(old, ignore_errors=True)
             if dest.exists():
@@ -149,8 +154,29 @@ def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: 
     return ExportSummary(*n, dest)
 
 
+def _kept(dest: Path, suite: str | None, budget: str | None) -> list[tuple[str, dict[str, Any]]]:
+    """The lines (as written, and read) of the export ``dest`` that an update of ``suite``'s runs (of
+    ``budget``) keeps: every other suite's and budget's."""
+    if not suite:
+        raise TransferError("an update replaces one suite's runs in an export (and one budget's, with "
+                            "--budget): name the suite with --suite")
+    if not (dest / MANIFEST).is_file():
+        raise TransferError(f"{dest}: no export to update (make one with `harness export --to {dest}`)")
+    runs = read_export(dest)
+    lines = [line for line in (dest / RUNS_FILE).read_text().splitlines() if line.strip()]
+    return [(line, run) for line, run in zip(lines, runs, strict=True)
+            if run["experiment"] != suite or (budget is not None and run["tags"].get("budget") != budget)]
+
+
+def _record(run: dict[str, Any]) -> RunRecord:
+    """An exported run as the tracker lists runs (each metric's last value)."""
+    return RunRecord(run["run_id"], run["experiment"], run["status"], run["params"],
+                     {k: v[-1][1] for k, v in run["metrics"].items() if v}, run["tags"])
+
+
 def _write_export(tracker: Tracker, runs: list, tmp: Path, suite: str | None, budget: str | None,
-                  max_artifact_bytes: int, previous: dict) -> tuple[int, int, int]:
+                  max_artifact_bytes: int, previous: dict, others: list[tuple[str, dict[str, Any]]] | None,
+                  dest: Path) -> tuple[int, int, int]:
     import tempfile
 
     from harness.report import carried
@@ -158,8 +184,13 @@ def _write_export(tracker: Tracker, runs: list, tmp: Path, suite: str | None, bu
     (tmp / "artifacts").mkdir(parents=True)
     n_files = n_left = 0
     client = tracker.client
-    lines = []
-    for r in sorted(runs, key=lambda r: (r.experiment, r.tags.get("job_id", ""), r.run_id)):
+    entries = []
+    for line, run in others or []:  # an update's other runs, byte for byte
+        entries.append(((run["experiment"], run["tags"].get("job_id", ""), run["run_id"]), line))
+        if (dest / "artifacts" / run["run_id"]).is_dir():
+            shutil.copytree(dest / "artifacts" / run["run_id"], tmp / "artifacts" / run["run_id"])
+        n_files, n_left = n_files + len(run.get("artifacts", [])), n_left + len(run.get("left_out", []))
+    for r in runs:
         info = client.get_run(r.run_id)
         history = {key: [[m.step, m.value, m.timestamp] for m in client.get_metric_history(r.run_id, key)]
                    for key in sorted(info.data.metrics)}
@@ -167,23 +198,27 @@ def _write_export(tracker: Tracker, runs: list, tmp: Path, suite: str | None, bu
         n_files, n_left = n_files + len(kept), n_left + len(left)
         tags = {k: v for k, v in info.data.tags.items()
                 if not k.startswith("mlflow.") or k == "mlflow.runName"}
-        lines.append(json.dumps({
+        entries.append(((r.experiment, r.tags.get("job_id", ""), r.run_id), json.dumps({
             "run_id": r.run_id, "experiment": r.experiment, "status": info.info.status,
             "start_time": info.info.start_time, "end_time": info.info.end_time,
             "params": dict(sorted(info.data.params.items())), "tags": dict(sorted(tags.items())),
-            "metrics": history, "artifacts": kept, "left_out": left}, sort_keys=True))
+            "metrics": history, "artifacts": kept, "left_out": left}, sort_keys=True)))
+    lines = [line for _, line in sorted(entries)]
     (tmp / RUNS_FILE).write_text("".join(line + "\n" for line in lines))
+    everything = [*runs, *(_record(run) for _, run in others or [])]
     with tempfile.TemporaryDirectory(prefix="harness-facts-") as scratch:
         facts = carried.collect(runs, Path(scratch))
-        # a dataset not on this machine keeps the facts the export being replaced carried for it
+        # a dataset not on this machine, or only the kept runs', keeps the facts the earlier export carried
         facts += [f for k, f in previous.items()
-                  if k in {carried.key_of(r) for r in runs} - {f.key for f in facts}]
+                  if k in {carried.key_of(r) for r in everything} - {f.key for f in facts}]
         sources = carried.write(facts, tmp)
+    before = json.loads((dest / MANIFEST).read_text()) if others is not None else {}
     (tmp / MANIFEST).write_text(json.dumps({
         "format": FORMAT, "exported_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "runs": len(lines), "suite": suite or "all", "budget": budget or "all",
+        "runs": len(lines), "suite": before.get("suite", suite or "all"),
+        "budget": before.get("budget", budget or "all"),
         "max_artifact_bytes": max_artifact_bytes, "artifacts": n_files, "left_out": n_left,
-        **manifest_facts(runs, {f.key: f for f in facts}, sources)}, indent=1) + "\n")
+        **manifest_facts(everything, {f.key: f for f in facts}, sources)}, indent=1) + "\n")
     return len(lines), n_files, n_left
 
 

@@ -20,8 +20,10 @@ def tiny_data(kind: str, n: int = 64, act_dim: int = 2) -> Dataset:
 
 
 CASES = [(m, a, k) for m in METHODS.names() for a in ARCHS for k in OBS]
-#: a smaller inference population than the kitchen's 16,000 keeps the contract (shapes, seeds, save/load) the same
-SMALL = {"ebm_dfo": {"inference_samples": 256}}
+#: the EBMs with a smaller inference population and shorter chains than their defaults: the same contract, a
+#: fraction of the time
+SMALL = {"ebm_dfo": {"inference_samples": 256},
+         "ebm_langevin": {"counter_examples": 8, "mcmc_steps": 10, "extra_sampling_steps": 10}}
 
 
 def config(name: str):

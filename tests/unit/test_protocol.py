@@ -49,11 +49,13 @@ def test_budget_overrides_apply_to_one_budget_and_are_recorded():
              for j in expand(suite, "quick", methods=["ebm_dfo", "diffusion_kde", "mse"], seeds=1)}
     paper = {j.method: j for j in expand(suite, "paper", methods=["ebm_dfo", "mse"], seeds=1)}
     assert quick["ebm_dfo"].method_config["counter_examples"] == 16
-    assert quick["ebm_dfo"].budget_config["max_steps"] == 600
+    assert quick["ebm_dfo"].budget_config["max_steps"] == 300
     assert paper["ebm_dfo"].method_config["counter_examples"] == 256  # the paper's default
     assert paper["ebm_dfo"].budget_config["max_steps"] == 0
     assert quick["mse"].budget_config["max_steps"] == 0
-    assert quick["diffusion_kde"].budget_config["n_eval"] == 50
+    assert quick["diffusion_kde"].budget_config["n_eval"] == 30
+    assert (quick["mse"].budget_config["epochs"], quick["diffusion_kde"].budget_config["lr"]) == (5, 1e-3)
+    assert paper["mse"].budget_config["epochs"] == 100
 
 
 def test_sampling_variants_share_a_training_key_and_other_methods_do_not():

@@ -14,13 +14,13 @@ def _store(path):
     return t
 
 
-def _log(tracker, tmp_path, job_id, loss):
+def _log(tracker, tmp_path, job_id, loss, suite="claw"):
     art = tmp_path / "stage" / job_id
     art.mkdir(parents=True)
     (art / "summary.json").write_text(json.dumps({"loss": loss}))
     (art / "model.pt").write_bytes(b"x" * 4096)
     series = {"train/loss": [(64, loss * 2), (128, loss)], "tasks_mean": [(64, 0.5)]}
-    rec = JobRecord(job_id, "claw", "FINISHED", {"method": "mse", "budget": {"name": "smoke", "lr": 1e-3}},
+    rec = JobRecord(job_id, suite, "FINISHED", {"method": "mse", "budget": {"name": "smoke", "lr": 1e-3}},
                     {"wasserstein": loss, "train/seconds": 1.5}, {"budget": "smoke", "seed": "0"}, art,
                     series)
     return tracker.log_job(rec)
@@ -54,6 +54,35 @@ def test_export_then_import_gives_back_every_run(tmp_path):
         assert (a.start_time, a.end_time) == (b.start_time, b.end_time)
     # importing again adds nothing; a job already finished in the target is not imported
     assert (import_runs(dst, tmp_path / "export").skipped, len(dst.runs("claw", status=None))) == (2, 2)
+
+
+def test_an_update_replaces_one_suites_runs_and_keeps_every_other_byte_for_byte(tmp_path):
+    old = _store(tmp_path / "a")
+    replaced = _log(old, tmp_path, "job0", 0.1)
+    kept = _log(old, tmp_path, "job9", 0.3, suite="other")
+    export_runs(old, tmp_path / "export", max_artifact_bytes=1024)
+    kept_line = next(line for line in (tmp_path / "export" / "runs.jsonl").read_text().splitlines()
+                     if kept in line)
+
+    new = _store(tmp_path / "b")  # the claw retrained in another store
+    retrained = _log(new, tmp_path, "job1", 0.2)
+    s = export_runs(new, tmp_path / "export", suite="claw", max_artifact_bytes=1024, update=True)
+    assert (s.runs, s.artifacts, s.left_out) == (2, 2, 2)
+    lines = (tmp_path / "export" / "runs.jsonl").read_text().splitlines()
+    assert kept_line in lines and not any(replaced in line for line in lines)
+    assert {(r["experiment"], r["tags"]["job_id"]) for r in read_export(tmp_path / "export")} == \
+        {("claw", "job1"), ("other", "job9")}
+    art = tmp_path / "export" / "artifacts"
+    assert sorted(p.name for p in art.iterdir()) == sorted([kept, retrained])
+    assert json.loads((art / kept / "summary.json").read_text()) == {"loss": 0.3}
+    manifest = json.loads((tmp_path / "export" / "manifest.json").read_text())
+    assert (manifest["runs"], manifest["suite"], manifest["budget"]) == (2, "all", "all")
+
+    with pytest.raises(TransferError, match="name the suite with --suite"):
+        export_runs(new, tmp_path / "export", update=True)
+    with pytest.raises(TransferError, match="no export to update"):
+        export_runs(new, tmp_path / "none", suite="claw", update=True)
+    assert not (tmp_path / "none").exists()
 
 
 def test_a_job_finished_in_the_target_is_not_imported(tmp_path):
