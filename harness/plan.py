@@ -83,11 +83,12 @@ def measure(jobs: Sequence[JobSpec], steps: int = 20, rollouts: int = 2, device:
     rollouts beyond one), in the grid's order; ``report`` is called with each as it is measured. A task's
     sampler variants share its training: the first carries its cost."""
     check_sizes(steps, rollouts)
-    # a task's training key as seed 0's: a cell's seeds and sampler variants share its training
+    # a task's training key as seed 0's: a cell's seeds and sampler variants share its training; a variant is
+    # its method's (Diffusion-X and Diffusion-KDE evaluate Diffusion BC's model at their own cost) and sampler
     tasks: dict[tuple, dict[tuple, list[JobSpec]]] = {}
     for job in jobs:
         training = train_key(dataclasses.replace(job, seed=0))
-        tasks.setdefault(training, {}).setdefault(job.sampler, []).append(job)
+        tasks.setdefault(training, {}).setdefault((job.method, job.sampler), []).append(job)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

@@ -36,6 +36,16 @@ def test_the_claw_smoke_plan_times_each_training_once_and_each_sampler_variant()
     assert all(c.evaluations == 1 and c.n_eval == 64 for c in costs)
 
 
+def test_methods_that_share_a_training_are_each_evaluated_at_their_own_cost():
+    """Diffusion-KDE's default sampler is Diffusion BC's model with 100 samples per action: its own row."""
+    jobs = expand(SUITES.get("claw"), "smoke", methods=["diffusion_bc", "diffusion_kde"], archs=["mlp_sieve"])
+    costs = measure(jobs, steps=1, rollouts=1)
+    assert sorted((c.method, c.sampler) for c in costs) == [
+        ("diffusion_bc", "default"), ("diffusion_bc", "scheme=ddim, steps=10"), ("diffusion_kde", "default")]
+    kde = next(c for c in costs if c.method == "diffusion_kde")
+    assert kde.steps == 0 and kde.n_eval == 16 and kde.seeds == 2  # trained with diffusion_bc; its own n_eval
+
+
 def test_bad_plan_options_exit_with_one_line(capsys):
     assert main(["plan", "--suite", "claw", "--steps", "0"]) == 2
     assert "--steps and --rollouts must be at least 1" in capsys.readouterr().err
