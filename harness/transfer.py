@@ -125,6 +125,9 @@ def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: 
     check_destination(dest)
     kept = _kept(dest, suite, budget) if update else None
     runs = [r for r in tracker.runs(suite) if budget is None or r.tags.get("budget") == budget]
+    if update and not runs:  # an update with nothing would only take the suite's runs out of the export
+        raise TransferError(f"the store has no finished runs of suite {suite}"
+                            + (f", budget {budget}" if budget else "") + f": {dest} is left as it is")
     previous = carried.read(dest) if (dest / MANIFEST).is_file() else {}  # an earlier export's dataset facts
     tmp = _partial(dest)
     old = dest.with_name(dest.name + ".replaced")

@@ -80,6 +80,9 @@ def test_an_update_replaces_one_suites_runs_and_keeps_every_other_byte_for_byte(
 
     with pytest.raises(TransferError, match="name the suite with --suite"):
         export_runs(new, tmp_path / "export", update=True)
+    with pytest.raises(TransferError, match="no finished runs of suite claw, budget paper"):
+        export_runs(new, tmp_path / "export", suite="claw", budget="paper", update=True)
+    assert (tmp_path / "export" / "runs.jsonl").read_text().splitlines() == lines
     with pytest.raises(TransferError, match="no export to update"):
         export_runs(new, tmp_path / "none", suite="claw", update=True)
     assert not (tmp_path / "none").exists()
