@@ -64,7 +64,7 @@ CLAW = SUITES.add("claw", Suite(
                      budget_overrides={"quick": LOWER_LR}),
         # 100 diffusion samples per returned action: fewer returned actions per image keep it cheap
         GridEntry.of("diffusion_kde", SIEVE, budget_overrides={
-            "quick": Changes.of(budget={"n_eval": 30, "lr": 1e-3}),
+            "quick": LOWER_LR | Changes.of(budget={"n_eval": 30}),
             "smoke": Changes.of(budget={"n_eval": 16})}),
         GridEntry.of("diffusion_cfg", SIEVE, samplers=[{"w": w} for w in CFG_WEIGHTS],
                      budget_overrides={"quick": LOWER_LR}),
