@@ -165,9 +165,7 @@ def _kept(dest: Path, suite: str | None, budget: str | None) -> list[tuple[str, 
                             "--budget): name the suite with --suite")
     if not (dest / MANIFEST).is_file():
         raise TransferError(f"{dest}: no export to update (make one with `harness export --to {dest}`)")
-    runs = read_export(dest)
-    lines = [line for line in (dest / RUNS_FILE).read_text().splitlines() if line.strip()]
-    return [(line, run) for line, run in zip(lines, runs, strict=True)
+    return [(line, run) for line, run in _read_lines(dest)
             if run["experiment"] != suite or (budget is not None and run["tags"].get("budget") != budget)]
 
 
@@ -261,6 +259,11 @@ def _copy_artifacts(tracker: Tracker, run_id: str, dest: Path,
 
 def read_export(src: Path) -> list[dict[str, Any]]:
     """The runs of an export folder, checked."""
+    return [run for _, run in _read_lines(src)]
+
+
+def _read_lines(src: Path) -> list[tuple[str, dict[str, Any]]]:
+    """Each run of an export folder as its line of ``runs.jsonl`` and as read, checked."""
     src = Path(src)
     manifest, runs_file = src / MANIFEST, src / RUNS_FILE
     if not src.is_dir():
@@ -284,7 +287,7 @@ def read_export(src: Path) -> list[dict[str, Any]]:
         missing = [k for k in ("run_id", "experiment", "status", "params", "tags", "metrics") if k not in run]
         if missing:
             raise TransferError(f"{runs_file}, line {i}: missing field(s) {', '.join(missing)}")
-        runs.append(run)
+        runs.append((line, run))
     return runs
 
 
