@@ -116,7 +116,8 @@ def _measure_task(variants: list[list[JobSpec]], steps: int, rollouts: int, devi
         model = build_model(job, env, device)
         # n steps whatever the budget's own cap and epochs
         short = dataclasses.replace(budget, epochs=10**9, max_steps=n, eval_fractions=())
-        seconds = _timed(lambda: model.fit(train, short))
+        with model.steps_as_in(planned):  # a long run's steps (a transformer's compiled head)
+            seconds = _timed(lambda: model.fit(train, short))
         trained["model"] = model
         return seconds
 

@@ -31,6 +31,8 @@ from methods.training import (  # noqa: F401  (the names methods and tests impor
     NonFiniteLoss,
     Progress,
     autocast,
+    compiled_head,
+    compiles,
     train,
     validation_points,
 )
@@ -55,6 +57,9 @@ class Method(ABC):
     archs: ClassVar[tuple[str, ...]] = ARCHS
     encoders: ClassVar[tuple[str, ...]] = ENCODERS
     pretrained_encoders: ClassVar[tuple[str, ...]] = PRETRAINED_ENCODERS
+    #: a long training of a transformer may run its head compiled (methods.training.compiles); not a method
+    #: whose loss differentiates through the network twice (torch.compile has no double backward)
+    compiled_training: ClassVar[bool] = True
 
     def __init__(self, config: Any, obs_shape: tuple[int, ...], action_dim: int, arch: str, seed: int = 0,
                  encoder: str = "auto", encoder_weights: str = "", device: str = "cpu",
@@ -121,6 +126,12 @@ class Method(ABC):
         """
         with self.on_device():
             return train(self, dataset, budget, progress, at_fraction, validation, on_validation, resume)
+
+    def steps_as_in(self, total_steps: int) -> contextlib.AbstractContextManager[None]:
+        """Inside, ``fit``'s steps run as a run of ``total_steps`` steps runs them (a long transformer run's
+        head compiled: methods.training.compiles), so that a few timed steps (``harness plan``) cost what the
+        run's do."""
+        return compiled_head(self.net, compiles(self, total_steps))
 
     def fit_statistics(self, dataset: Dataset, saved: dict[str, Any] | None) -> tuple[Any, torch.Tensor]:
         """The training set's normalisation fitted (or, from a resume file, restored as it was, with the

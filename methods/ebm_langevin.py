@@ -39,6 +39,8 @@ class EBMLangevin(EnergyModel):
     """Implicit BC: an energy model whose counter-examples and samples come from Langevin MCMC."""
 
     Config = EBMLangevinConfig
+    #: its gradient penalty differentiates the energies' gradient (a double backward)
+    compiled_training = False
 
     def _step_sizes(self, n: int) -> list[float]:
         cfg = self.config

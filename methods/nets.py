@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import functools
 import math
+import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -298,6 +300,12 @@ class Sin(nn.Module):
         return torch.sin(x)
 
 
+#: a transformer's head compiled for training (Network.compile_head), kept outside the module: a copy of the
+#: network (the EMA's) or its pickle never carries it
+_COMPILED_HEADS: weakref.WeakKeyDictionary[nn.Module, Callable[..., torch.Tensor]] = (
+    weakref.WeakKeyDictionary())
+
+
 class EncoderBlock(nn.Module):
     """A transformer encoder block: multi-head self-attention and a GELU MLP (4x width), each with a
     residual; normalised before each (``layer_pre``) or after each residual sum by BatchNorm1d over the
@@ -327,12 +335,24 @@ class EncoderBlock(nn.Module):
         one elementwise product over (batch, query, key, feature) whose per-head sums are one matrix
         product with ``head_sum``; the same function."""
         inner = self.heads * self.head_dim
+        if torch.compiler.is_compiling():
+            return self.proj(self._attend_fused(x))
         # contiguous (b, n, inner) each: the products below run faster on them than on views of qkv
         q, k, v = (t.contiguous() for t in self.qkv(x).split(inner, dim=-1))
         head_sum = self.head_sum.to(x.dtype)
         scores = (q.unsqueeze(2) * (k * self.head_dim ** -0.5).unsqueeze(1)) @ head_sum  # (b, query, key, h)
         weights = scores.softmax(2) @ head_sum.T  # each head's weight on each of its features
         return self.proj((weights * v.unsqueeze(1)).sum(2))
+
+    def _attend_fused(self, x: torch.Tensor) -> torch.Tensor:
+        """``attend``'s core as products and per-head sums over (batch, query, key, head, feature): under
+        ``torch.compile`` Inductor fuses them (and the softmax) into a few loops that never hold the pairwise
+        products, where the matrix products of the eager form would stay separate calls."""
+        b, n, _ = x.shape
+        h, d = self.heads, self.head_dim
+        q, k, v = self.qkv(x).split(h * d, dim=-1)
+        scores = (q.reshape(b, n, 1, h, d) * (k * d ** -0.5).reshape(b, 1, n, h, d)).sum(-1)  # (b, n, n, h)
+        return (scores.softmax(2).unsqueeze(-1) * v.reshape(b, 1, n, h, d)).sum(2).reshape(b, n, h * d)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.pre:
@@ -412,6 +432,21 @@ class Network(nn.Module):
             self.norm = nn.LayerNorm(TF_DIM) if net.tf_norm == "layer_pre" else nn.Identity()
             self.out = nn.Linear(TF_DIM * (n_tokens if net.tf_readout == "all" else 1), out_dim)
 
+    def compile_head(self, on: bool) -> None:
+        """Train the transformer with its head compiled (``torch.compile``: the timestep and action
+        embeddings, the tokens, the encoder blocks and the readout, whose elementwise operators Inductor
+        fuses; the GEMMs stay MKL's) or eager again (``on=False``). The compiled head serves training steps
+        only (train mode, gradients on): validation, evaluation and sampling run eager. The same function:
+        its losses match the eager head's to float rounding (test)."""
+        if self.arch != "transformer":
+            raise ValueError(f"only the transformer's head is compiled for training, not {self.arch}'s")
+        _COMPILED_HEADS.pop(self, None)
+        if on:
+            # a fresh cache: each model traces anew (Inductor's on-disk cache keeps its kernels), so a process
+            # that trains many models never meets dynamo's recompile limit, past which it would run eager
+            torch._dynamo.reset()
+            _COMPILED_HEADS[self] = torch.compile(self._head, dynamic=False)
+
     def encode(self, obs: torch.Tensor) -> torch.Tensor:
         """The observation context, computed once per observation: (B, k, e) or (B, e) for basic_mlp.
 
@@ -442,7 +477,11 @@ class Network(nn.Module):
     def head(self, ctx: torch.Tensor, action: torch.Tensor | None = None,
              t: torch.Tensor | None = None) -> torch.Tensor:
         """Output from the context (and the action, and the integer timestep, where they are inputs),
-        in float32 also under bfloat16 autocast, so that every loss is reduced in float32."""
+        in float32 also under bfloat16 autocast, so that every loss is reduced in float32. A training step of
+        a head compiled for training (``compile_head``) runs compiled."""
+        compiled = _COMPILED_HEADS.get(self)
+        if compiled is not None and self.training and torch.is_grad_enabled():
+            return compiled(ctx, action, t).float()
         return self._head(ctx, action, t).float()
 
     def _head(self, ctx: torch.Tensor, action: torch.Tensor | None, t: torch.Tensor | None) -> torch.Tensor:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -36,6 +37,16 @@ VALIDATION_POINTS = 32
 VALIDATION_SHARE = 0.25
 #: the validation loss draws its noise (diffusion's tau and epsilon) from this fixed seed, every time
 VALIDATION_SEED = 12345
+#: a transformer on the CPU trains with its head compiled (Network.compile_head) in runs of at least this many
+#: steps: a compile costs about 20 s (a few from Inductor's on-disk cache), which shorter runs would not win
+#: back; ``HARNESS_COMPILE=0`` keeps every run eager
+COMPILE_MIN_STEPS = 2000
+
+
+def compiles(method: Method, total_steps: int) -> bool:
+    """Whether a run of ``total_steps`` trains ``method`` with its network's head compiled."""
+    return (method.arch == "transformer" and method.compiled_training and method.device.type == "cpu"
+            and total_steps >= COMPILE_MIN_STEPS and os.environ.get("HARNESS_COMPILE", "1") != "0")
 
 
 class NonFiniteLoss(FloatingPointError):
@@ -180,30 +191,47 @@ def train(method: Method, dataset: Dataset, budget: Budget, progress: Progress |
                   min(loop.step + 10, loop.step + (plan.total - loop.step) // 5))
     last_save = time.perf_counter()
     method.net.train()
-    while loop.step < plan.total:
-        idx = loop.next_batch(plan, gen)
-        if idx is None:
-            continue
-        loss = train_step(method, optimiser, obs, act, idx, gen, budget.precision, loop.step, plan.total)
-        loop.record(loss)
-        clock.tick(loop.step)
-        if progress is not None:
-            progress(loop.step, plan.total, loop.smooth)
-        if val is not None and (loop.step % val_every == 0 or loop.step == plan.total):
-            with clock.pause():
-                with averaged(method.net, optimiser.ema):
-                    loop.val_loss = method.validation_loss(*val, plan.batch, budget.precision)
-                if on_validation is not None:
-                    on_validation(loop.step * plan.batch, loop.val_loss)
-        if loop.step in curve_steps and loop.step < plan.total:
-            with clock.pause(), evaluating(method.net), averaged(method.net, optimiser.ema):
-                at_fraction(curve_steps[loop.step], loop.step * plan.batch)
-        due = resume is not None and time.perf_counter() - last_save >= resume.every_s
-        if due and loop.step < plan.total:
-            with clock.pause():
-                save_resume(method, resume, shape, optimiser, gen, loop, clock.seconds(time.perf_counter()))
-                last_save = time.perf_counter()
-    return finish(method, optimiser, loop, clock, plan, val is not None)
+    compiled = compiles(method, plan.total)
+    with compiled_head(method.net, compiled):
+        while loop.step < plan.total:
+            idx = loop.next_batch(plan, gen)
+            if idx is None:
+                continue
+            loss = train_step(method, optimiser, obs, act, idx, gen, budget.precision, loop.step, plan.total)
+            loop.record(loss)
+            clock.tick(loop.step)
+            if progress is not None:
+                progress(loop.step, plan.total, loop.smooth)
+            if val is not None and (loop.step % val_every == 0 or loop.step == plan.total):
+                with clock.pause():
+                    with averaged(method.net, optimiser.ema):
+                        loop.val_loss = method.validation_loss(*val, plan.batch, budget.precision)
+                    if on_validation is not None:
+                        on_validation(loop.step * plan.batch, loop.val_loss)
+            if loop.step in curve_steps and loop.step < plan.total:
+                with clock.pause(), evaluating(method.net), averaged(method.net, optimiser.ema):
+                    at_fraction(curve_steps[loop.step], loop.step * plan.batch)
+            due = resume is not None and time.perf_counter() - last_save >= resume.every_s
+            if due and loop.step < plan.total:
+                with clock.pause():
+                    now = time.perf_counter()
+                    save_resume(method, resume, shape, optimiser, gen, loop, clock.seconds(now))
+                    last_save = time.perf_counter()
+    out = finish(method, optimiser, loop, clock, plan, val is not None)
+    return out | {"train/compiled": float(compiled)}
+
+
+@contextlib.contextmanager
+def compiled_head(net: torch.nn.Module, on: bool) -> Iterator[None]:
+    """The network's head compiled for training inside (where ``on``), eager again after."""
+    if not on:
+        yield
+        return
+    net.compile_head(True)
+    try:
+        yield
+    finally:
+        net.compile_head(False)
 
 
 def resume_shape(method: Method, dataset: Dataset, plan: Plan) -> dict[str, Any]:

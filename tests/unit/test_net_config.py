@@ -163,3 +163,80 @@ def test_the_transformer_trains_along_the_same_loss_curve_as_written_out_attenti
         block = EncoderBlock(TF_DIM, TF_HEADS, head_dim, "layer_pre")
         x = torch.randn(7, 4, TF_DIM, requires_grad=True)
         torch.testing.assert_close(EncoderBlock.attend(block, x), _written_out_attend(block, x))
+
+
+def _compiled_losses(monkeypatch, method="diffusion_bc", rows=512, compiled=True, **choices):
+    """The smoothed losses of 40 steps of a transformer, its head compiled (a long run's) or eager, and the
+    model."""
+    from methods import training
+
+    monkeypatch.setattr(training, "COMPILE_MIN_STEPS", 40)
+    monkeypatch.setenv("HARNESS_COMPILE", "1" if compiled else "0")
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(rows, *OBS)).astype(np.float32)
+    data = Dataset("toy", obs, np.tanh(obs[:, -1, :3]).astype(np.float32), "fp")
+    cls = METHODS.get(method)
+    curve = []
+    m = cls(cls.Config(**choices), OBS, 3, "transformer", seed=0)
+    out = m.fit(data, Budget(name="smoke", epochs=100, batch_size=64, lr=1e-3, max_steps=40),
+                progress=lambda step, total, loss: curve.append(loss))
+    assert out["train/compiled"] == float(compiled)
+    return np.array(curve), m
+
+
+def test_a_long_transformer_run_trains_its_head_compiled_along_the_eager_loss_curve(monkeypatch):
+    """torch.compile of the head (a transformer's training of at least COMPILE_MIN_STEPS steps) is the same
+    function: the same seed trains along the eager head's losses, to float rounding; afterwards the network
+    is eager again, with the eager network's state dict, and copies and pickles as before."""
+    import copy
+    import pickle
+
+    from methods.nets import _COMPILED_HEADS
+
+    compiled, m = _compiled_losses(monkeypatch)
+    eager, e = _compiled_losses(monkeypatch, compiled=False)
+    assert len(compiled) == 40 and compiled[-1] < compiled[0]
+    np.testing.assert_allclose(compiled, eager, rtol=1e-4, atol=1e-6)
+    assert m.net not in _COMPILED_HEADS
+    assert m.net.state_dict().keys() == e.net.state_dict().keys()
+    pickle.loads(pickle.dumps(copy.deepcopy(m.net)))
+    # the attention's fused form (what Inductor compiles) is the eager form's function, at both head sizes
+    for head_dim in (4, 64):
+        block = EncoderBlock(TF_DIM, TF_HEADS, head_dim, "layer_pre")
+        x = torch.randn(7, 4, TF_DIM)
+        torch.testing.assert_close(block.proj(block._attend_fused(x)), EncoderBlock.attend(block, x))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("method", "choices"), [("mse", {}), ("diffusion_bc", {"tf_norm": "batch_post"}),
+                                                 ("kmeans_residual", {"tf_readout": "last"})])
+def test_the_compiled_head_of_every_kind_follows_the_eager_curve(monkeypatch, method, choices):
+    """No action or timestep input (mse), BatchNorm's running statistics inside the compiled head, the last
+    token's readout; 520 rows: each epoch ends on a short batch (a second shape, compiled once)."""
+    compiled, m = _compiled_losses(monkeypatch, method, rows=520, **choices)
+    eager, e = _compiled_losses(monkeypatch, method, rows=520, compiled=False, **choices)
+    np.testing.assert_allclose(compiled, eager, rtol=1e-4, atol=1e-6)
+    # BatchNorm's running statistics, updated inside the compiled graph: its variances (the running means
+    # follow the biases before each norm, which no gradient reaches but rounding, which Adam scales up)
+    ours = dict(m.net.named_buffers())
+    for name, value in e.net.named_buffers():
+        if not name.endswith("running_mean"):
+            torch.testing.assert_close(ours[name], value, rtol=1e-4, atol=1e-6)
+    assert any(name.endswith("running_var") for name in ours) == (choices.get("tf_norm") == "batch_post")
+
+
+def test_which_runs_train_their_head_compiled(monkeypatch):
+    from methods.training import COMPILE_MIN_STEPS, compiles
+
+    def method(name, arch):
+        cls = METHODS.get(name)
+        return cls(cls.Config(), OBS, 3, arch, seed=0)
+
+    monkeypatch.delenv("HARNESS_COMPILE", raising=False)
+    assert compiles(method("diffusion_bc", "transformer"), COMPILE_MIN_STEPS)
+    assert not compiles(method("diffusion_bc", "transformer"), COMPILE_MIN_STEPS - 1)  # a short run
+    assert not compiles(method("diffusion_bc", "mlp_sieve"), COMPILE_MIN_STEPS)
+    # its gradient penalty differentiates through the network twice: torch.compile has no double backward
+    assert not compiles(method("ebm_langevin", "transformer"), COMPILE_MIN_STEPS)
+    monkeypatch.setenv("HARNESS_COMPILE", "0")
+    assert not compiles(method("diffusion_bc", "transformer"), COMPILE_MIN_STEPS)
