@@ -13,6 +13,7 @@ evaluation's rollouts of a trained model may run longer or shorter than an untra
 from __future__ import annotations
 
 import dataclasses
+import math
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -117,12 +118,20 @@ def _measure_task(variants: list[list[JobSpec]], steps: int, rollouts: int, devi
         # n steps whatever the budget's own cap and epochs
         short = dataclasses.replace(budget, epochs=10**9, max_steps=n, eval_fractions=())
         with model.steps_as_in(planned):  # a long run's steps (a transformer's compiled head)
-            seconds = _timed(lambda: model.fit(train, short))
-        trained["model"] = model
+            t = time.perf_counter()
+            out = model.fit(train, short)
+            seconds = time.perf_counter() - t
+        trained["model"], trained["out"] = model, out
         return seconds
 
     fit(WARM)  # the process's and the architecture's first steps (allocator, kernels) are not the cell's
     setup_s, step_s = _two_point(fit, WARM, WARM + steps)
+    # a compiled head's compile lands in a fit's first step, a few seconds each time: the longer fit's steady
+    # steps give its cost per step, the shorter fit what the rest costs
+    steady = trained["out"].get("train/steady_seconds_per_epoch")
+    if steady is not None and trained["out"].get("train/compiled"):
+        step_s = steady / math.ceil(len(train) / min(budget.batch_size, len(train)))
+        setup_s = max(fit(WARM) - WARM * step_s, 0.0)
     costs = []
     for i, group in enumerate(variants):
         first = group[0]

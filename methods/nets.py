@@ -432,6 +432,11 @@ class Network(nn.Module):
             self.norm = nn.LayerNorm(TF_DIM) if net.tf_norm == "layer_pre" else nn.Identity()
             self.out = nn.Linear(TF_DIM * (n_tokens if net.tf_readout == "all" else 1), out_dim)
 
+    @property
+    def head_compiled(self) -> bool:
+        """Whether training steps run the compiled head (``compile_head``)."""
+        return self in _COMPILED_HEADS
+
     def compile_head(self, on: bool) -> None:
         """Train the transformer with its head compiled (``torch.compile``: the timestep and action
         embeddings, the tokens, the encoder blocks and the readout, whose elementwise operators Inductor

@@ -191,8 +191,9 @@ def train(method: Method, dataset: Dataset, budget: Budget, progress: Progress |
                   min(loop.step + 10, loop.step + (plan.total - loop.step) // 5))
     last_save = time.perf_counter()
     method.net.train()
-    compiled = compiles(method, plan.total)
-    with compiled_head(method.net, compiled):
+    with compiled_head(method.net, compiles(method, plan.total)):
+        # compiled here, or by the caller (Method.steps_as_in)
+        compiled = bool(getattr(method.net, "head_compiled", False))
         while loop.step < plan.total:
             idx = loop.next_batch(plan, gen)
             if idx is None:

@@ -238,5 +238,12 @@ def test_which_runs_train_their_head_compiled(monkeypatch):
     assert not compiles(method("diffusion_bc", "mlp_sieve"), COMPILE_MIN_STEPS)
     # its gradient penalty differentiates through the network twice: torch.compile has no double backward
     assert not compiles(method("ebm_langevin", "transformer"), COMPILE_MIN_STEPS)
+    # a few timed steps of a long run (harness plan) run as the run's do
+    m = method("diffusion_bc", "transformer")
+    with m.steps_as_in(COMPILE_MIN_STEPS):
+        assert m.net.head_compiled
+    assert not m.net.head_compiled
+    with m.steps_as_in(COMPILE_MIN_STEPS - 1):
+        assert not m.net.head_compiled
     monkeypatch.setenv("HARNESS_COMPILE", "0")
     assert not compiles(method("diffusion_bc", "transformer"), COMPILE_MIN_STEPS)

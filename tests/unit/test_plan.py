@@ -69,3 +69,28 @@ def test_each_task_warms_its_env_up_before_the_timed_rollouts(monkeypatch):
     jobs = expand(SUITES.get("claw"), "smoke", methods=["diffusion_bc"], archs=["mlp_sieve"])
     measure(jobs, steps=1, rollouts=2)
     assert calls == [1, 1, 3, 1, 3]  # warm-up, then the two timed sizes; the DDIM variant shares the warm env
+
+
+@pytest.mark.slow
+def test_a_long_transformer_run_is_timed_with_its_compiled_head(monkeypatch):
+    """The steps of a run that compiles its head (methods.training.compiles) are timed compiled, over the
+    longer fit's steady steps (each fit's compile, a few seconds, is not a step's cost)."""
+    from methods import base, training
+
+    monkeypatch.setattr(training, "COMPILE_MIN_STEPS", 8)  # the smoke budget's 8 steps: a long run here
+    seen = []
+    fit = base.Method.fit
+
+    def recording(self, *args, **kwargs):
+        out = fit(self, *args, **kwargs)
+        seen.append(out["train/compiled"])
+        return out
+
+    monkeypatch.setattr(base.Method, "fit", recording)
+    import dataclasses
+
+    jobs = [dataclasses.replace(j, arch="transformer")
+            for j in expand(SUITES.get("claw"), "smoke", methods=["mse"], archs=["mlp_sieve"])]
+    (cost,) = measure(jobs, steps=6, rollouts=1)
+    assert seen and all(s == 1.0 for s in seen)
+    assert 0 < cost.step_s < cost.setup_s  # a step costs less than a fit's compile
