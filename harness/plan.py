@@ -127,11 +127,11 @@ def _measure_task(variants: list[list[JobSpec]], steps: int, rollouts: int, devi
     fit(WARM)  # the process's and the architecture's first steps (allocator, kernels) are not the cell's
     setup_s, step_s = _two_point(fit, WARM, WARM + steps)
     # a compiled head's compile lands in a fit's first step, a few seconds each time: the longer fit's steady
-    # steps give its cost per step, the shorter fit what the rest costs
+    # steps give its cost per step, and the shorter fit (setup_s + WARM * step_s) less its steps the rest
     steady = trained["out"].get("train/steady_seconds_per_epoch")
     if steady is not None and trained["out"].get("train/compiled"):
-        step_s = steady / math.ceil(len(train) / min(budget.batch_size, len(train)))
-        setup_s = max(fit(WARM) - WARM * step_s, 0.0)
+        steady_s = steady / math.ceil(len(train) / min(budget.batch_size, len(train)))
+        setup_s, step_s = max(setup_s + WARM * (step_s - steady_s), 0.0), steady_s
     costs = []
     for i, group in enumerate(variants):
         first = group[0]
