@@ -20,6 +20,14 @@ from harness.registry import METHODS
 from methods.base import Method
 from methods.nets import NetConfig, Network
 
+#: (context, candidate) rows per forward pass of DFO inference (whole contexts, at least one). The kitchen's
+#: MLP sieve (width 512) scored 16,000 rows at a time at 23-27 us a row and 24,000 or more at 36-47 us (one
+#: thread, AMD EPYC, 2026-12-24). Under 2**14 rows a chunk's activations (rows x 512 floats) stay under
+#: glibc's largest mmap threshold (32 MiB); larger ones are mapped afresh for every chunk: 512,000 rows
+#: (32 contexts x 16,000) took 26.4 s in 131,072-row chunks, 12.8 s of it in the kernel (4.6M page
+#: faults), against 11.9 s (0.5 s) in 16,384-row chunks
+INFERENCE_ROWS = 2**14
+
 
 @dataclass(frozen=True)
 class EBMDFOConfig(NetConfig):
@@ -67,9 +75,16 @@ class EnergyModel(Method):
     def clip(self, a: torch.Tensor) -> torch.Tensor:
         return torch.maximum(torch.minimum(a, self.extra_state["high"]), self.extra_state["low"])
 
-    def energies(self, ctx: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """E for each context row and each of its candidates: ctx (B, ...), actions (B, K, D) -> (B, K)."""
+    def energies(self, ctx: torch.Tensor, actions: torch.Tensor, max_rows: int | None = None) -> torch.Tensor:
+        """E for each context row and each of its candidates: ctx (B, ...), actions (B, K, D) -> (B, K).
+
+        With ``max_rows``, the head sees at most that many (context, candidate) rows at once (whole context
+        rows, at least one): inference over a large population then needs memory for a chunk, not for all
+        B x K rows (100 kitchen observations x 16,000 candidates would be 1.6M rows per layer)."""
         b, k, d = actions.shape
+        step = b if max_rows is None else max(1, max_rows // k)
+        if step < b:
+            return torch.cat([self.energies(c, a) for c, a in zip(ctx.split(step), actions.split(step))])
         return self.net.head(ctx.repeat_interleave(k, dim=0), actions.reshape(b * k, d)).reshape(b, k)
 
     def info_nce(self, ctx: torch.Tensor, actions: torch.Tensor, negatives: torch.Tensor) -> torch.Tensor:
@@ -113,10 +128,10 @@ class EBMDFO(EnergyModel):
         pop = self.uniform((len(obs), cfg.inference_samples), gen)
         noise = cfg.noise
         for _ in range(cfg.iterations):
-            energy = self.energies(ctx, pop)
+            energy = self.energies(ctx, pop, INFERENCE_ROWS)
             idx = torch.multinomial(torch.softmax(-energy, dim=1), cfg.inference_samples, replacement=True,
                                     generator=gen)
             pop = torch.gather(pop, 1, idx.unsqueeze(-1).expand(-1, -1, self.action_dim))
             pop = self.clip(pop + noise * torch.randn(pop.shape, generator=gen))
             noise *= cfg.noise_decay
-        return self.read_out(pop, self.energies(ctx, pop), n, gen, sampler)
+        return self.read_out(pop, self.energies(ctx, pop, INFERENCE_ROWS), n, gen, sampler)

@@ -133,12 +133,14 @@ KITCHEN = SUITES.add("kitchen", Suite(
         # the paper's best K-Means+residual setting: "a fixed learning rate of 1e-4, with K=64"
         GridEntry.of("kmeans_residual", SIEVE_TF, budget_overrides={
             "paper": Changes.of(budget={"lr": 1e-4, "lr_schedule": "constant"})}),
-        # every counter-example and inference candidate is a forward pass: the paper's 256 / 16000 would
-        # take hours per model on a CPU; the paper ran it once, for 0 tasks>=4
+        # every counter-example and inference candidate is a forward pass of the head: at the paper's 256 /
+        # 16000 a training step is 16 s and an evaluation about 13 h of one CPU core (docs/results.md), a
+        # GPU's work. At paper it runs as the paper ran it: once (one seed), evaluated at the end
         GridEntry.of("ebm_dfo", SIEVE, budget_overrides={
             "smoke": Changes.of(method={"counter_examples": 4, "inference_samples": 32}),
             "quick": Changes.of(method={"counter_examples": 8, "inference_samples": 64},
-                                budget={"max_steps": 1000, "n_seeds": 1})}),
+                                budget={"max_steps": 1000, "n_seeds": 1}),
+            "paper": Changes.of(budget={"n_seeds": 1, "eval_fractions": ()})}),
         GridEntry.of("diffusion_bc", ALL),
         GridEntry.of("diffusion_x", ALL),
         # 100 diffusion samples per action cost 100 diffusion rollouts: 4 at quick; at paper it is

@@ -82,6 +82,35 @@ def test_the_observation_is_encoded_once_per_call(name, arch):
     assert len(calls) == 1
 
 
+@pytest.mark.parametrize("arch", ["mlp_sieve", "transformer"])
+def test_dfo_inference_runs_the_head_in_chunks_of_whole_observations(arch, monkeypatch):
+    """A kitchen evaluation scores 100 observations x 16,000 candidates: the head sees at most
+    INFERENCE_ROWS of those rows at a time, and the chunked energies are the whole batch's."""
+    import torch
+
+    import methods.ebm_dfo as dfo
+
+    cls = METHODS.get("ebm_dfo")
+    m = cls(cls.Config(inference_samples=50), OBS["vector"], 3, arch, seed=0)
+    m.prepare(np.random.default_rng(0).normal(size=(32, 3)).astype(np.float32))
+    m.net.eval()
+    obs = torch.as_tensor(tiny_data("vector", n=7).obs)
+    with torch.no_grad():
+        ctx = m.net.encode(obs)
+        cands = m.uniform((7, 50), torch.Generator().manual_seed(0))
+        whole = m.energies(ctx, cands)
+        rows = []
+        head = m.net.head
+        monkeypatch.setattr(m.net, "head", lambda c, a, *r, **k: rows.append(len(a)) or head(c, a, *r, **k))
+        chunked = m.energies(ctx, cands, max_rows=120)  # 2 observations' candidates per chunk
+    assert rows == [100, 100, 100, 50]
+    torch.testing.assert_close(chunked, whole, rtol=1e-5, atol=1e-6)
+    monkeypatch.setattr(dfo, "INFERENCE_ROWS", 120)
+    rows.clear()
+    out = m.sample(tiny_data("vector", n=7).obs, n=2, seed=0)
+    assert out.shape == (7, 2, 3) and max(rows) <= 120 and len(rows) == 4 * (m.config.iterations + 1)
+
+
 def test_history_observations_are_encoded_per_step():
     from methods.nets import Network
 

@@ -100,7 +100,9 @@ def test_sampler_and_seed_count_overrides_apply_to_one_budget():
     assert [j.seed for j in quick if j.method == "ebm_dfo"] == [0]  # budget.n_seeds: 1
     paper = expand(suite, "paper", methods=["diffusion_kde", "ebm_dfo"])
     assert all(j.sampler == () for j in paper if j.method == "diffusion_kde")
-    assert len([j for j in paper if j.method == "ebm_dfo"]) == 3
+    dfo = [j for j in paper if j.method == "ebm_dfo"]  # as the paper ran it: once, evaluated at the end
+    assert [j.seed for j in dfo] == [0] and list(dfo[0].budget_config["eval_fractions"]) == []
+    assert dfo[0].method_config["inference_samples"] == 16000  # the paper's population, not quick's
     assert len(expand(suite, "quick", methods=["ebm_dfo"], seeds=2)) == 2  # --seeds wins
     from harness.job import train_key
 
@@ -125,7 +127,9 @@ def test_kitchen_paper_budget_is_the_papers_kitchen_appendix():
     jobs = expand(SUITES.get("kitchen"), "paper")
     by = {(j.method, j.arch): j.budget_config for j in jobs}
     for (method, arch), b in by.items():
-        assert b["epochs"] == 500 and b["n_eval"] == 100 and b["n_seeds"] == 3, (method, arch)
+        # EBM-DFO as the paper ran it: once
+        assert b["epochs"] == 500 and b["n_eval"] == 100, (method, arch)
+        assert b["n_seeds"] == (1 if method == "ebm_dfo" else 3), (method, arch)
         if method == "kmeans_residual":  # a fixed lr of 1e-4 on every architecture
             assert (b["lr"], b["lr_schedule"]) == (1e-4, "constant"), arch
         elif arch == "transformer":
@@ -134,9 +138,10 @@ def test_kitchen_paper_budget_is_the_papers_kitchen_appendix():
             assert (b["lr"], b["batch_size"], b["lr_schedule"]) == (1e-3, 512, "cosine"), (method, arch)
         # every budget's (bfloat16: harness run --precision)
         assert b["precision"] == "float32", (method, arch)
-        # learning curves on every model, except Diffusion-KDE's costly samples (evaluated at the end)
+        # learning curves on every model, except Diffusion-KDE's costly samples and EBM-DFO's populations
+        # (evaluated at the end)
         assert (b["eval_fractions"]
-                == ([] if method == "diffusion_kde" else [0.0625, 0.125, 0.25, 0.5])), method
+                == ([] if method in ("diffusion_kde", "ebm_dfo") else [0.0625, 0.125, 0.25, 0.5])), method
     assert by[("kmeans_residual", "transformer")]["batch_size"] == 1024
     cfg = {j.method: j.method_config for j in jobs}
     assert cfg["kmeans"]["n_clusters"] == 64 and cfg["kmeans_residual"]["n_clusters"] == 64
