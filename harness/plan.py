@@ -13,7 +13,6 @@ evaluation's rollouts of a trained model may run longer or shorter than an untra
 from __future__ import annotations
 
 import dataclasses
-import math
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -24,7 +23,7 @@ import torch
 
 from harness.job import EVAL_SEED, BoundPolicy, budget_subset, build_model, env_and_data, train_key
 from harness.registry import METHODS
-from harness.specs import JobSpec, budget_of, planned_steps
+from harness.specs import JobSpec, budget_of, planned_steps, steps_per_epoch
 
 #: optimiser steps before the timed ones (and the size of the shorter of the two timed fits)
 WARM = 3
@@ -130,7 +129,7 @@ def _measure_task(variants: list[list[JobSpec]], steps: int, rollouts: int, devi
     # steps give its cost per step, and the shorter fit (setup_s + WARM * step_s) less its steps the rest
     steady = trained["out"].get("train/steady_seconds_per_epoch")
     if steady is not None and trained["out"].get("train/compiled"):
-        steady_s = steady / math.ceil(len(train) / min(budget.batch_size, len(train)))
+        steady_s = steady / steps_per_epoch(len(train), budget)
         setup_s, step_s = max(setup_s + WARM * (step_s - steady_s), 0.0), steady_s
     costs = []
     for i, group in enumerate(variants):

@@ -92,10 +92,15 @@ class Changes:
 NO_CHANGES = Changes()
 
 
+def steps_per_epoch(n: int, budget: Budget) -> int:
+    """The batches of an epoch over ``n`` examples under ``budget`` (the last one short)."""
+    return math.ceil(n / min(budget.batch_size, n))
+
+
 def planned_steps(n: int, budget: Budget) -> int:
     """The optimiser steps a training on ``n`` examples takes under ``budget``: its epochs of batches (the
     last one short), capped at ``max_steps`` where it has one."""
-    total = budget.epochs * math.ceil(n / min(budget.batch_size, n))
+    total = budget.epochs * steps_per_epoch(n, budget)
     return min(total, budget.max_steps) if budget.max_steps else total
 
 

@@ -9,7 +9,6 @@ curve points and the resume files are paused out of it.
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -22,7 +21,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from harness.api import Dataset
 from harness.config import stable_hash, to_dict
 from harness.resume import ResumeFile
-from harness.specs import Budget, planned_steps
+from harness.specs import Budget, planned_steps, steps_per_epoch
 from methods.nets import net_config
 
 if TYPE_CHECKING:
@@ -74,7 +73,7 @@ class Plan:
     @staticmethod
     def of(n: int, budget: Budget) -> Plan:
         batch = min(budget.batch_size, n)
-        return Plan(n, batch, math.ceil(n / batch), planned_steps(n, budget))
+        return Plan(n, batch, steps_per_epoch(n, budget), planned_steps(n, budget))
 
 
 class Optimiser:
