@@ -94,9 +94,9 @@ def test_dfo_inference_runs_the_head_in_chunks_of_whole_observations(arch, monke
     m = cls(cls.Config(inference_samples=50), OBS["vector"], 3, arch, seed=0)
     m.prepare(np.random.default_rng(0).normal(size=(32, 3)).astype(np.float32))
     m.net.eval()
-    obs = torch.as_tensor(tiny_data("vector", n=7).obs)
+    obs = tiny_data("vector", n=7).obs
     with torch.no_grad():
-        ctx = m.net.encode(obs)
+        ctx = m.net.encode(torch.as_tensor(obs))
         cands = m.uniform((7, 50), torch.Generator().manual_seed(0))
         whole = m.energies(ctx, cands)
         rows = []
@@ -107,7 +107,7 @@ def test_dfo_inference_runs_the_head_in_chunks_of_whole_observations(arch, monke
     torch.testing.assert_close(chunked, whole, rtol=1e-5, atol=1e-6)
     monkeypatch.setattr(dfo, "INFERENCE_ROWS", 120)
     rows.clear()
-    out = m.sample(tiny_data("vector", n=7).obs, n=2, seed=0)
+    out = m.sample(obs, n=2, seed=0)
     assert out.shape == (7, 2, 3) and max(rows) <= 120 and len(rows) == 4 * (m.config.iterations + 1)
 
 
