@@ -132,6 +132,9 @@ class ExportArgs(StoreOptions):
                                        "rollout states); each is listed in runs.jsonl")
     update: bool = option(False, "replace only --suite's runs (of --budget, if given) in the export at --to, "
                                  "keeping every other run, its artifacts and dataset facts as they are")
+    resume: bool = option(False, "also carry the resume files of --suite's trainings that stopped part way "
+                                 "(results/staging/_resume): `harness import` puts them back, and the same "
+                                 "`harness run` goes on from them in another sitting or on another machine")
 
 
 @dataclass(frozen=True)
@@ -612,6 +615,7 @@ def _writable_dir(path: Path, what: str) -> None:
 
 def cmd_export(args: ExportArgs) -> int:
     from harness.registry import SUITES
+    from harness.resume import STAGING_ROOT
     from harness.tracking import Tracker
     from harness.transfer import check_destination, export_runs
 
@@ -626,14 +630,17 @@ def cmd_export(args: ExportArgs) -> int:
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
     s = export_runs(tracker, dest, suite=args.suite or None, budget=args.budget or None,
-                    max_artifact_bytes=args.max_artifact_kb * 1024, update=args.update)
+                    max_artifact_bytes=args.max_artifact_kb * 1024, update=args.update,
+                    resume_from=STAGING_ROOT if args.resume else None)
     done = "in the updated export" if args.update else "exported to"
     print(f"{s.runs} runs {done} {s.path} ({s.artifacts} artifacts; {s.left_out} larger than "
-          f"{args.max_artifact_kb} KiB left out)")
+          f"{args.max_artifact_kb} KiB left out)"
+          + (f"; {s.resumes} resume files of trainings stopped part way" if args.resume else ""))
     return 0
 
 
 def cmd_import(args: ImportArgs) -> int:
+    from harness.resume import RESUME_DIR, STAGING_ROOT
     from harness.tracking import Tracker
     from harness.transfer import import_runs, read_export
 
@@ -642,8 +649,10 @@ def cmd_import(args: ImportArgs) -> int:
     read_export(Path(args.src))
     tracker = Tracker(args.tracking_uri or None)
     tracker.check()
-    s = import_runs(tracker, Path(args.src))
-    print(f"{s.imported} runs imported into {tracker.uri}; {s.skipped} already there")
+    s = import_runs(tracker, Path(args.src), STAGING_ROOT)
+    print(f"{s.imported} runs imported into {tracker.uri}; {s.skipped} already there"
+          + (f"; {s.resumed} resume files put in {STAGING_ROOT / RESUME_DIR}" if s.resumed else "")
+          + (f"; {s.resume_kept} left out (the one there is as far on)" if s.resume_kept else ""))
     return 0
 
 

@@ -32,6 +32,7 @@ from harness.config import stable_hash
 from harness.device import available_cores
 from harness.job import PARTIAL, TrainedModel, job_tags, resume_path, sealed_record, train_key, trainer_name
 from harness.registry import METHODS
+from harness.resume import STAGING_ROOT
 from harness.specs import JobSpec
 from harness.tracking import ArtifactError, JobRecord, Tracker
 
@@ -111,7 +112,7 @@ def run_grid(jobs: list[JobSpec], tracker: Tracker, workers: int | None = None, 
     summary = GridSummary(len(jobs), len(jobs) - len(todo), 0, 0, [])
     if not todo:
         return summary
-    staging_root = staging_root or Path("results") / "staging"
+    staging_root = staging_root or STAGING_ROOT
     staging_root.mkdir(parents=True, exist_ok=True)
     tasks = group_tasks(todo)
     models = staging_root / f"_models-{os.getpid()}"  # this grid's own: another may stage beside it

@@ -25,7 +25,7 @@ from harness.api import Dataset, EnergyFn, EnergyModel, Env, Policy
 from harness.config import stable_hash
 from harness.device import compute_tags, describe_device
 from harness.registry import ENVS, METHODS, SUITES
-from harness.resume import ResumeFile
+from harness.resume import RESUME_DIR, ResumeFile
 from harness.specs import JobSpec, budget_of
 from harness.timing import time_sampling
 from harness.tracking import JobRecord
@@ -287,7 +287,7 @@ def _seal(partial: Path) -> Path:
 def resume_path(staging_root: Path, job: JobSpec) -> Path:
     """The resume file of the training of the task ``job`` leads: kept beside the staging directories
     until the task's jobs all finish, so a grid killed mid-training goes on from it when run again."""
-    return staging_root / "_resume" / f"{job.id}.pt"
+    return staging_root / RESUME_DIR / f"{job.id}.pt"
 
 
 class _Curves:

@@ -9,6 +9,19 @@ from typing import Any
 #: a training run with a resume file writes it after the first step that ends this many seconds after the last
 #: ($HARNESS_RESUME_EVERY_S overrides it; 0 writes after every step)
 RESUME_EVERY_S = 300.0
+#: the staging root a grid uses unless told otherwise; its resume files are under ``RESUME_DIR``
+STAGING_ROOT = Path("results") / "staging"
+RESUME_DIR = "_resume"
+
+
+def saved_step(path: Path) -> int | None:
+    """The training step a resume file was written after (None: not a resume file this harness reads)."""
+    import torch
+
+    try:
+        return int(torch.load(path, map_location="cpu", weights_only=True)["state"]["step"])
+    except Exception:  # noqa: BLE001  (unreadable, truncated or of another layout)
+        return None
 
 
 class ResumeFile:

@@ -14,6 +14,11 @@ Importing recreates each run in a store (with its original times, steps and tags
 ``harness run`` counts its job as done: a grid too long for one sitting continues in another
 store. A job that already has a FINISHED run in the target store is skipped, so importing twice
 adds nothing.
+
+An export made with the grid's resume files (``resume_from``, ``harness export --resume``) also carries, in
+``resume/<job id>.pt``, the resume file of each of its suite's trainings that stopped part way; importing puts
+each one into the staging root's ``_resume/`` (unless a file there is as far on), so a training longer than a
+sitting goes on in the next one from where the last stopped, even on another machine.
 """
 
 from __future__ import annotations
@@ -25,11 +30,15 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from harness.resume import RESUME_DIR, saved_step
+from harness.specs import parse_job_id
 from harness.tracking import IMPORTED_FROM, RunRecord, Tracker
 
 FORMAT = 1
 RUNS_FILE = "runs.jsonl"
 MANIFEST = "manifest.json"
+#: an export's folder of carried resume files (trainings stopped part way)
+RESUME = "resume"
 #: default size limit of an exported artifact: keeps summaries and per-rollout logs, leaves out
 #: checkpoints and raw rollout states (megabytes per run)
 MAX_ARTIFACT_BYTES = 512 * 1024
@@ -45,12 +54,17 @@ class ExportSummary:
     artifacts: int
     left_out: int
     path: Path
+    #: resume files carried (trainings stopped part way)
+    resumes: int = 0
 
 
 @dataclass(frozen=True)
 class ImportSummary:
     imported: int
     skipped: int
+    #: carried resume files put into the staging root, and those left out (one there as far on)
+    resumed: int = 0
+    resume_kept: int = 0
 
 
 def check_destination(dest: Path) -> None:
@@ -106,7 +120,8 @@ def _remove_dirs(made: list[Path]) -> None:
 
 
 def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: str | None = None,
-                max_artifact_bytes: int = MAX_ARTIFACT_BYTES, update: bool = False) -> ExportSummary:
+                max_artifact_bytes: int = MAX_ARTIFACT_BYTES, update: bool = False,
+                resume_from: Path | None = None) -> ExportSummary:
     """Write the FINISHED runs of ``tracker`` (of one suite, one budget, or all) to ``dest``: each job's
     latest (``Tracker.runs``), as the reports read them.
 
@@ -118,14 +133,18 @@ def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: 
     leaves the previous one untouched; a folder that cannot be written (``check_destination``, or what the
     system refuses: no such place, no permission) is a TransferError naming it, with nothing left behind.
     Replacing an earlier export, the facts it carried for a dataset the runs still use that is not on this
-    machine (``harness.report.carried``) go into the new one as they were, source and all."""
+    machine (``harness.report.carried``) go into the new one as they were, source and all.
+
+    With ``resume_from`` (a grid's staging root), the resume files there of ``suite``'s (and ``budget``'s)
+    trainings go along in ``resume/``; an update keeps the earlier export's other resume files."""
     from harness.report import carried
 
     dest = Path(dest)
     check_destination(dest)
     kept = _kept(dest, suite, budget) if update else None
     runs = [r for r in tracker.runs(suite) if budget is None or r.tags.get("budget") == budget]
-    if update and not runs:  # an update with nothing would only take the suite's runs out of the export
+    resumes = _resume_files(Path(resume_from), suite, budget) if resume_from is not None else []
+    if update and not runs and not resumes:  # it would only take the suite's runs out of the export
         raise TransferError(f"the store has no finished runs of suite {suite}"
                             + (f", budget {budget}" if budget else "") + f": {dest} is left as it is")
     previous = carried.read(dest) if (dest / MANIFEST).is_file() else {}  # an earlier export's dataset facts
@@ -140,6 +159,7 @@ def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: 
         except OSError as e:
             raise TransferError(f"cannot export to {dest}: {e.strerror or e} ({e.filename or tmp})") from None
         n = _write_export(tracker, runs, tmp, suite, budget, max_artifact_bytes, previous, kept, dest)
+        n_resumes = _carry_resumes(resumes, tmp, dest if update else None, suite, budget)
         try:  # the previous export goes only once the new one is in place
             shutil.rmtree(old, ignore_errors=True)
             if dest.exists():
@@ -154,7 +174,66 @@ def export_runs(tracker: Tracker, dest: Path, suite: str | None = None, budget: 
         shutil.rmtree(tmp, ignore_errors=True)  # nothing half-written stays behind
         _remove_dirs(made)  # nor the folders made for it
         raise
-    return ExportSummary(*n, dest)
+    return ExportSummary(*n, dest, n_resumes)
+
+
+def _matches(job_id: str, suite: str | None, budget: str | None) -> bool:
+    """Whether ``job_id`` is a job of ``suite`` (and ``budget``); a name that is no job id is not."""
+    try:
+        key = parse_job_id(job_id)
+    except ValueError:
+        return False
+    return (not suite or key.suite == suite) and (not budget or key.budget == budget)
+
+
+def _resume_files(staging_root: Path, suite: str | None, budget: str | None) -> list[Path]:
+    """What a stopped task of ``suite`` (and ``budget``) left under ``staging_root`` to go on from: the
+    resume file of its training, and the sealed folder (model, record, artifacts) of each job it evaluated
+    before it stopped (its task logs all its jobs together, once the last is evaluated)."""
+    folder = staging_root / RESUME_DIR
+    if not folder.is_dir():
+        return []
+    files = sorted(f for f in folder.glob("*.pt") if _matches(f.stem, suite, budget))
+    return files + sorted(d for d in staging_root.iterdir() if _sealed(d) and _matches(d.name, suite, budget))
+
+
+def _sealed(folder: Path) -> bool:
+    """Whether ``folder`` is a job's sealed staging folder with its FINISHED record."""
+    from harness.job import RECORD
+
+    try:
+        return json.loads((folder / RECORD).read_text()).get("job_id") == folder.name
+    except (OSError, ValueError):
+        return False
+
+
+def _carry_resumes(files: list[Path], tmp: Path, before: Path | None, suite: str | None,
+                   budget: str | None) -> int:
+    """Copy the resume files and sealed folders ``files`` (and, from the earlier export ``before``, those of
+    other suites and budgets) into the export being written at ``tmp``; the manifest lists them, each resume
+    file with its step. Returns the number of resume files."""
+    kept = [] if before is None or not (before / RESUME).is_dir() else [
+        f for f in sorted((before / RESUME).iterdir())
+        if not _matches(f.name if f.is_dir() else f.stem, suite, budget)]
+    carried: dict[str, dict[str, int]] = {}
+    sealed: list[str] = []
+    for f in [*files, *kept]:
+        if f.is_dir():
+            shutil.copytree(f, tmp / RESUME / f.name)
+            sealed.append(f.name)
+            continue
+        step = saved_step(f)
+        if step is None:  # half-written or of another layout: nothing a training could go on from
+            continue
+        (tmp / RESUME).mkdir(exist_ok=True)
+        shutil.copyfile(f, tmp / RESUME / f.name)
+        carried[f.stem] = {"step": step, "bytes": f.stat().st_size}
+    if carried or sealed:
+        manifest = json.loads((tmp / MANIFEST).read_text())
+        manifest["resume"] = dict(sorted(carried.items()))
+        manifest["evaluated_before_the_stop"] = sorted(sealed)
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    return len(carried)
 
 
 def _kept(dest: Path, suite: str | None, budget: str | None) -> list[tuple[str, dict[str, Any]]]:
@@ -291,10 +370,13 @@ def _read_lines(src: Path) -> list[tuple[str, dict[str, Any]]]:
     return runs
 
 
-def import_runs(tracker: Tracker, src: Path) -> ImportSummary:
+def import_runs(tracker: Tracker, src: Path, staging_root: Path | None = None) -> ImportSummary:
     """Recreate the runs of the export ``src`` in ``tracker``'s store; a job already FINISHED there
-    (or a run imported before) is skipped."""
+    (or a run imported before) is skipped. With ``staging_root`` (a grid's: ``harness import`` gives
+    ``results/staging``), the resume files the export carries go into its ``_resume/``, each unless the file
+    there is of the same step or later; without, they stay where they are (a report reads the runs only)."""
     runs = read_export(src)
+    resumes = _carried_resumes(Path(src))  # checked before anything is imported
     done: dict[str, set[str]] = {}
     imported = skipped = 0
     for run in runs:
@@ -312,4 +394,49 @@ def import_runs(tracker: Tracker, src: Path) -> ImportSummary:
                         end_time=run.get("end_time"), artifact_dir=art if art.is_dir() else None)
         done[suite] |= {run["run_id"], job_id}
         imported += 1
-    return ImportSummary(imported, skipped)
+    if staging_root is None:
+        return ImportSummary(imported, skipped)
+    return ImportSummary(imported, skipped, *_restore_resumes(resumes, Path(staging_root)))
+
+
+def _carried_resumes(src: Path) -> list[tuple[Path, int]]:
+    """The resume files an export carries, each with its step, and its sealed job folders (step -1); one
+    that is neither is a TransferError."""
+    out = []
+    for f in sorted((src / RESUME).iterdir()) if (src / RESUME).is_dir() else []:
+        if f.is_dir() and _sealed(f):
+            out.append((f, -1))
+            continue
+        step = saved_step(f) if f.suffix == ".pt" and _matches(f.stem, None, None) else None
+        if step is None:
+            raise TransferError(f"{f}: not a resume file of a job of this harness (<job id>.pt, written by "
+                                "a training) nor a job's sealed folder (<job id>/record.json)")
+        out.append((f, step))
+    return out
+
+
+def _restore_resumes(files: list[tuple[Path, int]], staging_root: Path) -> tuple[int, int]:
+    """Put carried resume files into the staging root (written to a temporary name, then moved: a grid
+    reading the folder sees a whole file or none), and sealed job folders where the staging root has none;
+    (resume files restored, resume files left out as the one there is as far on)."""
+    restored = kept = 0
+    for f, step in files:
+        if step < 0:
+            if not (staging_root / f.name).exists():
+                staging_root.mkdir(parents=True, exist_ok=True)
+                tmp_dir = staging_root / f".{f.name}.import"
+                shutil.rmtree(tmp_dir, ignore_errors=True)
+                shutil.copytree(f, tmp_dir)
+                tmp_dir.replace(staging_root / f.name)
+            continue
+        target = staging_root / RESUME_DIR / f.name
+        here = saved_step(target) if target.exists() else None
+        if here is not None and here >= step:
+            kept += 1
+            continue
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(f".{f.name}.import")
+        shutil.copyfile(f, tmp)
+        tmp.replace(target)
+        restored += 1
+    return restored, kept

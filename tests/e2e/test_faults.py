@@ -184,3 +184,38 @@ def test_a_run_left_running_by_a_killed_grid_is_ended_failed_by_the_next_grid(gr
     assert ended.info.status == "FAILED" and ended.data.tags["failure_reason"].startswith("orphaned")
     assert [run.run_id for run in by_status(uri, "FINISHED")[job_id]] != [orphan.info.run_id]
     assert len(by_status(uri, "FINISHED")[job_id]) == 1
+
+
+def test_a_grid_stopped_in_one_sitting_goes_on_in_another_from_its_export(grid, tmp_path):
+    """The grid killed mid-training; `harness export --resume` in its folder, `harness import` in a fresh one
+    (another sitting's machine: no store, no staging), and the same `harness run` there goes on from the
+    carried resume file, not from step 0."""
+    from harness.resume import saved_step
+
+    cwd, env, _ = grid
+    env = {**env, "HARNESS_RESUME_EVERY_S": "0"}  # a resume file after every step
+    args = ("run", "--suite", "faults", "--budget", "smoke", "--methods", "slow", "--seed-ids", "0")
+    resume = cwd / "results" / "staging" / "_resume"
+    proc = start_harness(*args, cwd=cwd, env=env)
+    try:
+        wait_until(lambda: any((saved_step(f) or 0) >= 2 for f in resume.glob("*.pt")), 300,
+                   "a resume file two steps on", every=0.1)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=60)
+    r = harness("export", "--to", str(tmp_path / "carried"), "--suite", "faults", "--budget", "smoke",
+                "--resume", cwd=cwd, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "0 runs exported" in r.stdout and "1 resume files of trainings stopped part way" in r.stdout
+    step = saved_step(next((tmp_path / "carried" / "resume").glob("*.pt")))
+    assert step is not None and step >= 2
+
+    later = tmp_path / "later"
+    later.mkdir()
+    r = harness("import", str(tmp_path / "carried"), cwd=later, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "1 resume files put in results/staging/_resume" in r.stdout
+    r = harness(*args, cwd=later, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    [run] = Tracker("sqlite:///" + str(later / "results" / "mlflow.db")).runs("faults")
+    assert run.metrics["train/resumed_at_step"] == step < run.metrics["train/steps"]

@@ -113,15 +113,11 @@ class Died(BaseException):
     """Stands for the worker process dying mid-evaluation: not an Exception, so nothing records it."""
 
 
-def test_a_task_that_died_after_one_evaluation_does_not_evaluate_it_again(tmp_path, monkeypatch):
-    """A task's jobs are evaluated one after another and logged together, so a process that dies in its second
-    evaluation leaves the first one sealed: the task run again takes that job's record from the staging
-    directory (tagged evaluation_from_staging) and evaluates only the second, with the same metrics as an
-    unbroken task."""
+def die_in_the_second_evaluation(monkeypatch):
+    """Make the process "die" (Died) in the second job evaluation of a task while ``dying.die`` is true;
+    ``calls`` lists the staging folders of the job evaluations run."""
     import harness.job as job_module
 
-    jobs = gridworld_jobs((0.25, 0.5))
-    plain = run_task(jobs, tmp_path / "plain")
     real = job_module.env_and_data
     calls = []
 
@@ -143,6 +139,19 @@ def test_a_task_that_died_after_one_evaluation_does_not_evaluate_it_again(tmp_pa
 
     dying.die = True
     monkeypatch.setattr(job_module, "env_and_data", dying)
+    return dying, calls
+
+
+def test_a_task_that_died_after_one_evaluation_does_not_evaluate_it_again(tmp_path, monkeypatch):
+    """A task's jobs are evaluated one after another and logged together, so a process that dies in its second
+    evaluation leaves the first one sealed: the task run again takes that job's record from the staging
+    directory (tagged evaluation_from_staging) and evaluates only the second, with the same metrics as an
+    unbroken task."""
+    import harness.job as job_module
+
+    jobs = gridworld_jobs((0.25, 0.5))
+    plain = run_task(jobs, tmp_path / "plain")
+    dying, calls = die_in_the_second_evaluation(monkeypatch)
     stage = tmp_path / "stage"
     with pytest.raises(Died):
         run_task(jobs, stage)
@@ -173,3 +182,92 @@ def test_a_task_that_died_after_one_evaluation_does_not_evaluate_it_again(tmp_pa
     assert ("evaluation_from_staging" not in third[0].tags
             and third[1].tags["evaluation_from_staging"] == "true")
     assert third[0].metrics["learnt_p_right_o1"] == plain[0].metrics["learnt_p_right_o1"]
+
+
+def test_a_training_stopped_in_one_sitting_goes_on_in_the_next_from_the_export(tmp_path, monkeypatch):
+    """`harness export --resume` carries a stopped training's resume file and `harness import` puts it in
+    another staging root: the grid there goes on from it (not from step 0) and ends as an unbroken task,
+    while a report's import (no staging root) leaves the staging alone."""
+    from harness.tracking import Tracker
+    from harness.transfer import export_runs, import_runs
+
+    monkeypatch.setenv("HARNESS_RESUME_EVERY_S", "0")
+    jobs = gridworld_jobs((0.5,))
+    plain = run_task(jobs, tmp_path / "plain")
+    first = tmp_path / "sitting1"
+    run_task(jobs, first / "staging", progress=kill_at(30))
+    store = Tracker("sqlite:///" + str(first / "mlflow.db"))
+    store.check()
+    other = tmp_path / "elsewhere" / "_resume" / "claw__claw-v0__mse__mlp__default__s0__quick__abc.pt"
+    other.parent.mkdir(parents=True)  # another suite's training: not this export's
+    other.write_bytes(resume_path(first / "staging", jobs[0]).read_bytes())
+    s = export_runs(store, tmp_path / "carried", suite=jobs[0].suite, budget="smoke",
+                    resume_from=first / "staging")
+    assert (s.runs, s.resumes) == (0, 1)
+    manifest = json.loads((tmp_path / "carried" / "manifest.json").read_text())
+    at = manifest["resume"][jobs[0].id]["step"]
+    assert 20 < at < 30 and list(manifest["resume"]) == [jobs[0].id]
+    assert export_runs(store, tmp_path / "none", suite="claw", resume_from=first / "staging").resumes == 0
+
+    second = tmp_path / "sitting2"
+    fresh = Tracker("sqlite:///" + str(second / "mlflow.db"))
+    fresh.check()
+    assert import_runs(fresh, tmp_path / "carried").resumed == 0  # as `harness report --from` reads it
+    assert not (second / "staging").exists()
+    s = import_runs(fresh, tmp_path / "carried", second / "staging")
+    assert (s.resumed, s.resume_kept) == (1, 0)
+    assert import_runs(fresh, tmp_path / "carried", second / "staging").resume_kept == 1  # as far on
+    steps: list[int] = []
+    resumed = run_task(jobs, second / "staging", progress=kill_at(-1, steps))
+    assert [r.status for r in resumed] == ["FINISHED", "FINISHED"]
+    assert min(steps) == at + 1 and resumed[0].metrics["train/resumed_at_step"] == at
+    for a, b in zip(plain, resumed, strict=True):
+        assert a.metrics["train/final_loss"] == b.metrics["train/final_loss"]
+        assert a.series == b.series
+
+
+def test_an_export_whose_resume_folder_holds_something_else_is_refused_before_any_import(tmp_path):
+    from harness.tracking import Tracker
+    from harness.transfer import TransferError, export_runs, import_runs
+
+    store = Tracker("sqlite:///" + str(tmp_path / "mlflow.db"))
+    store.check()
+    export_runs(store, tmp_path / "carried")
+    (tmp_path / "carried" / "resume").mkdir()
+    (tmp_path / "carried" / "resume" / "notes.pt").write_bytes(b"not torch")
+    with pytest.raises(TransferError, match=r"resume/notes.pt: not a resume file of a job of this harness"):
+        import_runs(store, tmp_path / "carried", tmp_path / "staging")
+    assert not (tmp_path / "staging").exists()
+
+
+def test_a_task_stopped_between_its_evaluations_goes_on_in_the_next_sitting(tmp_path, monkeypatch):
+    """A task stopped after its training and first evaluation: the export carries its resume file and the
+    evaluated job's sealed folder, so the next sitting evaluates only the second job (no training step)."""
+    import harness.job as job_module
+    from harness.tracking import Tracker
+    from harness.transfer import export_runs, import_runs
+
+    jobs = gridworld_jobs(())
+    plain = run_task(jobs, tmp_path / "plain")
+    dying, calls = die_in_the_second_evaluation(monkeypatch)
+    monkeypatch.setenv("HARNESS_RESUME_EVERY_S", "0")
+    with pytest.raises(Died):
+        run_task(jobs, tmp_path / "one" / "staging")
+    store = Tracker("sqlite:///" + str(tmp_path / "one" / "mlflow.db"))
+    store.check()
+    export_runs(store, tmp_path / "carried", suite=jobs[0].suite, resume_from=tmp_path / "one" / "staging")
+    manifest = json.loads((tmp_path / "carried" / "manifest.json").read_text())
+    assert manifest["evaluated_before_the_stop"] == [jobs[0].id] and list(manifest["resume"]) == [jobs[0].id]
+
+    fresh = Tracker("sqlite:///" + str(tmp_path / "two" / "mlflow.db"))
+    fresh.check()
+    import_runs(fresh, tmp_path / "carried", tmp_path / "two" / "staging")
+    dying.die, calls[:] = False, []
+    steps: list[int] = []
+    again = run_task(jobs, tmp_path / "two" / "staging", progress=kill_at(-1, steps))
+    assert calls == [f"{jobs[1].id}{job_module.PARTIAL}"]  # the second job's evaluation only
+    assert again[1].metrics["train/resumed_at_step"] >= 39 and set(steps) <= {40}  # at most the last step
+    assert [r.status for r in again] == ["FINISHED", "FINISHED"]
+    assert again[0].tags["evaluation_from_staging"] == "true"
+    for a, b in zip(plain, again, strict=True):
+        assert a.metrics["learnt_p_right_o1"] == b.metrics["learnt_p_right_o1"]
