@@ -38,7 +38,8 @@ class RunArgs(StoreOptions):
     """Train and evaluate a suite's grid, logging one MLflow run per job."""
 
     suite: str = option("", "suite to run (see `harness list suites`)")
-    budget: str = option("quick", "training budget: smoke, quick or paper")
+    budget: str = option("quick", "training budget: smoke, quick, long (where the suite has it) or "
+                                         "paper")
     methods: str = option("", "comma-separated subset of the suite's methods (default: all)")
     archs: str = option("", "comma-separated subset of the suite's architectures (default: all)")
     seeds: int | None = option(None,
@@ -108,7 +109,8 @@ class PlanArgs:
     cell, on one thread) and print the plan: each cell's core-hours and the wall time on the cores."""
 
     suite: str = option("", "suite to plan (see `harness list suites`)")
-    budget: str = option("quick", "training budget: smoke, quick or paper")
+    budget: str = option("quick", "training budget: smoke, quick, long (where the suite has it) or "
+                                         "paper")
     methods: str = option("", "comma-separated subset of the suite's methods (default: all)")
     archs: str = option("", "comma-separated subset of the suite's architectures (default: all)")
     seeds: int | None = option(None, "number of training seeds (default: the budget's protocol)")

@@ -56,10 +56,13 @@ def check_suite(suite: Suite) -> None:
         for arch in entry.archs:
             if arch not in cls.archs:
                 raise _unknown("architecture", arch, cls.archs, where)
+        names = [b.name for b in suite.budgets]
         for budget, _ in entry.seeds:
-            names = [b.name for b in suite.budgets]
             if budget not in names:
                 raise _unknown("budget", budget, names, where + ", seeds")
+        for budget in entry.budgets:
+            if budget not in names:
+                raise _unknown("budget", budget, names, where + ", budgets")
         encoder = entry.encoder or suite.encoder
         if encoder not in cls.encoders:
             raise _unknown("encoder", encoder, cls.encoders, where)
@@ -132,10 +135,17 @@ def expand(suite: Suite, budget: str, methods: Sequence[str] | None = None,
         raise ProtocolError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
     if encoder_weights:
         _check_encoder_weights(suite, encoder_weights)
-    chosen = [e for e in suite.grid if not methods or e.method in methods]
+    grid = [e for e in suite.grid if e.runs_at(b.name)]
+    for m in methods or ():
+        if not any(e.method == m for e in grid):  # of the suite, but none of its cells at this budget
+            at = sorted({n for e in suite.grid if e.method == m for n in e.budgets})
+            raise ProtocolError(f"suite {suite.name}: method {m!r} has no cell at budget {budget} "
+                                f"(it runs at {', '.join(at)}); methods at {budget}: "
+                                f"{', '.join(dict.fromkeys(e.method for e in grid))}")
+    chosen = [e for e in grid if not methods or e.method in methods]
     check_overrides(sets, [METHODS.get(e.method).Config for e in chosen], Budget)
     # every entry is resolved (so checked), then the selection applies
-    jobs = [job for entry in suite.grid
+    jobs = [job for entry in grid
             for job in _entry_jobs(suite, entry, b, archs, seeds, encoder_weights, precision, sets, options)
             if not methods or entry.method in methods]
     ids = [j.id for j in jobs]

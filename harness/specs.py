@@ -15,7 +15,7 @@ from typing import Any
 
 from harness.config import option, stable_hash
 
-BUDGET_NAMES = ("smoke", "quick", "paper")
+BUDGET_NAMES = ("smoke", "quick", "long", "paper")
 PRECISIONS = ("float32", "bfloat16")
 SEP = "__"
 
@@ -24,7 +24,8 @@ SEP = "__"
 class Budget:
     """The training and evaluation cost of every job of a suite, identical across methods."""
 
-    name: str = option("quick", "budget name: smoke (CI), quick (a laptop) or paper (the paper's settings)")
+    name: str = option("quick", "budget name: smoke (CI), quick (a laptop), long (a few hours of a 2-core "
+                                "CPU, where a suite has one) or paper (the paper's settings)")
     epochs: int = option(10, "passes over the training set")
     batch_size: int = option(32, "examples per optimiser step")
     lr: float = option(1e-4, "initial Adam learning rate")
@@ -121,11 +122,15 @@ class GridEntry:
     #: (a screen's confirmed rows); unlike a ``budget.n_seeds`` change it keeps the entry's job ids, so the
     #: seed-0 run of a screen counts as the first of the confirmation
     seeds: tuple[tuple[str, int], ...] = ()
+    #: the budgets this entry runs at (empty: every budget of its suite); a cell too costly for a budget is
+    #: left out of its grid there (the aim suite's ResNet-18 rows at ``long``)
+    budgets: tuple[str, ...] = ()
 
     @staticmethod
     def of(method: str, archs: tuple[str, ...] | list[str], overrides: dict | None = None,
            samplers: list[dict] | None = None, budget_overrides: dict[str, Changes] | None = None,
-           encoder: str = "", seeds: dict[str, int] | None = None) -> GridEntry:
+           encoder: str = "", seeds: dict[str, int] | None = None,
+           budgets: tuple[str, ...] | list[str] = ()) -> GridEntry:
         for name, n in (seeds or {}).items():
             if not isinstance(n, int) or isinstance(n, bool) or n < 1:
                 raise ValueError(f"grid entry {method}: seeds[{name!r}] must be an int of at least 1, "
@@ -138,12 +143,16 @@ class GridEntry:
         return GridEntry(method, tuple(archs), _freeze(overrides),
                          tuple(_freeze(s) for s in (samplers or [{}])),
                          tuple(sorted((budget_overrides or {}).items())), encoder,
-                         tuple(sorted((seeds or {}).items())))
+                         tuple(sorted((seeds or {}).items())), tuple(budgets))
 
     def with_overrides(self, overrides: dict[str, Any]) -> GridEntry:
         """This entry with ``overrides`` as its method-config overrides, every other field kept (a suite
         derived from another's grid)."""
         return dataclasses.replace(self, overrides=_freeze(overrides))
+
+    def runs_at(self, budget: str) -> bool:
+        """Whether this entry is in its suite's grid under ``budget``."""
+        return not self.budgets or budget in self.budgets
 
     def changes_for(self, budget: str) -> Changes:
         """What this entry changes under ``budget``."""

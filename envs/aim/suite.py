@@ -21,6 +21,8 @@ ENCODERS = ("cnn", "resnet18")
 METHODS = ("mse", "discretised", "kmeans_residual", "ebm_dfo", "diffusion_bc", "diffusion_x")
 #: the paper's diffusion settings for the game: T = 20 (Diffusion-X: M = 16)
 DIFFUSION = {"n_timesteps": 20}
+#: passes over the 45,000 tuples at the ``long`` budget
+LONG_EPOCHS = 10
 
 
 def _budgets() -> tuple[Budget, ...]:
@@ -28,6 +30,10 @@ def _budgets() -> tuple[Budget, ...]:
         Budget(name="smoke", epochs=1, batch_size=16, lr=1e-4, max_steps=3, max_train_examples=256, n_eval=1,
                n_seeds=1),
         Budget(name="quick", epochs=20, batch_size=64, lr=3e-4, max_steps=600, n_eval=8, n_seeds=3),
+        # several epochs of the CNN rows, a few hours of 2 cores: the paper's lr, schedule, evaluation and
+        # test at half way, at batch 64 (a CNN sample costs less there than at 512 on these CPUs)
+        Budget(name="long", epochs=LONG_EPOCHS, batch_size=64, lr=1e-4, lr_schedule="cosine", n_eval=60,
+               n_seeds=3, eval_fractions=(0.5,)),
         Budget(name="paper", epochs=500, batch_size=512, lr=1e-4, lr_schedule="cosine", n_eval=60, n_seeds=3,
                eval_fractions=(0.5,)),
     )
@@ -43,12 +49,16 @@ def _entry(method: str, encoder: str) -> GridEntry:
                   "paper": Changes.of(budget={"epochs": 100, "lr_schedule": "constant",
                                               "eval_fractions": (0.2, 0.4, 0.6, 0.8)})}
     if method == "ebm_dfo":  # every counter-example and candidate is a head call (docs/suites/aim.md)
+        fewer = Changes.of(method={"counter_examples": 64, "inference_samples": 2048})
         budget = {**budget, "smoke": Changes.of(method={"counter_examples": 4, "inference_samples": 32}),
-                  "quick": budget.get("quick", Changes())
-                  | Changes.of(method={"counter_examples": 64, "inference_samples": 2048})}
+                  "quick": budget.get("quick", Changes()) | fewer,
+                  # a minute an episode at 2048 candidates: evaluated once, at the end
+                  "long": fewer | Changes.of(budget={"eval_fractions": ()})}
     samplers = [{"M": 16}] if method == "diffusion_x" else None
+    # ResNet-18 at several epochs is beyond a 2-core CPU's few hours: the CNN rows only at ``long``
+    budgets = ("smoke", "quick", "paper") if encoder == "resnet18" else ()
     return GridEntry.of(method, SIEVE, overrides=overrides, samplers=samplers, budget_overrides=budget,
-                        encoder=encoder)
+                        encoder=encoder, budgets=budgets)
 
 
 AIM = SUITES.add("aim", Suite(

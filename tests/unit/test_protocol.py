@@ -206,3 +206,42 @@ def test_the_kitchen_screen_confirms_the_baseline_the_best_two_and_min_max_scali
                for j in extra}
     assert configs == {("zscore", 0.02, "linear"), ("minmax", 0.02, "linear"), ("zscore", 0.2, "linear"),
                        ("zscore", 0.02, "cosine")}
+
+
+def test_an_entry_left_out_of_a_budget_is_not_in_its_grid_and_keeps_its_ids_elsewhere():
+    budgets = (Budget(name="smoke", epochs=1, batch_size=32, max_steps=2, n_eval=4, n_seeds=1),
+               Budget(name="quick", epochs=1, batch_size=32, max_steps=4, n_eval=4, n_seeds=1))
+    both = Suite("two", "claw-v0", "two cells", (GridEntry.of("mse", ["mlp_sieve"]),
+                                                  GridEntry.of("discretised", ["mlp_sieve"])), budgets)
+    some = dataclasses.replace(both, grid=(both.grid[0], GridEntry.of("discretised", ["mlp_sieve"],
+                                                                      budgets=("smoke",))))
+    assert [j.method for j in expand(some, "quick")] == ["mse"]
+    assert [j.id for j in expand(some, "smoke")] == [j.id for j in expand(both, "smoke")]
+    with pytest.raises(ProtocolError, match="method 'discretised' has no cell at budget quick \\(it runs at "
+                                            "smoke\\); methods at quick: mse"):
+        expand(some, "quick", methods=["discretised"])
+    typo = dataclasses.replace(both, grid=(GridEntry.of("mse", ["mlp_sieve"], budgets=("quik",)),))
+    with pytest.raises(ProtocolError, match=r"unknown budget 'quik' for suite two, method mse, budgets "
+                                            r"\(did you mean 'quick'"):
+        expand(typo, "smoke")
+
+
+def test_the_aim_long_budget_trains_the_cnn_rows_for_several_epochs():
+    suite = SUITES.get("aim")
+    jobs = expand(suite, "long")
+    assert {j.encoder for j in jobs} == {"cnn"}
+    assert sorted({j.method for j in jobs}) == sorted(suite.methods())  # every method, CNN only
+    assert len(jobs) == 3 * len(suite.methods())
+    for job in jobs:
+        b = job.budget_config
+        assert (b["epochs"], b["batch_size"], b["lr"], b["lr_schedule"], b["n_eval"], b["max_steps"]) == (
+            10, 64, 1e-4, "cosine", 60, 0)  # the paper's lr, schedule and 60 episodes
+        dfo = job.method == "ebm_dfo"
+        assert list(b["eval_fractions"]) == ([] if dfo else [0.5])
+        if dfo:
+            cfg = job.method_config
+            assert (cfg["counter_examples"], cfg["inference_samples"]) == (64, 2048)
+    assert {j.encoder for j in expand(suite, "paper")} == {"cnn", "resnet18"}
+    with pytest.raises(ValueError, match="unknown budget 'long' for suite claw; valid budgets: smoke, quick, "
+                                         "paper"):
+        expand(SUITES.get("claw"), "long")

@@ -45,7 +45,7 @@ def test_bad_job_id_names_the_expected_form():
 
 
 def test_budget_names_are_checked():
-    with pytest.raises(ValueError, match="valid budgets: smoke, quick, paper"):
+    with pytest.raises(ValueError, match="valid budgets: smoke, quick, long, paper"):
         Budget(name="huge")
     with pytest.raises(ValueError, match="valid budgets"):
         SUITES.get("claw").budget("huge")
