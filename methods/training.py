@@ -217,6 +217,11 @@ def train(method: Method, dataset: Dataset, budget: Budget, progress: Progress |
                     now = time.perf_counter()
                     save_resume(method, resume, shape, optimiser, gen, loop, clock.seconds(now))
                     last_save = time.perf_counter()
+        if resume is not None and (saved is None or int(saved["step"]) < plan.total):
+            # the trained weights as they are: a task stopped in its evaluations (hours, for some) goes on
+            # without training its last steps again, which on another CPU would round differently and so
+            # throw away the evaluations it made
+            save_resume(method, resume, shape, optimiser, gen, loop, clock.seconds(time.perf_counter()))
     out = finish(method, optimiser, loop, clock, plan, val is not None)
     return out | {"train/compiled": float(compiled)}
 

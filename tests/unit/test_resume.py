@@ -266,7 +266,7 @@ def test_a_task_stopped_between_its_evaluations_goes_on_in_the_next_sitting(tmp_
     steps: list[int] = []
     again = run_task(jobs, tmp_path / "two" / "staging", progress=kill_at(-1, steps))
     assert calls == [f"{jobs[1].id}{job_module.PARTIAL}"]  # the second job's evaluation only
-    assert again[1].metrics["train/resumed_at_step"] >= 39 and set(steps) <= {40}  # at most the last step
+    assert again[1].metrics["train/resumed_at_step"] == 40 and steps == []  # its weights, no step again
     assert [r.status for r in again] == ["FINISHED", "FINISHED"]
     assert again[0].tags["evaluation_from_staging"] == "true"
     for a, b in zip(plain, again, strict=True):
