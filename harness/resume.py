@@ -57,10 +57,21 @@ class ResumeFile:
     def save(self, shape: dict[str, int], state: dict[str, Any]) -> None:
         import torch
 
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        torch.save({"shape": shape, "state": state, "extra": self.extra}, tmp)
-        os.replace(tmp, self.path)
+        for last in (False, True):  # the folder may go between the two (``remove`` of another task)
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                torch.save({"shape": shape, "state": state, "extra": self.extra}, tmp)
+                os.replace(tmp, self.path)
+                return
+            except (FileNotFoundError, RuntimeError):  # torch: "Parent directory ... does not exist"
+                if last or self.path.parent.is_dir():
+                    raise
 
     def remove(self) -> None:
+        """Remove the file, and its folder once empty (a finished grid leaves no staging behind)."""
         self.path.unlink(missing_ok=True)
+        try:
+            self.path.parent.rmdir()
+        except OSError:  # another training's file is there
+            pass

@@ -271,3 +271,27 @@ def test_a_task_stopped_between_its_evaluations_goes_on_in_the_next_sitting(tmp_
     assert again[0].tags["evaluation_from_staging"] == "true"
     for a, b in zip(plain, again, strict=True):
         assert a.metrics["learnt_p_right_o1"] == b.metrics["learnt_p_right_o1"]
+
+
+def test_a_resume_file_goes_with_its_folder_once_empty_and_is_written_if_it_went(tmp_path, monkeypatch):
+    a = ResumeFile(tmp_path / "_resume" / "a.pt")
+    b = ResumeFile(tmp_path / "_resume" / "b.pt")
+    a.save({"n": 1}, {"step": 1})
+    b.save({"n": 1}, {"step": 2})
+    a.remove()
+    assert (tmp_path / "_resume").is_dir()  # b's is still there
+    b.remove()
+    assert not (tmp_path / "_resume").exists()
+    # the folder removed (by another task's remove) between save's mkdir and its write: written all the same
+    real = torch.save
+    calls = []
+
+    def racing(obj, path):
+        calls.append(path)
+        if len(calls) == 1:
+            (tmp_path / "_resume").rmdir()
+        return real(obj, path)
+
+    monkeypatch.setattr(torch, "save", racing)
+    a.save({"n": 1}, {"step": 3})
+    assert len(calls) == 2 and a.load({"n": 1})["step"] == 3
