@@ -190,10 +190,9 @@ def _resume_files(staging_root: Path, suite: str | None, budget: str | None) -> 
     """What a stopped task of ``suite`` (and ``budget``) left under ``staging_root`` to go on from: the
     resume file of its training, and the sealed folder (model, record, artifacts) of each job it evaluated
     before it stopped (its task logs all its jobs together, once the last is evaluated)."""
-    folder = staging_root / RESUME_DIR
-    if not folder.is_dir():
+    if not staging_root.is_dir():
         return []
-    files = sorted(f for f in folder.glob("*.pt") if _matches(f.stem, suite, budget))
+    files = sorted(f for f in (staging_root / RESUME_DIR).glob("*.pt") if _matches(f.stem, suite, budget))
     return files + sorted(d for d in staging_root.iterdir() if _sealed(d) and _matches(d.name, suite, budget))
 
 
