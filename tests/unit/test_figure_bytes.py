@@ -1,0 +1,108 @@
+"""A saved figure's bytes do not hang on the last bit of the CPU's arithmetic.
+
+Another CPU takes other kernels for NumPy's ``log10`` (a log axis) and OpenBLAS's matrix products (every
+composed transform), and so may round them one unit in the last place (ulp) the other way where they round
+at all. Here both are made to do that (the logarithms up and down) on a figure laid out like the kitchen
+learning curves (four panels, two on a log scale, ``tight_layout``): the PDF and PNG must come out the same.
+Without :func:`snap_layout` the same perturbation moves a coordinate of that figure's PDF (checked too, so the
+perturbation is known to bite).
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+from pathlib import Path
+
+import matplotlib.scale
+import numpy as np
+import pytest
+
+from harness.report import figures
+
+
+def _learning_curves_like(out: Path) -> dict[str, bytes]:
+    plt = figures.pyplot()
+    rng = np.random.default_rng(0)
+    xs = np.geomspace(4_000, 4_096_000, 12)
+    fig, axes = plt.subplots(1, 4, figsize=(20, 3.6))
+    for i, ax in enumerate(axes):
+        for k in range(3):
+            ys = np.abs(rng.normal(1.0 + k, 0.3, xs.size)) * (np.geomspace(1, 0.01, xs.size) if i >= 2 else 1)
+            ax.plot(xs, ys, lw=1.4, marker=None if i >= 2 else "o", ms=3, label=f"method {k}")
+            ax.fill_between(xs, ys * 0.9, ys * 1.1, alpha=0.2, lw=0)
+        ax.set(xscale="log", xlabel="training samples", title=f"panel {i}")
+        if i >= 2:
+            ax.set_yscale("log")
+    axes[0].legend(fontsize=6)
+    fig.suptitle("learning curves (mean over seeds, band: their range)", fontsize=9)
+    fig.tight_layout()
+    files = figures.save_figure(fig, out / "curves")
+    return {f.suffix: f.read_bytes() for f in files}
+
+
+def _other_rounding(exact: Fraction, got: float) -> float:
+    """The float on the other side of ``exact`` from ``got`` (``got`` itself where it is exact)."""
+    if Fraction(got) == exact:
+        return got
+    return float(np.nextafter(got, np.inf if Fraction(got) < exact else -np.inf))
+
+
+def _one_ulp(direction: float, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Another CPU's arithmetic: a log axis's ``log10`` one ulp towards ``direction`` (where it is not a
+    whole number) and every small matrix product (the composed transforms) rounded to the other side of the
+    exact value wherever it is inexact."""
+    log = matplotlib.scale.LogTransform.transform_non_affine
+
+    def log_off(self, values):
+        out = np.asarray(log(self, values), dtype=float)
+        return np.where(np.isfinite(out) & (out != np.round(out)), np.nextafter(out, direction), out)
+
+    dot = np.dot
+
+    def dot_off(a, b, *args, **kwargs):
+        out = dot(a, b, *args, **kwargs)
+        a, b = np.asarray(a), np.asarray(b)
+        if args or kwargs or not (a.shape == b.shape == (3, 3) and out.dtype == np.float64):
+            return out
+        exact = [[sum(Fraction(a[i, k]) * Fraction(b[k, j]) for k in range(3)) for j in range(3)]
+                 for i in range(3)]
+        return np.array([[_other_rounding(exact[i][j], out[i, j]) for j in range(3)] for i in range(3)])
+
+    monkeypatch.setattr(matplotlib.scale.LogTransform, "transform_non_affine", log_off)
+    monkeypatch.setattr(np, "dot", dot_off)
+
+
+def test_a_figure_saves_the_same_bytes_when_the_arithmetic_rounds_one_ulp_either_way(tmp_path, monkeypatch):
+    want = _learning_curves_like(tmp_path / "plain")
+    for name, direction in (("up", np.inf), ("down", -np.inf)):
+        with monkeypatch.context() as m:
+            _one_ulp(direction, m)
+            got = _learning_curves_like(tmp_path / name)
+        assert got == want, f"rounding one ulp {name} changed the saved figure"
+
+
+def test_without_the_snap_the_same_perturbation_changes_the_pdf(tmp_path, monkeypatch):
+    monkeypatch.setattr(figures, "snap_layout", lambda fig: None)
+    want = _learning_curves_like(tmp_path / "plain")
+    changed = []
+    for name, direction in (("up", np.inf), ("down", -np.inf)):
+        with monkeypatch.context() as m:
+            _one_ulp(direction, m)
+            changed.append(_learning_curves_like(tmp_path / name)[".pdf"] != want[".pdf"])
+    assert any(changed)
+
+
+def test_the_snap_puts_each_axes_edge_on_a_hundredth_of_a_point_and_moves_it_at_most_half_of_one():
+    plt = figures.pyplot()
+    fig, axes = plt.subplots(2, 3, figsize=(7.3, 4.1))
+    for ax in axes.flat:
+        ax.set_title("a title")
+    fig.tight_layout()
+    before = [ax.get_position().extents for ax in fig.axes]
+    figures.snap_layout(fig)
+    size = np.tile(fig.get_size_inches() * 72, 2)
+    for ax, was in zip(fig.axes, before, strict=True):
+        pts = ax.get_position().extents * size
+        np.testing.assert_allclose(pts * figures.SNAP_PER_PT, np.round(pts * figures.SNAP_PER_PT), atol=1e-6)
+        assert np.all(np.abs(pts - was * size) <= 0.5 / figures.SNAP_PER_PT + 1e-9)
+    plt.close(fig)
