@@ -38,9 +38,11 @@ SNAP_PER_PT = 100
 
 def snap_layout(fig: Any) -> None:
     """Move each axes' edges of ``fig`` to the nearest 1/:data:`SNAP_PER_PT` of a point (a layout engine is
-    run once and then switched off, so that saving does not lay the figure out again)."""
-    if fig.get_layout_engine() is not None:
-        fig.draw_without_rendering()
+    run once and then switched off, so that saving does not lay the figure out again; after a one-off
+    ``tight_layout`` the engine is a placeholder that does nothing)."""
+    engine = fig.get_layout_engine()
+    if engine is not None:
+        engine.execute(fig)
         fig.set_layout_engine("none")
     width, height = (float(v) * 72.0 for v in fig.get_size_inches())
     for ax in fig.axes:
