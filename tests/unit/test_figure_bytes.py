@@ -10,6 +10,7 @@ perturbation is known to bite).
 
 from __future__ import annotations
 
+import contextlib
 from fractions import Fraction
 from pathlib import Path
 
@@ -48,14 +49,15 @@ def _other_rounding(exact: Fraction, got: float) -> float:
 
 
 def _one_ulp(direction: float, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Another CPU's arithmetic: a log axis's ``log10`` one ulp towards ``direction`` (where it is not a
-    whole number) and every small matrix product (the composed transforms) rounded to the other side of the
-    exact value wherever it is inexact."""
-    log = matplotlib.scale.LogTransform.transform_non_affine
+    """Another CPU's arithmetic: a log axis's ``log10`` and its inverse one ulp towards ``direction``
+    (where the value is not a whole number) and every small matrix product (the composed transforms) rounded
+    to the other side of the exact value wherever it is inexact."""
 
-    def log_off(self, values):
-        out = np.asarray(log(self, values), dtype=float)
-        return np.where(np.isfinite(out) & (out != np.round(out)), np.nextafter(out, direction), out)
+    def off(transform):
+        def perturbed(self, values):
+            out = np.asarray(transform(self, values), dtype=float)
+            return np.where(np.isfinite(out) & (out != np.round(out)), np.nextafter(out, direction), out)
+        return perturbed
 
     dot = np.dot
 
@@ -68,7 +70,8 @@ def _one_ulp(direction: float, monkeypatch: pytest.MonkeyPatch) -> None:
                  for i in range(3)]
         return np.array([[_other_rounding(exact[i][j], out[i, j]) for j in range(3)] for i in range(3)])
 
-    monkeypatch.setattr(matplotlib.scale.LogTransform, "transform_non_affine", log_off)
+    for cls in (matplotlib.scale.LogTransform, matplotlib.scale.InvertedLogTransform):
+        monkeypatch.setattr(cls, "transform_non_affine", off(cls.transform_non_affine))
     monkeypatch.setattr(np, "dot", dot_off)
 
 
@@ -82,7 +85,7 @@ def test_a_figure_saves_the_same_bytes_when_the_arithmetic_rounds_one_ulp_either
 
 
 def test_without_the_snap_the_same_perturbation_changes_the_pdf(tmp_path, monkeypatch):
-    monkeypatch.setattr(figures, "snap_layout", lambda fig: None)
+    monkeypatch.setattr(figures, "snap_layout", lambda fig: contextlib.nullcontext())
     want = _learning_curves_like(tmp_path / "plain")
     changed = []
     for name, direction in (("up", np.inf), ("down", -np.inf)):
@@ -92,17 +95,24 @@ def test_without_the_snap_the_same_perturbation_changes_the_pdf(tmp_path, monkey
     assert any(changed)
 
 
-def test_the_snap_puts_each_axes_edge_on_a_hundredth_of_a_point_and_moves_it_at_most_half_of_one():
+def test_the_snap_puts_each_axes_edge_on_its_grid_off_every_half_pixel_and_then_puts_the_layout_back():
     plt = figures.pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(7.3, 4.1))
     for ax in axes.flat:
         ax.set_title("a title")
     fig.tight_layout()
+    engine = fig.get_layout_engine()
     before = [ax.get_position().extents for ax in fig.axes]
-    figures.snap_layout(fig)
     size = np.tile(fig.get_size_inches() * 72, 2)
-    for ax, was in zip(fig.axes, before, strict=True):
-        pts = ax.get_position().extents * size
-        np.testing.assert_allclose(pts * figures.SNAP_PER_PT, np.round(pts * figures.SNAP_PER_PT), atol=1e-6)
-        assert np.all(np.abs(pts - was * size) <= 0.5 / figures.SNAP_PER_PT + 1e-9)
+    with figures.snap_layout(fig):
+        for ax, was in zip(fig.axes, before, strict=True):
+            pts = ax.get_position().extents * size
+            steps = pts * figures.SNAP_PER_PT - figures.SNAP_OFFSET
+            np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
+            assert np.all(np.abs(pts - was * size) <= 0.5 / figures.SNAP_PER_PT + 1e-9)
+            for dpi in (72, 100, 110, 130, 300):  # Agg puts a spine on the pixel grid, rounding at the half
+                px = pts * dpi / 72
+                assert np.all(np.abs(px - np.floor(px) - 0.5) > 1e-6), dpi
+    assert all(ax.get_in_layout() for ax in fig.axes)
+    assert fig.get_layout_engine() is engine
     plt.close(fig)
