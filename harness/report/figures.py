@@ -62,8 +62,7 @@ def snap_layout(fig: Any) -> Iterator[None]:
     in_layout = [ax.get_in_layout() for ax in fig.axes]
     for ax in fig.axes:
         x0, y0, x1, y1 = (float(v) for v in ax.get_position(original=True).extents)
-        x0, x1 = (_snapped(v, width) for v in (x0, x1))
-        y0, y1 = (_snapped(v, height) for v in (y0, y1))
+        x0, x1, y0, y1 = _snapped(x0, width), _snapped(x1, width), _snapped(y0, height), _snapped(y1, height)
         ax.set_position((x0, y0, x1 - x0, y1 - y0))  # also takes it out of a later layout: put back below
     try:
         yield

@@ -75,24 +75,26 @@ def _one_ulp(direction: float, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(np, "dot", dot_off)
 
 
-def test_a_figure_saves_the_same_bytes_when_the_arithmetic_rounds_one_ulp_either_way(tmp_path, monkeypatch):
-    want = _learning_curves_like(tmp_path / "plain")
+def _plain_and_perturbed(out: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[dict, dict[str, dict]]:
+    """The figure's bytes as saved here, and with the arithmetic rounded one ulp "up" and "down"."""
+    plain, perturbed = _learning_curves_like(out / "plain"), {}
     for name, direction in (("up", np.inf), ("down", -np.inf)):
         with monkeypatch.context() as m:
             _one_ulp(direction, m)
-            got = _learning_curves_like(tmp_path / name)
+            perturbed[name] = _learning_curves_like(out / name)
+    return plain, perturbed
+
+
+def test_a_figure_saves_the_same_bytes_when_the_arithmetic_rounds_one_ulp_either_way(tmp_path, monkeypatch):
+    want, perturbed = _plain_and_perturbed(tmp_path, monkeypatch)
+    for name, got in perturbed.items():
         assert got == want, f"rounding one ulp {name} changed the saved figure"
 
 
 def test_without_the_snap_the_same_perturbation_changes_the_pdf(tmp_path, monkeypatch):
     monkeypatch.setattr(figures, "snap_layout", lambda fig: contextlib.nullcontext())
-    want = _learning_curves_like(tmp_path / "plain")
-    changed = []
-    for name, direction in (("up", np.inf), ("down", -np.inf)):
-        with monkeypatch.context() as m:
-            _one_ulp(direction, m)
-            changed.append(_learning_curves_like(tmp_path / name)[".pdf"] != want[".pdf"])
-    assert any(changed)
+    want, perturbed = _plain_and_perturbed(tmp_path, monkeypatch)
+    assert any(got[".pdf"] != want[".pdf"] for got in perturbed.values())
 
 
 def test_the_snap_puts_each_axes_edge_on_its_grid_off_every_half_pixel_and_then_puts_the_layout_back():
