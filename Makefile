@@ -4,20 +4,27 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
+# every library at the version the tests and the committed leaderboard page were made with (see its header)
+CONSTRAINTS := constraints.txt
 
-.PHONY: run test lint bench docs clean browser
+.PHONY: run test lint bench docs clean browser constraints
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	# The CPU wheel of torch 2.13.0; an unpinned torch pulls a multi-GB CUDA build.
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e .
+	$(BIN)/python -m pip install -q -c $(CONSTRAINTS) -e .
 	touch $(STAMP)
 
 $(TEST_STAMP): $(STAMP)
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -c $(CONSTRAINTS) -e '.[test]'
 	touch $(TEST_STAMP)
+
+# after upgrading a library in .venv on purpose: write its versions to constraints.txt, then rebuild the page
+# (harness report --from results/reference --out docs/leaderboard) and commit both
+constraints: $(TEST_STAMP)
+	bash scripts/constraints.sh $(BIN)/python > $(CONSTRAINTS).new && mv $(CONSTRAINTS).new $(CONSTRAINTS)
 
 run: $(STAMP)
 	$(BIN)/harness run --suite claw --budget quick

@@ -7,6 +7,7 @@ import os
 import re
 import subprocess
 import sys
+from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,20 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 PAGE = REPO / "docs" / "leaderboard"
 EXPORT = REPO / "results" / "reference"
+#: the libraries whose versions reach the page's bytes (the figures' PNG and PDF, runs.parquet, the intervals'
+#: bootstrap draws); constraints.txt pins them, with everything else, for `make`
+PAGE_STACK = ("matplotlib", "pillow", "fonttools", "numpy", "pandas", "pyarrow", "scipy", "mlflow")
+
+
+def pinned(path: Path = REPO / "constraints.txt") -> dict[str, str]:
+    """constraints.txt as {normalised name: version}."""
+    out = {}
+    for line in path.read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line:
+            name, _, version = line.partition("==")
+            out[re.sub(r"[-_.]+", "-", name).lower()] = version
+    return out
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -23,6 +38,13 @@ def _files(root: Path) -> dict[str, bytes]:
 @pytest.mark.slow
 @pytest.mark.ci
 def test_the_reference_page_rebuilds_from_the_export_byte_for_byte(tmp_path):
+    # the page was built with constraints.txt's libraries: another version fails below for that reason alone
+    want_versions = pinned()
+    other = {name: (metadata.version(name), want_versions.get(name)) for name in PAGE_STACK
+             if metadata.version(name) != want_versions.get(name)}
+    assert not other, (f"installed (constraints.txt): {other}; install with `make test`, which applies "
+                       "constraints.txt, or after a deliberate upgrade run `make constraints` and rebuild "
+                       "the page")
     # a clean environment: no data directory of the session, no tracking URI, no test settings of the envs
     env = {k: v for k, v in os.environ.items() if not k.startswith(("HARNESS_", "MLFLOW_"))}
     env["HARNESS_DATA_DIR"] = str(tmp_path / "no-data")

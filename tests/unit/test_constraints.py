@@ -1,0 +1,49 @@
+"""constraints.txt pins every library the project and its tests depend on, at a version the project's own
+ranges admit: `make` installs with it, so a fresh clone (CI) gets the libraries the committed page was built
+with, and a dependency added to pyproject.toml without a pin fails here rather than floating in CI."""
+
+import re
+from pathlib import Path
+
+import pytest
+from packaging.requirements import Requirement
+
+tomllib = pytest.importorskip("tomllib", reason="Python 3.11+ (constraints.txt pins 3.11's builds)")
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _norm(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def _pins() -> dict[str, str]:
+    out = {}
+    for n, line in enumerate((REPO / "constraints.txt").read_text().splitlines(), 1):
+        line = line.split("#")[0].strip()
+        if not line:
+            continue
+        m = re.fullmatch(r"([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s=]+)", line)
+        assert m, f"constraints.txt:{n}: not name==version: {line!r}"
+        assert _norm(m[1]) not in out, f"constraints.txt:{n}: {m[1]} pinned twice"
+        out[_norm(m[1])] = m[2]
+    return out
+
+
+def test_every_dependency_is_pinned_within_its_range():
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    reqs = [Requirement(r) for r in (*project["dependencies"], *project["optional-dependencies"]["test"])]
+    pins = _pins()
+    unpinned = [r.name for r in reqs if _norm(r.name) not in pins]
+    assert unpinned == [], f"not in constraints.txt: {unpinned} (make constraints writes it from .venv)"
+    outside = {r.name: (pins[_norm(r.name)], str(r.specifier)) for r in reqs
+               if not r.specifier.contains(pins[_norm(r.name)], prereleases=True)}
+    assert outside == {}, f"pinned outside pyproject.toml's range: {outside}"
+
+
+def test_torch_is_pinned_as_the_makefile_installs_it():
+    # the CPU wheel on disk is torch==2.13.0; a constraint with a local label (+cpu) would not match it
+    make = (REPO / "Makefile").read_text()
+    version = re.search(r"pip install -q torch==(\S+)", make)[1]
+    assert _pins()["torch"] == version
+    assert "-c $(CONSTRAINTS)" in make
