@@ -20,8 +20,9 @@ import os
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -189,42 +190,71 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
     """The reference row: ``draws`` fixed-seed draws of ``n`` demonstrations (without replacement),
     each scored against the whole set like a method's rollouts; cached beside the dataset. ``workers``
     processes score the draws (by default one per core where the state Wasserstein is an exact
-    column-generation solve, minutes a draw, else none: this process)."""
+    column-generation solve, minutes a draw, else none: this process). With ``cache``, each draw is kept as
+    it finishes (``<cache>.partial.json``), so a computation stopped part way goes on from its scored draws."""
     key = {"version": SCORES_VERSION, "fingerprint": data.fingerprint, "n": n, "draws": draws, "seed": seed}
     if protocol != "subsample":  # (the subsample protocol's caches predate the field)
         key["state_w"] = protocol
     path = data_dir() / data.name / ("reference_scores.json" if protocol == "subsample"
                                      else f"reference_scores_{protocol}.json")
-    if cache and path.is_file():
-        try:
-            saved = json.loads(path.read_text())
-            if saved.get("key") == key:
-                return saved["scores"]
-        except (OSError, ValueError):
-            pass  # a damaged cache is recomputed
+    partial = path.with_name(f"{path.stem}.partial.json")
+    done: dict[int, dict[str, float]] = {}
+    if cache:
+        saved = _read_cache(path, key)
+        if saved is not None:
+            return saved["scores"]
+        saved = _read_cache(partial, key)
+        done = {int(d): v for d, v in (saved or {}).get("draws", {}).items() if 0 <= int(d) < draws}
     n = min(n, len(data.lengths))
     draw_states = len(data.states) * n // len(data.lengths)  # about: a draw's demonstrations' states
     # column generation: minutes a draw
     slow = protocol == "exact" and draw_states * len(data.states) > DENSE_PAIRS
+    todo = [d for d in range(draws) if d not in done]
     if workers is None:
         workers = available_cores() if slow else 1
-    workers = max(1, min(workers, draws))
+    workers = max(1, min(workers, len(todo) or 1))
     if slow:
-        print(f"scoring the reference row of {data.name} with the exact state Wasserstein ({draws} "
-              f"draws of {n} demonstrations against all, {workers} at a time; minutes, once per dataset: "
-              "cached beside it)",
+        print(f"scoring the reference row of {data.name} with the exact state Wasserstein ({len(todo)} of "
+              f"{draws} draws of {n} demonstrations against all to go, {workers} at a time; minutes a draw, "
+              "once per dataset: cached beside it, each draw as it finishes)",
               file=sys.stderr, flush=True)
     draw_idx = [np.sort(np.random.default_rng([seed, d]).choice(len(data.lengths), n, replace=False))
                 for d in range(draws)]
+    keep = cache and path.parent.is_dir()
+
+    def finished(d: int, scores: dict[str, float]) -> None:
+        done[d] = scores
+        if keep and len(done) < draws:
+            _write_cache(partial, {"key": key, "draws": {str(i): done[i] for i in sorted(done)}})
+
     if workers == 1:
-        scores = [_draw_score(data, idx, protocol) for idx in draw_idx]
-    else:  # the same scores, in draw order, from worker processes of one thread each
+        for d in todo:
+            finished(d, _draw_score(data, draw_idx[d], protocol))
+    elif todo:  # the same scores, in draw order, from worker processes of one thread each
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                  initializer=worker_threads, initargs=(1,)) as pool:
-            scores = list(pool.map(_draw_score, [data] * draws, draw_idx, [protocol] * draws))
-    if cache and path.parent.is_dir():
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps({"key": key, "scores": scores}, indent=1))
-        tmp.replace(path)
+            futures = {pool.submit(_draw_score, data, draw_idx[d], protocol): d for d in todo}
+            for future in as_completed(futures):
+                finished(futures[future], future.result())
+    scores = [done[d] for d in range(draws)]
+    if keep:
+        _write_cache(path, {"key": key, "scores": scores})
+        partial.unlink(missing_ok=True)
     return scores
+
+
+def _read_cache(path: Path, key: dict) -> dict | None:
+    """A cache file's contents where it was written for ``key`` (None if absent, damaged or another key's:
+    recomputed)."""
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return saved if isinstance(saved, dict) and saved.get("key") == key else None
+
+
+def _write_cache(path: Path, content: dict) -> None:
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(content, indent=1))
+    tmp.replace(path)
 

@@ -56,6 +56,43 @@ def test_subsample_reference_is_cached_by_fingerprint(data, monkeypatch):
     assert subsample_scores(data, n=3, draws=2) == first
 
 
+def test_a_stopped_reference_row_goes_on_from_its_scored_draws(data, monkeypatch):
+    """The exact reference row is minutes a draw at the full size: each draw is kept as it finishes, so a
+    computation stopped part way (a sitting's end) scores only the draws it had not, with the same result."""
+    def values(scores):  # the scores, their timings aside
+        return [{k: v for k, v in s.items() if not k.startswith("metrics/")} for s in scores]
+
+    whole = values(subsample_scores(data, n=3, draws=3, cache=False))
+    real, calls = scoring._draw_score, []
+
+    def stop_at_the_third(data_, idx, protocol):
+        calls.append(idx.tolist())
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(data_, idx, protocol)
+
+    monkeypatch.setattr(scoring, "_draw_score", stop_at_the_third)
+    with pytest.raises(KeyboardInterrupt):
+        subsample_scores(data, n=3, draws=3)
+    folder = kd.data_dir() / "hand"
+    assert not (folder / "reference_scores.json").exists()
+    kept = json.loads((folder / "reference_scores.partial.json").read_text())
+    assert sorted(kept["draws"]) == ["0", "1"] and kept["key"]["fingerprint"] == data.fingerprint
+
+    calls.clear()
+    monkeypatch.setattr(scoring, "_draw_score", lambda *a: calls.append(a[1].tolist()) or real(*a))
+    resumed = subsample_scores(data, n=3, draws=3)
+    assert values(resumed) == whole
+    assert len(calls) == 1  # the third draw only
+    assert resumed[:2] == [kept["draws"]["0"], kept["draws"]["1"]]  # the kept draws as they were
+    assert not (folder / "reference_scores.partial.json").exists()
+    assert json.loads((folder / "reference_scores.json").read_text())["scores"] == resumed
+    # another key (more draws) does not take the kept draws of this one as its own
+    (folder / "reference_scores.partial.json").write_text(json.dumps(kept))
+    calls.clear()
+    assert values(subsample_scores(data, n=3, draws=4)[:3]) == whole and len(calls) == 4
+
+
 def test_an_exact_score_also_keeps_the_subsample_protocols_values(data):
     """A run scored exactly at birth keeps the subsample protocol's values too (``<metric>_subsample``), which
     a table of runs not all exact yet shows (``harness.rescore.one_protocol``)."""
