@@ -190,8 +190,9 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
     """The reference row: ``draws`` fixed-seed draws of ``n`` demonstrations (without replacement),
     each scored against the whole set like a method's rollouts; cached beside the dataset. ``workers``
     processes score the draws (by default one per core where the state Wasserstein is an exact
-    column-generation solve, minutes a draw, else none: this process). With ``cache``, each draw is kept as
-    it finishes (``<cache>.partial.json``), so a computation stopped part way goes on from its scored draws."""
+    column-generation solve, minutes a draw, else none: this process). With ``cache``, each draw is kept
+    as it finishes (``<cache>.partial.json``), so a computation stopped part way goes on from its scored
+    draws."""
     key = {"version": SCORES_VERSION, "fingerprint": data.fingerprint, "n": n, "draws": draws, "seed": seed}
     if protocol != "subsample":  # (the subsample protocol's caches predate the field)
         key["state_w"] = protocol
