@@ -204,8 +204,9 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
         saved = _read_cache(path, key)
         if saved is not None:
             return saved["scores"]
-        saved = _read_cache(partial, key)
-        done = {int(d): v for d, v in (saved or {}).get("draws", {}).items() if 0 <= int(d) < draws}
+        kept = (_read_cache(partial, key) or {}).get("draws")
+        if isinstance(kept, dict):
+            done = {int(d): v for d, v in kept.items() if d.isdigit() and int(d) < draws}
     n = min(n, len(data.lengths))
     draw_states = len(data.states) * n // len(data.lengths)  # about: a draw's demonstrations' states
     # column generation: minutes a draw
