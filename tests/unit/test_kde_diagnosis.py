@@ -26,7 +26,8 @@ def test_the_diagnosis_reads_a_checkpoint_and_rollouts(tmp_path):
              actions=np.zeros((3, 10, 9), np.float32), seeds=np.arange(3))
     script = REPO / "scripts" / "kde_diagnosis.py"
     out = subprocess.run([sys.executable, str(script), str(tmp_path / "model.pt"),
-                          str(tmp_path / "rollouts.npz"), "--states", "6", "--samples", "8", "--widths", "0.1,0.4"],
+                          str(tmp_path / "rollouts.npz"), "--states", "6", "--samples", "8",
+                          "--widths", "0.1,0.4"],
                          capture_output=True, text=True, check=True, cwd=REPO).stdout
     assert out.startswith("6 states of 3 rollouts, 8 samples each")
     widths = re.findall(r"KDE width ([\d.]+): pick mean \|a\| ([\d.]+), distance to the samples' mean "
