@@ -2,7 +2,7 @@
 checkpoint and a run's rollout states and reports the KDE's picks against plain samples at every width."""
 
 import re
-import subprocess
+import runpy
 import sys
 from pathlib import Path
 
@@ -14,7 +14,7 @@ from harness.registry import METHODS
 REPO = Path(__file__).resolve().parents[2]
 
 
-def test_the_diagnosis_reads_a_checkpoint_and_rollouts(tmp_path):
+def test_the_diagnosis_reads_a_checkpoint_and_rollouts(tmp_path, monkeypatch, capsys):
     torch.manual_seed(0)
     cls = METHODS.get("diffusion_bc")
     m = cls(cls.Config(), (2, 30), 9, "mlp_sieve", seed=0)
@@ -24,11 +24,15 @@ def test_the_diagnosis_reads_a_checkpoint_and_rollouts(tmp_path):
     rng = np.random.default_rng(0)
     np.savez(tmp_path / "rollouts.npz", states=rng.normal(size=(3, 11, 30)).astype(np.float32),
              actions=np.zeros((3, 10, 9), np.float32), seeds=np.arange(3))
-    script = REPO / "scripts" / "kde_diagnosis.py"
-    out = subprocess.run([sys.executable, str(script), str(tmp_path / "model.pt"),
-                          str(tmp_path / "rollouts.npz"), "--states", "6", "--samples", "8",
-                          "--widths", "0.1,0.4"],
-                         capture_output=True, text=True, check=True, cwd=REPO).stdout
+    monkeypatch.setattr(sys, "argv", ["kde_diagnosis.py", str(tmp_path / "model.pt"),
+                                      str(tmp_path / "rollouts.npz"), "--states", "6", "--samples", "8",
+                                      "--widths", "0.1,0.4"])
+    threads = torch.get_num_threads()
+    try:
+        runpy.run_path(str(REPO / "scripts" / "kde_diagnosis.py"), run_name="__main__")
+    finally:
+        torch.set_num_threads(threads)
+    out = capsys.readouterr().out
     assert out.startswith("6 states of 3 rollouts, 8 samples each")
     widths = re.findall(r"KDE width ([\d.]+): pick mean \|a\| ([\d.]+), distance to the samples' mean "
                         r"([\d.]+)", out)
