@@ -10,10 +10,12 @@ CONSTRAINTS := constraints.txt
 .PHONY: run test lint bench docs clean browser constraints
 
 $(STAMP): pyproject.toml $(CONSTRAINTS)
+	test -x $(BIN)/python || $(PY) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else \
+	  f"$(PY) is Python {sys.version.split()[0]}: constraints.txt pins the builds of Python 3.11 (make PY=python3.11)")'
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	# The CPU wheel of torch 2.13.0; an unpinned torch pulls a multi-GB CUDA build.
-	$(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q -c $(CONSTRAINTS) torch==2.13.0
 	$(BIN)/python -m pip install -q -c $(CONSTRAINTS) -e .
 	touch $(STAMP)
 
@@ -23,7 +25,7 @@ $(TEST_STAMP): $(STAMP)
 
 # after upgrading a library in .venv on purpose: write its versions to constraints.txt, then rebuild the page
 # (harness report --from results/reference --out docs/leaderboard) and commit both
-constraints: $(TEST_STAMP)
+constraints: | $(TEST_STAMP)
 	bash scripts/constraints.sh $(BIN)/python > $(CONSTRAINTS).new && mv $(CONSTRAINTS).new $(CONSTRAINTS)
 
 run: $(STAMP)

@@ -20,6 +20,23 @@ from harness.device import worker_threads
 from methods.diffusion import DiffusionBC, kde_select
 
 
+def diagnose(model: DiffusionBC, states: np.ndarray, n_states: int, samples: int, widths: list[float],
+             seed: int = 0) -> dict:
+    """At ``n_states`` states drawn (seeded) from rollout states (rollouts, steps + 1, 30): ``samples`` of the
+    model's actions each (env units), a plain one (the first), their mean, and per kernel width the KDE's pick
+    (the sample of highest Gaussian-KDE density in the model's scaled actions, as Diffusion-KDE picks)."""
+    n_roll, steps = states.shape[0], states.shape[1] - 1
+    windows = history_windows(states[:, :steps].reshape(-1, states.shape[2]), np.full(n_roll, steps),
+                              model.obs_shape[0])
+    rng = np.random.default_rng(seed)
+    at = np.sort(rng.choice(len(windows), min(n_states, len(windows)), replace=False))
+    a = model.sample(windows[at].astype(np.float32), n=samples, seed=seed)  # (S, K, 9), env units
+    offset, scale = model.act_mean.numpy(), model.act_std.numpy()
+    scaled = torch.from_numpy(((a - offset) / scale).astype(np.float32))
+    picks = {w: kde_select(scaled, w).numpy() * scale + offset for w in widths}
+    return {"rollouts": n_roll, "samples": a, "plain": a[:, 0], "mean": a.mean(1), "picks": picks}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("model")
@@ -32,23 +49,14 @@ def main() -> None:
     args = p.parse_args()
     worker_threads(1)
     model = DiffusionBC.load(args.model)
-    states = np.load(args.rollouts)["states"]  # (rollouts, steps + 1, 30)
-    n_roll, steps = states.shape[0], states.shape[1] - 1
-    lengths = np.full(n_roll, steps)
-    windows = history_windows(states[:, :steps].reshape(-1, states.shape[2]), lengths, model.obs_shape[0])
-    rng = np.random.default_rng(args.seed)
-    pick = np.sort(rng.choice(len(windows), min(args.states, len(windows)), replace=False))
-    obs = windows[pick].astype(np.float32)
-    a = model.sample(obs, n=args.samples, seed=args.seed)  # (S, K, 9), env units
-    scaled = torch.from_numpy(((a - model.act_mean.numpy()) / model.act_std.numpy()).astype(np.float32))
-    mean = a.mean(1)
-    plain = a[:, 0]
-    print(f"{len(obs)} states of {n_roll} rollouts, {args.samples} samples each")
+    d = diagnose(model, np.load(args.rollouts)["states"], args.states, args.samples,
+                 [float(x) for x in args.widths.split(",")], args.seed)
+    plain, mean = d["plain"], d["mean"]
+    print(f"{len(plain)} states of {d['rollouts']} rollouts, {args.samples} samples each")
     print(f"plain sample: mean |a| {np.abs(plain).mean():.3f}, distance to the samples' mean "
           f"{np.linalg.norm(plain - mean, axis=1).mean():.3f}; the samples' mean: mean |a| "
           f"{np.abs(mean).mean():.3f}")
-    for w in (float(x) for x in args.widths.split(",")):
-        chosen = kde_select(scaled, w).numpy() * model.act_std.numpy() + model.act_mean.numpy()
+    for w, chosen in d["picks"].items():
         print(f"KDE width {w}: pick mean |a| {np.abs(chosen).mean():.3f}, distance to the samples' mean "
               f"{np.linalg.norm(chosen - mean, axis=1).mean():.3f}")
 

@@ -3,10 +3,12 @@ downloaded)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 
+from envs.kitchen.dataset import KitchenData
 from envs.kitchen.importers import TASK_COLUMNS, TASK_GOALS
 
 
@@ -85,3 +87,16 @@ def write_minari(path: Path, lengths: tuple[int, ...] = (20, 26), seed: int = 0)
             o["observation"] = obs59(episode_states(n + 1, rng))
             g["actions"] = rng.uniform(-1, 1, (n, 9))
     return path
+
+
+@dataclasses.dataclass(frozen=True)
+class FailingKitchenData(KitchenData):
+    """Kitchen demonstrations whose episodes ``fail_on`` raise when read: a reference draw holding one fails
+    (in a worker process too, which imports this module)."""
+
+    fail_on: frozenset[int] = frozenset()
+
+    def episode(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        if int(i) in self.fail_on:
+            raise RuntimeError(f"demonstration {i} fails on purpose")
+        return super().episode(i)

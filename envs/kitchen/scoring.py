@@ -202,11 +202,9 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
     done: dict[int, dict[str, float]] = {}
     if cache:
         saved = _read_cache(path, key)
-        if saved is not None:
+        if saved is not None and _draws_ok(saved.get("scores"), draws):
             return saved["scores"]
-        kept = (_read_cache(partial, key) or {}).get("draws")
-        if isinstance(kept, dict):
-            done = {int(d): v for d, v in kept.items() if d.isdigit() and int(d) < draws}
+        done = _kept_draws(partial, key, draws)
     n = min(n, len(data.lengths))
     draw_states = len(data.states) * n // len(data.lengths)  # about: a draw's demonstrations' states
     # column generation: minutes a draw
@@ -227,22 +225,53 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
     def finished(d: int, scores: dict[str, float]) -> None:
         done[d] = scores
         if keep and len(done) < draws:
+            # with the draws another process computing the same row kept meanwhile
+            done.update({i: v for i, v in _kept_draws(partial, key, draws).items() if i not in done})
             _write_cache(partial, {"key": key, "draws": {str(i): done[i] for i in sorted(done)}})
 
     if workers == 1:
         for d in todo:
-            finished(d, _draw_score(data, draw_idx[d], protocol))
+            if d not in done:
+                finished(d, _draw_score(data, draw_idx[d], protocol))
     elif todo:  # the same scores, in draw order, from worker processes of one thread each
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=worker_threads, initargs=(1,)) as pool:
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=worker_threads, initargs=(1,))
+        try:
             futures = {pool.submit(_draw_score, data, draw_idx[d], protocol): d for d in todo}
             for future in as_completed(futures):
                 finished(futures[future], future.result())
+        except BaseException as stop:
+            # a draw failed: the queued draws are not started, those running are waited for and kept; stopped
+            # by the user (Ctrl-C reaches the workers too): the draws finished so far are kept
+            for future in futures:
+                future.cancel()
+            if not isinstance(stop, KeyboardInterrupt):
+                for future, d in futures.items():
+                    if not future.cancelled() and d not in done and future.exception() is None:
+                        finished(d, future.result())
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
     scores = [done[d] for d in range(draws)]
     if keep:
         _write_cache(path, {"key": key, "scores": scores})
         partial.unlink(missing_ok=True)
     return scores
+
+
+def _draws_ok(scores: object, draws: int) -> bool:
+    """Whether a cache's scores are ``draws`` draws' (a copied or hand-edited file may not be)."""
+    return isinstance(scores, list) and len(scores) == draws and all(isinstance(s, dict) for s in scores)
+
+
+def _kept_draws(partial: Path, key: dict, draws: int) -> dict[int, dict[str, float]]:
+    """The draws a stopped computation of ``key`` kept (none where the file is absent, damaged or another
+    key's)."""
+    kept = (_read_cache(partial, key) or {}).get("draws")
+    if not isinstance(kept, dict):
+        return {}
+    return {int(d): v for d, v in kept.items()
+            if isinstance(d, str) and d.isdecimal() and int(d) < draws and isinstance(v, dict)}
 
 
 def _read_cache(path: Path, key: dict) -> dict | None:

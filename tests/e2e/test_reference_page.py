@@ -40,11 +40,18 @@ def _files(root: Path) -> dict[str, bytes]:
 def test_the_reference_page_rebuilds_from_the_export_byte_for_byte(tmp_path):
     # the page was built with constraints.txt's libraries: another version fails below for that reason alone
     want_versions = pinned()
-    other = {name: (metadata.version(name), want_versions.get(name)) for name in PAGE_STACK
-             if metadata.version(name) != want_versions.get(name)}
-    assert not other, (f"installed (constraints.txt): {other}; install with `make test`, which applies "
-                       "constraints.txt, or after a deliberate upgrade run `make constraints` and rebuild "
-                       "the page")
+
+    def installed(name: str) -> str:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    other = {name: (installed(name), want_versions.get(name)) for name in PAGE_STACK
+             if installed(name) != want_versions.get(name)}
+    assert not other, (f"installed (constraints.txt): {other}; install the pinned ones with `.venv/bin/pip "
+                       "install -c constraints.txt -e '.[test]'`, or after a deliberate upgrade run `make "
+                       "constraints` and rebuild the page")
     # a clean environment: no data directory of the session, no tracking URI, no test settings of the envs
     env = {k: v for k, v in os.environ.items() if not k.startswith(("HARNESS_", "MLFLOW_"))}
     env["HARNESS_DATA_DIR"] = str(tmp_path / "no-data")

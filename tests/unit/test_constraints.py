@@ -44,6 +44,9 @@ def test_every_dependency_is_pinned_within_its_range():
 def test_torch_is_pinned_as_the_makefile_installs_it():
     # the CPU wheel on disk is torch==2.13.0; a constraint with a local label (+cpu) would not match it
     make = (REPO / "Makefile").read_text()
-    version = re.search(r"pip install -q torch==(\S+)", make)[1]
+    version = re.search(r"pip install -q -c \$\(CONSTRAINTS\) torch==(\S+)", make)[1]
     assert _pins()["torch"] == version
-    assert "-c $(CONSTRAINTS)" in make
+    # every install but pip's own upgrade applies the constraints
+    installs = re.findall(r"^\t\$\(BIN\)/python -m pip install .*$", make, flags=re.MULTILINE)
+    assert len(installs) == 4
+    assert all("-c $(CONSTRAINTS)" in line for line in installs if "--upgrade pip" not in line)

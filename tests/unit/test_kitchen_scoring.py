@@ -1,5 +1,6 @@
 """Kitchen scores of a rollout set against the demonstrations, and the sub-sampled reference row."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -9,6 +10,7 @@ from envs.kitchen import dataset as kd
 from envs.kitchen import scoring
 from envs.kitchen.scoring import demo_completions, reference, score, subsample_scores
 from harness.metrics import wasserstein_points
+from tests.kitchen_files import FailingKitchenData
 
 
 @pytest.fixture()
@@ -91,6 +93,21 @@ def test_a_stopped_reference_row_goes_on_from_its_scored_draws(data, monkeypatch
     (folder / "reference_scores.partial.json").write_text(json.dumps(kept))
     calls.clear()
     assert values(subsample_scores(data, n=3, draws=4)[:3]) == whole and len(calls) == 4
+
+
+def test_a_failed_draw_in_a_worker_keeps_the_others(data):
+    """With worker processes, a draw that fails stops the row: the draws that finished or were running are
+    kept (draw 2 is the only one holding demonstration 0), and the next call scores the failed one only."""
+    failing = FailingKitchenData(**{f.name: getattr(data, f.name) for f in dataclasses.fields(data)},
+                                 fail_on=frozenset({0}))
+    with pytest.raises(RuntimeError, match="demonstration 0 fails on purpose"):
+        subsample_scores(failing, n=3, draws=3, workers=2)
+    kept = json.loads((kd.data_dir() / "hand" / "reference_scores.partial.json").read_text())
+    assert sorted(kept["draws"]) == ["0", "1"]
+    scores = subsample_scores(data, n=3, draws=3, workers=2)
+    assert scores[:2] == [kept["draws"]["0"], kept["draws"]["1"]]
+    assert scores[2]["tasks_ge_4"] == 1
+    assert not (kd.data_dir() / "hand" / "reference_scores.partial.json").exists()
 
 
 def test_an_exact_score_also_keeps_the_subsample_protocols_values(data):
