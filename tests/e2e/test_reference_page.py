@@ -12,23 +12,14 @@ from pathlib import Path
 
 import pytest
 
+from tests.unit.test_constraints import pins
+
 REPO = Path(__file__).resolve().parents[2]
 PAGE = REPO / "docs" / "leaderboard"
 EXPORT = REPO / "results" / "reference"
 #: the libraries whose versions reach the page's bytes (the figures' PNG and PDF, runs.parquet, the intervals'
 #: bootstrap draws); constraints.txt pins them, with everything else, for `make`
 PAGE_STACK = ("matplotlib", "pillow", "fonttools", "numpy", "pandas", "pyarrow", "scipy", "mlflow")
-
-
-def pinned(path: Path = REPO / "constraints.txt") -> dict[str, str]:
-    """constraints.txt as {normalised name: version}."""
-    out = {}
-    for line in path.read_text().splitlines():
-        line = line.split("#")[0].strip()
-        if line:
-            name, _, version = line.partition("==")
-            out[re.sub(r"[-_.]+", "-", name).lower()] = version
-    return out
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -39,7 +30,7 @@ def _files(root: Path) -> dict[str, bytes]:
 @pytest.mark.ci
 def test_the_reference_page_rebuilds_from_the_export_byte_for_byte(tmp_path):
     # the page was built with constraints.txt's libraries: another version fails below for that reason alone
-    want_versions = pinned()
+    want_versions = pins()
 
     def installed(name: str) -> str:
         try:

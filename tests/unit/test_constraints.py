@@ -17,7 +17,8 @@ def _norm(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
-def _pins() -> dict[str, str]:
+def pins() -> dict[str, str]:
+    """constraints.txt as {normalised name: version}; each line must be name==version, each name once."""
     out = {}
     for n, line in enumerate((REPO / "constraints.txt").read_text().splitlines(), 1):
         line = line.split("#")[0].strip()
@@ -33,11 +34,11 @@ def _pins() -> dict[str, str]:
 def test_every_dependency_is_pinned_within_its_range():
     project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
     reqs = [Requirement(r) for r in (*project["dependencies"], *project["optional-dependencies"]["test"])]
-    pins = _pins()
-    unpinned = [r.name for r in reqs if _norm(r.name) not in pins]
+    pinned = pins()
+    unpinned = [r.name for r in reqs if _norm(r.name) not in pinned]
     assert unpinned == [], f"not in constraints.txt: {unpinned} (make constraints writes it from .venv)"
-    outside = {r.name: (pins[_norm(r.name)], str(r.specifier)) for r in reqs
-               if not r.specifier.contains(pins[_norm(r.name)], prereleases=True)}
+    outside = {r.name: (pinned[_norm(r.name)], str(r.specifier)) for r in reqs
+               if not r.specifier.contains(pinned[_norm(r.name)], prereleases=True)}
     assert outside == {}, f"pinned outside pyproject.toml's range: {outside}"
 
 
@@ -45,7 +46,7 @@ def test_torch_is_pinned_as_the_makefile_installs_it():
     # the CPU wheel on disk is torch==2.13.0; a constraint with a local label (+cpu) would not match it
     make = (REPO / "Makefile").read_text()
     version = re.search(r"pip install -q -c \$\(CONSTRAINTS\) torch==(\S+)", make)[1]
-    assert _pins()["torch"] == version
+    assert pins()["torch"] == version
     # every install but pip's own upgrade applies the constraints
     installs = re.findall(r"^\t\$\(BIN\)/python -m pip install .*$", make, flags=re.MULTILINE)
     assert len(installs) == 4

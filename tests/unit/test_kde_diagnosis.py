@@ -31,9 +31,7 @@ def model():
 
 def test_each_pick_is_the_densest_sample_in_scaled_actions(model):
     states = np.random.default_rng(0).normal(size=(3, 11, 30)).astype(np.float32)
-    threads = torch.get_num_threads()
     d = SCRIPT["diagnose"](model, states, 6, 12, [0.1, 0.4])
-    torch.set_num_threads(threads)
     samples = d["samples"]
     assert samples.shape == (6, 12, 9) and d["plain"].shape == (6, 9)
     scaled = (samples - model.act_mean.numpy()) / model.act_std.numpy()
