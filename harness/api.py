@@ -215,6 +215,23 @@ class Rescorable:
     earlier_suffix: str
 
 
+@dataclass(frozen=True)
+class ScoringCost:
+    """What an env's scoring costs beyond what a plan's short timed evaluations show
+    (``Env.planned_scoring``): a metric whose cost grows faster than the rollouts (the kitchen's exact state
+    Wasserstein, minutes an evaluation), per final evaluation, and what it costs once per dataset (a
+    reference row still to compute). ``None``: not measured."""
+
+    final_s: float | None
+    once_s: float | None
+    #: what a final evaluation computes at that cost
+    what: str
+    #: what the once-per-dataset cost is (one per dataset: a plan counts it once)
+    once: str
+    #: where the figures come from
+    how: str
+
+
 class Env(ABC):
     """An environment: its demonstrations and how a policy is scored on it."""
 
@@ -273,6 +290,11 @@ class Env(ABC):
         """Metrics of a run per rollout (for confidence intervals over rollouts), read from its artifacts:
         ``artifact(name)`` gives a local copy of one (None when the run has none). Default: none."""
         return {}
+
+    def planned_scoring(self, n_eval: int) -> ScoringCost | None:
+        """What a final evaluation of ``n_eval`` rollouts costs beyond what ``harness plan`` times (a few
+        rollouts of a model, whose costs it scales linearly). Default: None, nothing beyond them."""
+        return None
 
     def rescored_protocol(self) -> str:
         """The ``eval_protocol`` of a run after ``rescore`` (default: unchanged)."""

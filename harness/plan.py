@@ -7,7 +7,10 @@ budget: the steps its training plans (``harness.specs.planned_steps``) and, per 
 end and one per learning-curve point, each of the budget's ``n_eval`` rollouts. Two short runs of each
 separate a fixed cost (normalisation, clustering; an evaluation's once-per-evaluation metrics) from the cost
 per step and per rollout. The figures are estimates: a model's later steps cost what its first do, but an
-evaluation's rollouts of a trained model may run longer or shorter than an untrained one's.
+evaluation's rollouts of a trained model may run longer or shorter than an untrained one's. What an env's
+final evaluation computes beyond what a few rollouts show (the kitchen's exact state Wasserstein, a solve of
+minutes) and what it computes once per dataset (its exact reference row) come from the env
+(``Env.planned_scoring``).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from harness.api import ScoringCost
 from harness.job import EVAL_SEED, BoundPolicy, budget_subset, build_model, env_and_data, train_key
 from harness.registry import METHODS
 from harness.specs import JobSpec, budget_of, planned_steps, steps_per_epoch
@@ -44,6 +48,8 @@ class CellCost:
     n_eval: int
     rollout_s: float
     eval_fixed_s: float
+    #: what each seed's final evaluation costs beyond its timed rollouts, and once per dataset (None: nothing)
+    scoring: ScoringCost | None = None
 
     @property
     def train_s(self) -> float:
@@ -51,7 +57,9 @@ class CellCost:
 
     @property
     def eval_s(self) -> float:
-        return self.seeds * self.evaluations * (self.eval_fixed_s + self.n_eval * self.rollout_s)
+        final = self.scoring.final_s if self.scoring is not None else None
+        return (self.seeds * self.evaluations * (self.eval_fixed_s + self.n_eval * self.rollout_s)
+                + self.seeds * (final or 0.0))
 
     @property
     def total_s(self) -> float:
@@ -148,7 +156,8 @@ def _measure_task(variants: list[list[JobSpec]], steps: int, rollouts: int, devi
                               ", ".join(f"{k}={v}" for k, v in first.sampler) or "default", seeds,
                               planned if i == 0 else 0, step_s if i == 0 else 0.0, setup_s if i == 0 else 0.0,
                               1 + len(first.budget_config.get("eval_fractions", ())),
-                              first.budget_config["n_eval"], rollout_s, eval_fixed_s))
+                              first.budget_config["n_eval"], rollout_s, eval_fixed_s,
+                              env.planned_scoring(first.budget_config["n_eval"])))
     return costs
 
 
@@ -163,10 +172,24 @@ def table(costs: Sequence[CellCost], workers: int) -> str:
         lines.append(f"| {c.method} | {c.arch} | {c.sampler} | {c.seeds} | {trained} | "
                      f"{c.seeds * c.evaluations} x {c.n_eval} | {c.rollout_s:.3g} | "
                      f"{c.eval_s / 3600:.2f} | {c.total_s / 3600:.2f} |")
-    total = sum(c.total_s for c in costs) / 3600
+    scorings = list({c.scoring.once: c.scoring for c in costs if c.scoring is not None}.values())
+    once_s = 0.0
+    for sc in scorings:  # what an env computes once per dataset: one row each, counted once
+        if sc.once_s is not None:
+            once_s += sc.once_s
+            lines.append(f"| {sc.once} | | | | | | 0 | | | {sc.once_s / 3600:.2f} | {sc.once_s / 3600:.2f} |")
+    total = (sum(c.total_s for c in costs) + once_s) / 3600
     train = sum(c.train_s for c in costs) / 3600
     lines.append(f"| **total** | | | {sum(c.seeds for c in costs)} | | | {train:.2f} | | | "
                  f"{total - train:.2f} | **{total:.2f}** |")
     cores = f"{workers} core{'s' if workers != 1 else ''}"
     lines += ["", f"About {total / max(workers, 1):.1f} hours of wall time on {cores} (one job a core)."]
+    for sc in scorings:
+        if sc.final_s is None:
+            lines += ["", f"Not in the totals: {sc.what} of each final evaluation, and {sc.once}; {sc.how}."]
+        else:
+            left = "done." if sc.once_s == 0 else f"{sc.once_s / 3600:.2f} core-hours still to go."
+            lines += ["", (f"In the evaluation core-hours: {sc.what} of each final evaluation, about "
+                           f"{sc.final_s:,.0f} s beyond its timed rollouts ({sc.how}); and {sc.once}, "
+                           f"{left}")]
     return "\n".join(lines)

@@ -38,15 +38,18 @@ from envs.kitchen.openloop import OpenLoop, diagnose
 from envs.kitchen.scoring import (
     EXACT_FLAG,
     SUBSAMPLE,
+    SUBSAMPLE_DEMOS,
+    SUBSAMPLE_DRAWS,
     first_steps,
     reference,
     rollout_actions,
     rollout_states,
     score,
+    scored_draws,
     state_w_metrics,
 )
 from envs.kitchen.tasks import ACTION_DIM, EPISODE_STEPS, STATE_DIM, TASKS
-from harness.api import NO_OPTIONS, Dataset, Env, Policy, Rescorable, RunOptions
+from harness.api import NO_OPTIONS, Dataset, Env, Policy, Rescorable, RunOptions, ScoringCost
 from harness.registry import ENVS
 
 #: how rollouts step their batch: 0 = in-process, N > 1 = N worker processes (default: see rollout_workers)
@@ -216,6 +219,33 @@ class KitchenEnv(Env):
 
     def eval_protocol(self, options: RunOptions = NO_OPTIONS) -> str:
         return f"state_w={state_w_protocol()}"
+
+    def planned_scoring(self, n_eval: int) -> ScoringCost | None:
+        """Under the exact protocol, a final evaluation's exact state Wasserstein (minutes: a column-
+        generation solve, which a plan's few timed rollouts do not show) and the exact reference row still to
+        compute, both priced by the row's draws cached beside the dataset: each is 100 demonstrations scored
+        exactly against all, as a final evaluation's 100 rollouts are, and keeps its time. Per rollout, not
+        per state: the solve's time follows how the states spread more than their number (docs/results.md)."""
+        if state_w_protocol() != "exact":
+            return None
+        data = self.load_data()
+        draws = scored_draws(data, "exact")
+        times = [d["metrics/state_wasserstein_seconds"] for d in draws.values()
+                 if isinstance(d.get("metrics/state_wasserstein_seconds"), float)]
+        what = "the exact state Wasserstein"
+        row = (f"the exact reference row of {data.name} ({data.fingerprint}): {SUBSAMPLE_DRAWS} draws of "
+               f"{SUBSAMPLE_DEMOS} demonstrations, once per dataset")
+        if not times:
+            return ScoringCost(None, None, what, row, f"not measured: no draw of that row is cached beside "
+                                                      f"{data.name} yet (`harness report` scores it; its "
+                                                      "draws then price both)")
+        each = float(np.median(times))
+        n = min(SUBSAMPLE_DEMOS, len(data.lengths))
+        final = each * n_eval / n
+        how = (f"{n_eval} rollouts priced as {n} demonstrations: the median exact state Wasserstein time of "
+               f"the {len(times)} of {SUBSAMPLE_DRAWS} reference draws cached beside {data.name}, "
+               f"{each:,.0f} s a draw, timed where they were scored")
+        return ScoringCost(final, (SUBSAMPLE_DRAWS - len(draws)) * each, what, row, how)
 
     def rescored_protocol(self) -> str:
         return "state_w=exact"

@@ -193,12 +193,7 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
     column-generation solve, minutes a draw, else none: this process). With ``cache``, each draw is kept
     as it finishes (``<cache>.partial.json``), so a computation stopped part way goes on from its scored
     draws."""
-    key = {"version": SCORES_VERSION, "fingerprint": data.fingerprint, "n": n, "draws": draws, "seed": seed}
-    if protocol != "subsample":  # (the subsample protocol's caches predate the field)
-        key["state_w"] = protocol
-    path = data_dir() / data.name / ("reference_scores.json" if protocol == "subsample"
-                                     else f"reference_scores_{protocol}.json")
-    partial = path.with_name(f"{path.stem}.partial.json")
+    key, path, partial = _row_cache(data, n, draws, seed, protocol)
     done: dict[int, dict[str, float]] = {}
     if cache:
         saved = _read_cache(path, key)
@@ -257,6 +252,27 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
         _write_cache(path, {"key": key, "scores": scores})
         partial.unlink(missing_ok=True)
     return scores
+
+
+def _row_cache(data: KitchenData, n: int, draws: int, seed: int, protocol: str) -> tuple[dict, Path, Path]:
+    """The reference row's cache key, its file beside the dataset and the file of the draws kept so far."""
+    key = {"version": SCORES_VERSION, "fingerprint": data.fingerprint, "n": n, "draws": draws, "seed": seed}
+    if protocol != "subsample":  # (the subsample protocol's caches predate the field)
+        key["state_w"] = protocol
+    path = data_dir() / data.name / ("reference_scores.json" if protocol == "subsample"
+                                     else f"reference_scores_{protocol}.json")
+    return key, path, path.with_name(f"{path.stem}.partial.json")
+
+
+def scored_draws(data: KitchenData, protocol: str, n: int = SUBSAMPLE_DEMOS, draws: int = SUBSAMPLE_DRAWS,
+                 seed: int = 0) -> dict[int, dict[str, float]]:
+    """The reference row's draws cached so far (the whole row, or the draws a stopped computation kept),
+    computing none: what ``subsample_scores`` would not have to score again."""
+    key, path, partial = _row_cache(data, n, draws, seed, protocol)
+    saved = _read_cache(path, key)
+    if saved is not None and _draws_ok(saved.get("scores"), draws):
+        return dict(enumerate(saved["scores"]))
+    return _kept_draws(partial, key, draws)
 
 
 def _draws_ok(scores: object, draws: int) -> bool:

@@ -132,3 +132,41 @@ def test_reference_draws_scored_in_worker_processes_equal_those_scored_here(data
     values = [{k: v for k, v in s.items() if not k.startswith("metrics/")} for s in (*here, *pooled)]
     assert values[:3] == values[3:]
     assert len({v["state_wasserstein"] for v in values[:3]}) == 3  # three different draws
+
+
+def test_a_plan_prices_the_exact_state_w_by_the_reference_draws_cached(data, monkeypatch):
+    """Under the exact protocol a kitchen plan prices each final evaluation's exact state Wasserstein by the
+    median time of the reference row's cached draws (a draw: 100 demonstrations, here all 5; a final
+    evaluation of 100 rollouts costs 100 / 5 draws), and the row by its draws still to score."""
+    from envs.kitchen.env import KitchenEnv
+
+    env = KitchenEnv()
+    env._data = data
+    monkeypatch.setenv("HARNESS_STATE_W", "subsample")
+    assert env.planned_scoring(100) is None  # the subsample protocol: seconds, in the timed rollouts
+    monkeypatch.setenv("HARNESS_STATE_W", "exact")
+    unknown = env.planned_scoring(100)
+    assert unknown.final_s is None and unknown.once_s is None and "not measured" in unknown.how
+    assert "the exact reference row of hand (" in unknown.once
+
+    times = iter([300.0, 100.0, 200.0])
+
+    def timed(data_, idx, protocol):
+        assert protocol == "exact"
+        t = next(times, None)
+        if t is None:
+            raise KeyboardInterrupt
+        return {"metrics/state_wasserstein_seconds": t}
+
+    monkeypatch.setattr(scoring, "_draw_score", timed)
+    with pytest.raises(KeyboardInterrupt):
+        subsample_scores(data, protocol="exact")
+    three = env.planned_scoring(100)
+    assert three.final_s == pytest.approx(200.0 * 100 / 5)  # the median draw, per demonstration
+    assert three.once_s == pytest.approx(2 * 200.0) and "3 of 5 reference draws" in three.how
+    assert env.planned_scoring(10).final_s == pytest.approx(three.final_s / 10)
+
+    times = iter([1.0, 1.0])
+    subsample_scores(data, protocol="exact")  # the row completed: nothing left to score once
+    whole = env.planned_scoring(100)
+    assert whole.once_s == 0 and whole.final_s == pytest.approx(100.0 * 100 / 5)  # the median of 5

@@ -1,7 +1,10 @@
 """``harness plan``: each cell's measured costs scaled to its budget, sampler variants sharing a training."""
 
+import dataclasses
+
 import pytest
 
+from harness.api import ScoringCost
 from harness.cli import main
 from harness.plan import CellCost, _two_point, measure, table
 from harness.protocol import expand
@@ -22,6 +25,35 @@ def test_a_cell_s_costs_scale_to_its_budget_and_its_seeds():
     text = table([c], workers=2)
     assert "| mse | mlp_sieve | default | 3 | 1000 | 10.0 |" in text
     assert f"**{c.total_s / 3600:.2f}**" in text and "on 2 cores" in text
+
+
+def test_a_final_evaluation_s_scoring_and_a_dataset_s_once_cost_join_the_plan():
+    """The kitchen's exact state Wasserstein (minutes a final evaluation) is not in a few timed rollouts: the
+    env prices it per final evaluation, and its reference row once for the grid, however many cells share
+    it."""
+    row = "the exact reference row of d (f): 5 draws of 100 demonstrations, once per dataset"
+    sc = ScoringCost(1800.0, 2 * 1800.0, "the exact state Wasserstein", row, "from 3 cached draws")
+    cells = [CellCost("mse", "mlp_sieve", "default", seeds=3, steps=1000, step_s=0.01, setup_s=2.0,
+                      evaluations=5, n_eval=100, rollout_s=0.5, eval_fixed_s=4.0, scoring=sc),
+             CellCost("diffusion_x", "mlp_sieve", "default", seeds=3, steps=0, step_s=0.0, setup_s=0.0,
+                      evaluations=5, n_eval=100, rollout_s=1.0, eval_fixed_s=4.0, scoring=sc)]
+    plain = dataclasses.replace(cells[0], scoring=None)
+    assert cells[0].eval_s == pytest.approx(plain.eval_s + 3 * 1800.0)  # each seed's final evaluation
+    text = table(cells, workers=2)
+    assert text.count(f"| {row} |") == 1 and "| 1.00 | 1.00 |" in text  # the row's 2 draws left, once
+    total = (sum(c.total_s for c in cells) + 3600.0) / 3600
+    assert f"**{total:.2f}**" in text and f"About {total / 2:.1f} hours" in text
+    assert "about 1,800 s beyond its timed rollouts (from 3 cached draws)" in text
+    assert "1.00 core-hours still to go" in text
+    done = table([dataclasses.replace(cells[0], scoring=dataclasses.replace(sc, once_s=0.0))], workers=2)
+    assert "once per dataset, done." in done
+    unknown = ScoringCost(None, None, "the exact state Wasserstein", row, "not measured: no draw cached")
+    cell = dataclasses.replace(cells[0], scoring=unknown)
+    assert cell.eval_s == plain.eval_s
+    text = table([cell], workers=2)
+    assert f"| {row} |" not in text and f"**{plain.total_s / 3600:.2f}**" in text
+    assert ("Not in the totals: the exact state Wasserstein of each final evaluation, and " + row
+            + "; not measured: no draw cached.") in text
 
 
 def test_the_claw_smoke_plan_times_each_training_once_and_each_sampler_variant():
@@ -87,8 +119,6 @@ def test_a_long_transformer_run_is_timed_with_its_compiled_head(monkeypatch):
         return out
 
     monkeypatch.setattr(base.Method, "fit", recording)
-    import dataclasses
-
     jobs = [dataclasses.replace(j, arch="transformer")
             for j in expand(SUITES.get("claw"), "smoke", methods=["mse"], archs=["mlp_sieve"])]
     (cost,) = measure(jobs, steps=6, rollouts=1)
