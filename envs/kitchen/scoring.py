@@ -196,10 +196,9 @@ def subsample_scores(data: KitchenData, n: int = SUBSAMPLE_DEMOS, draws: int = S
     key, path, partial = _row_cache(data, n, draws, seed, protocol)
     done: dict[int, dict[str, float]] = {}
     if cache:
-        saved = _read_cache(path, key)
-        if saved is not None and _draws_ok(saved.get("scores"), draws):
-            return saved["scores"]
-        done = _kept_draws(partial, key, draws)
+        whole, done = _cached(key, path, partial, draws)
+        if whole is not None:
+            return whole
     n = min(n, len(data.lengths))
     draw_states = len(data.states) * n // len(data.lengths)  # about: a draw's demonstrations' states
     # column generation: minutes a draw
@@ -268,11 +267,17 @@ def scored_draws(data: KitchenData, protocol: str, n: int = SUBSAMPLE_DEMOS, dra
                  seed: int = 0) -> dict[int, dict[str, float]]:
     """The reference row's draws cached so far (the whole row, or the draws a stopped computation kept),
     computing none: what ``subsample_scores`` would not have to score again."""
-    key, path, partial = _row_cache(data, n, draws, seed, protocol)
+    whole, kept = _cached(*_row_cache(data, n, draws, seed, protocol), draws)
+    return dict(enumerate(whole)) if whole is not None else kept
+
+
+def _cached(key: dict, path: Path, partial: Path, draws: int
+            ) -> tuple[list[dict[str, float]] | None, dict[int, dict[str, float]]]:
+    """The whole row where its cache holds it (else None), and else the draws a stopped computation kept."""
     saved = _read_cache(path, key)
     if saved is not None and _draws_ok(saved.get("scores"), draws):
-        return dict(enumerate(saved["scores"]))
-    return _kept_draws(partial, key, draws)
+        return saved["scores"], {}
+    return None, _kept_draws(partial, key, draws)
 
 
 def _draws_ok(scores: object, draws: int) -> bool:
