@@ -32,8 +32,11 @@ def pins() -> dict[str, str]:
 
 
 def test_every_dependency_is_pinned_within_its_range():
+    # every extra's, the `ray` extra's too (a cluster's install; scripts/constraints.sh adds what it pulls in)
     project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
-    reqs = [Requirement(r) for r in (*project["dependencies"], *project["optional-dependencies"]["test"])]
+    extras = project["optional-dependencies"]
+    extra = [r for group in extras.values() for r in group]
+    reqs = [Requirement(r) for r in (*project["dependencies"], *extra)]
     pinned = pins()
     unpinned = [r.name for r in reqs if _norm(r.name) not in pinned]
     assert unpinned == [], f"not in constraints.txt: {unpinned} (make constraints writes it from .venv)"
