@@ -15,12 +15,12 @@ for r in tomllib.load(open("pyproject.toml", "rb"))["project"]["optional-depende
 "$python" -m pip install --dry-run --ignore-installed --quiet --disable-pip-version-check \
   --report "$tmp/ray.json" -c "$tmp/venv.txt" "${extra[@]}" > /dev/null
 "$python" - "$tmp/venv.txt" "$tmp/ray.json" > "$tmp/extra.txt" <<'PY'
-import json, re, sys
-norm = lambda name: re.sub(r"[-_.]+", "-", name).lower()
-have = {norm(line.split("==")[0]) for line in open(sys.argv[1]) if "==" in line}
+import json, sys
+from packaging.utils import canonicalize_name
+have = {canonicalize_name(line.split("==")[0]) for line in open(sys.argv[1]) if "==" in line}
 for item in json.load(open(sys.argv[2]))["install"]:
     meta = item["metadata"]
-    if norm(meta["name"]) not in have:
+    if canonicalize_name(meta["name"]) not in have:
         print(f"{meta['name']}=={meta['version']}")
 PY
 cat <<'HEAD'

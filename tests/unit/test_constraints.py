@@ -34,8 +34,7 @@ def pins() -> dict[str, str]:
 def test_every_dependency_is_pinned_within_its_range():
     # every extra's, the `ray` extra's too (a cluster's install; scripts/constraints.sh adds what it pulls in)
     project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
-    extras = project["optional-dependencies"]
-    extra = [r for group in extras.values() for r in group]
+    extra = [r for group in project["optional-dependencies"].values() for r in group]
     reqs = [Requirement(r) for r in (*project["dependencies"], *extra)]
     pinned = pins()
     unpinned = [r.name for r in reqs if _norm(r.name) not in pinned]
