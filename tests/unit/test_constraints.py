@@ -7,14 +7,11 @@ from pathlib import Path
 
 import pytest
 from packaging.requirements import Requirement
+from packaging.utils import canonicalize_name
 
 tomllib = pytest.importorskip("tomllib", reason="Python 3.11+ (constraints.txt pins 3.11's builds)")
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def _norm(name: str) -> str:
-    return re.sub(r"[-_.]+", "-", name).lower()
 
 
 def pins() -> dict[str, str]:
@@ -26,8 +23,8 @@ def pins() -> dict[str, str]:
             continue
         m = re.fullmatch(r"([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s=]+)", line)
         assert m, f"constraints.txt:{n}: not name==version: {line!r}"
-        assert _norm(m[1]) not in out, f"constraints.txt:{n}: {m[1]} pinned twice"
-        out[_norm(m[1])] = m[2]
+        assert canonicalize_name(m[1]) not in out, f"constraints.txt:{n}: {m[1]} pinned twice"
+        out[canonicalize_name(m[1])] = m[2]
     return out
 
 
@@ -37,10 +34,10 @@ def test_every_dependency_is_pinned_within_its_range():
     extra = [r for group in project["optional-dependencies"].values() for r in group]
     reqs = [Requirement(r) for r in (*project["dependencies"], *extra)]
     pinned = pins()
-    unpinned = [r.name for r in reqs if _norm(r.name) not in pinned]
+    unpinned = [r.name for r in reqs if canonicalize_name(r.name) not in pinned]
     assert unpinned == [], f"not in constraints.txt: {unpinned} (make constraints writes it from .venv)"
-    outside = {r.name: (pinned[_norm(r.name)], str(r.specifier)) for r in reqs
-               if not r.specifier.contains(pinned[_norm(r.name)], prereleases=True)}
+    outside = {r.name: (pinned[canonicalize_name(r.name)], str(r.specifier)) for r in reqs
+               if not r.specifier.contains(pinned[canonicalize_name(r.name)], prereleases=True)}
     assert outside == {}, f"pinned outside pyproject.toml's range: {outside}"
 
 
