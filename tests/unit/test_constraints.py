@@ -23,8 +23,9 @@ def pins() -> dict[str, str]:
             continue
         m = re.fullmatch(r"([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s=]+)", line)
         assert m, f"constraints.txt:{n}: not name==version: {line!r}"
-        assert canonicalize_name(m[1]) not in out, f"constraints.txt:{n}: {m[1]} pinned twice"
-        out[canonicalize_name(m[1])] = m[2]
+        name = canonicalize_name(m[1])
+        assert name not in out, f"constraints.txt:{n}: {m[1]} pinned twice"
+        out[name] = m[2]
     return out
 
 
@@ -34,10 +35,11 @@ def test_every_dependency_is_pinned_within_its_range():
     extra = [r for group in project["optional-dependencies"].values() for r in group]
     reqs = [Requirement(r) for r in (*project["dependencies"], *extra)]
     pinned = pins()
-    unpinned = [r.name for r in reqs if canonicalize_name(r.name) not in pinned]
+    pin = {r: pinned.get(canonicalize_name(r.name)) for r in reqs}  # each requirement's pin, None if none
+    unpinned = [r.name for r, version in pin.items() if version is None]
     assert unpinned == [], f"not in constraints.txt: {unpinned} (make constraints writes it from .venv)"
-    outside = {r.name: (pinned[canonicalize_name(r.name)], str(r.specifier)) for r in reqs
-               if not r.specifier.contains(pinned[canonicalize_name(r.name)], prereleases=True)}
+    outside = {r.name: (version, str(r.specifier)) for r, version in pin.items()
+               if not r.specifier.contains(version, prereleases=True)}
     assert outside == {}, f"pinned outside pyproject.toml's range: {outside}"
 
 
